@@ -1,0 +1,43 @@
+# The two commands a new user needs:  make demo   and   make test
+# Both do the whole set-up first (idempotent: a second run only checks a stamp file).
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed-stamp
+PYTEST_ARGS ?=
+
+.PHONY: setup demo test bench clean-venv llvm
+
+setup: $(STAMP)
+
+# libLLVM >= 16 makes Mitsuba's fast llvm_ad_rgb variant usable (LLVM 14/15 abort the process).
+# Installed only when apt-get exists, we are root, and no libLLVM >= 16 is present; otherwise the
+# renderer falls back to scalar_rgb with a warning.
+llvm:
+	@if ls /usr/lib/x86_64-linux-gnu/libLLVM-1[6-9]*.so* /usr/lib/*/libLLVM.so.1[6-9]* /usr/lib/llvm-1[6-9]/lib/libLLVM*.so* >/dev/null 2>&1; then \
+	  echo "setup: libLLVM >= 16 found"; \
+	elif command -v apt-get >/dev/null 2>&1 && [ "$$(id -u)" = 0 ]; then \
+	  echo "setup: installing Debian's libllvm19 for Mitsuba's LLVM backend"; \
+	  (apt-get install -y -qq libllvm19 >/dev/null 2>&1 || (apt-get update -qq >/dev/null 2>&1 && apt-get install -y -qq libllvm19 >/dev/null 2>&1)) \
+	    || echo "setup: could not install libllvm19; rendering will use the slower scalar_rgb variant"; \
+	else \
+	  echo "setup: no libLLVM >= 16 and no apt-get as root; rendering will use the slower scalar_rgb variant"; \
+	fi
+
+$(STAMP): pyproject.toml
+	@$(MAKE) --no-print-directory llvm
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q --disable-pip-version-check -e '.[dev]'
+	@touch $(STAMP)
+
+demo: setup
+	$(BIN)/3d43d demo
+
+test: setup
+	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+bench: setup
+	@for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+clean-venv:
+	rm -rf $(VENV)
