@@ -1,0 +1,34 @@
+"""``3d43d report STUDY_DIR``: rebuild a study's report from its results.json, computing nothing."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+HELP = "rebuild report.md / report.html of a finished study from its results.json"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("study_dir", type=Path, help="the study's output folder (holds results.json)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from pipelines.report import build_report, headline, load_results
+
+    paths = build_report(args.study_dir)
+    results = load_results(args.study_dir)
+    print(headline_text(headline(results["records"], seen=None)))
+    print(f"report: {paths['md']}\n        {paths['html']}")
+    return 0
+
+
+def headline_text(table: dict[str, dict[str, float]], metric: str = "IoU") -> str:
+    """A small terminal table: rows = evaluation cells, columns = models."""
+    from pipelines.report import MODEL_NAMES, ordered_models
+
+    models = ordered_models({m for row in table.values() for m in row})
+    width = max([len(k) for k in table] + [10])
+    lines = [f"{'mean ' + metric:<{width}}  " + "  ".join(f"{MODEL_NAMES.get(m, m):>8}" for m in models)]
+    for label, row in table.items():
+        lines.append(f"{label:<{width}}  " + "  ".join(f"{row.get(m, float('nan')):8.3f}" for m in models))
+    return "\n".join(lines)

@@ -1,0 +1,370 @@
+"""Study reports: paper-style tables, plots and a self-contained HTML page from ``results.json``.
+
+``results.json`` (written by :mod:`pipelines.study`) holds every number of a study::
+
+    {"study": name, "config": {...}, "dataset": {"id": ..., "root": ...},
+     "runs": {model: {"run_dir": ..., "config_id": ..., "dataset_id": ...}},
+     "metrics": ["iou", "chamfer_l1", "normal_consistency", "fscore"],
+     "records": [{"model", "category", "object", "seen": bool, "views": n, "viewpoints": regime,
+                  "iou", "chamfer_l1", "normal_consistency", "fscore", ..., "failed": bool}],
+     "qualitative": [{"category", "object", "inputs": png, "meshes": {model: png}}]}
+
+Everything here is recomputed from that file alone (``3d43d report STUDY_DIR``), so a report can
+be rebuilt or restyled without re-running anything.  Chamfer-L1 is reported in OccNet's table unit
+(one tenth of the maximal edge of the unit cube as 1); every table header says so.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import math
+import re
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable
+
+from render.atomic import atomic_path, write_text
+from render.errors import InputError
+
+#: metric key -> (table heading, higher is better)
+METRICS: dict[str, tuple[str, bool]] = {
+    "iou": ("IoU", True),
+    "chamfer_l1": ("↓Chamfer-L1 (×0.1 unit cube)", False),
+    "normal_consistency": ("Normal Consistency", True),
+    "fscore": ("F-score (1%)", True),
+}
+HEADLINE_METRICS = ("iou", "chamfer_l1", "normal_consistency", "fscore")
+
+#: display names of models, in the paper's column order.
+MODEL_NAMES = {"occnet": "OccNet", "occnet-v": "OccNet-v", "p": "P", "p+c": "P+C", "3d43d": "3D43D"}
+MODEL_ORDER = ("occnet", "occnet-v", "p", "p+c", "3d43d")
+
+
+def load_results(study_dir: str | Path) -> dict[str, Any]:
+    """Read ``STUDY_DIR/results.json``; InputError if missing or malformed."""
+    path = Path(study_dir) / "results.json"
+    if not path.is_file():
+        raise InputError("no results.json here: run the study first (3d43d study FILE)", path.parent)
+    try:
+        results = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise InputError(f"not valid JSON: {exc}", path) from None
+    for key in ("records", "runs"):
+        if key not in results:
+            raise InputError(f"missing key {key!r}", path)
+    return results
+
+
+def ordered_models(models: Iterable[str]) -> list[str]:
+    models = set(models)
+    return [m for m in MODEL_ORDER if m in models] + sorted(models - set(MODEL_ORDER))
+
+
+def _mean(values: list[float]) -> float:
+    return sum(values) / len(values) if values else float("nan")
+
+
+def _std(values: list[float]) -> float:
+    if len(values) < 2:
+        return 0.0
+    m = _mean(values)
+    return math.sqrt(sum((v - m) ** 2 for v in values) / (len(values) - 1))
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One evaluation setting: a number of input views under one viewpoint regime."""
+
+    views: int
+    viewpoints: str
+
+    @property
+    def label(self) -> str:
+        noun = "view" if self.views == 1 else "views"
+        return f"{self.views} {noun}" + ("" if self.viewpoints == "default" else f", {self.viewpoints} viewpoints")
+
+
+def cells(records: list[dict]) -> list[Cell]:
+    found = {Cell(int(r["views"]), str(r.get("viewpoints", "default"))) for r in records}
+    return sorted(found, key=lambda c: (c.viewpoints != "default", c.viewpoints, c.views))
+
+
+def category_means(
+    records: list[dict], metric: str, cell: Cell, seen: bool | None = None
+) -> dict[str, dict[str, float]]:
+    """``{category: {model: mean metric}}`` over objects of one cell (optionally seen/unseen only)."""
+    groups: dict[tuple[str, str], list[float]] = defaultdict(list)
+    for r in records:
+        if int(r["views"]) != cell.views or str(r.get("viewpoints", "default")) != cell.viewpoints:
+            continue
+        if seen is not None and bool(r.get("seen")) != seen:
+            continue
+        value = r.get(metric)
+        if value is None or (isinstance(value, float) and math.isnan(value)):
+            continue
+        groups[(r["category"], r["model"])].append(float(value))
+    table: dict[str, dict[str, float]] = defaultdict(dict)
+    for (category, model), values in groups.items():
+        table[category][model] = _mean(values)
+    return dict(table)
+
+
+def _fmt(value: float | None) -> str:
+    return "–" if value is None or math.isnan(value) else f"{value:.3f}"
+
+
+def paper_table(
+    records: list[dict], cell: Cell, seen: bool | None, metrics: tuple[str, ...] = HEADLINE_METRICS
+) -> str:
+    """A markdown table laid out like the paper's: categories as rows, metric groups × models.
+
+    The mean row averages the per-category means (the paper's convention: every category counts
+    once, whatever its number of objects).  The best value of each metric group is in bold.
+    """
+    models = ordered_models({r["model"] for r in records})
+    per_metric = {m: category_means(records, m, cell, seen) for m in metrics}
+    categories = sorted({c for t in per_metric.values() for c in t})
+    if not categories:
+        return "_no results_\n"
+    header = ["category"] + [f"{METRICS[m][0]} · {MODEL_NAMES.get(x, x)}" for m in metrics for x in models]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+
+    def row(name: str, values: dict[str, dict[str, float]]) -> str:
+        out = [name]
+        for m in metrics:
+            group = [values[m].get(x) for x in models]
+            finite = [v for v in group if v is not None and not math.isnan(v)]
+            best = (max if METRICS[m][1] else min)(finite) if len(finite) > 1 else None
+            out += [f"**{_fmt(v)}**" if v is not None and v == best else _fmt(v) for v in group]
+        return "| " + " | ".join(out) + " |"
+
+    for category in categories:
+        lines.append(row(category, {m: per_metric[m].get(category, {}) for m in metrics}))
+    means = {
+        m: {x: _mean([per_metric[m][c][x] for c in categories if x in per_metric[m].get(c, {})]) for x in models}
+        for m in metrics
+    }
+    lines.append(row("**mean**", means))
+    return "\n".join(lines) + "\n"
+
+
+def headline(records: list[dict], seen: bool | None = False, metric: str = "iou") -> dict[str, dict[str, float]]:
+    """``{cell label: {model: mean over categories}}`` — the numbers the README quotes."""
+    out: dict[str, dict[str, float]] = {}
+    for cell in cells(records):
+        table = category_means(records, metric, cell, seen)
+        models = ordered_models({m for t in table.values() for m in t})
+        out[cell.label] = {
+            x: _mean([t[x] for t in table.values() if x in t]) for x in models
+        }
+    return out
+
+
+def failure_counts(records: list[dict]) -> dict[str, int]:
+    counts: dict[str, int] = defaultdict(int)
+    for r in records:
+        if r.get("failed"):
+            counts[r["model"]] += 1
+    return dict(counts)
+
+
+# --------------------------------------------------------------------------------------------
+# Plots (matplotlib, Agg backend; PNGs written atomically).
+# --------------------------------------------------------------------------------------------
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_metric_vs_views(records: list[dict], metric: str, path: Path, viewpoints: str = "default") -> bool:
+    """Metric against number of views, one line per model, seen and unseen panels.
+
+    Lines are means over objects; the band is ± one standard deviation over objects.
+    Returns False (and writes nothing) when the study has fewer than two view counts.
+    """
+    recs = [r for r in records if str(r.get("viewpoints", "default")) == viewpoints and not _nan(r.get(metric))]
+    view_counts = sorted({int(r["views"]) for r in recs})
+    if len(view_counts) < 2:
+        return False
+    plt = _pyplot()
+    panels = [(s, t) for s, t in ((True, "seen categories"), (False, "unseen categories")) if any(bool(r.get("seen")) == s for r in recs)]
+    fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 3.6), squeeze=False, sharey=True)
+    for ax, (seen, title) in zip(axes[0], panels):
+        for model in ordered_models({r["model"] for r in recs}):
+            means, stds = [], []
+            for n in view_counts:
+                vals = [float(r[metric]) for r in recs if r["model"] == model and int(r["views"]) == n and bool(r.get("seen")) == seen]
+                means.append(_mean(vals))
+                stds.append(_std(vals))
+            ax.plot(view_counts, means, marker="o", label=MODEL_NAMES.get(model, model))
+            ax.fill_between(view_counts, [m - s for m, s in zip(means, stds)], [m + s for m, s in zip(means, stds)], alpha=0.15)
+        ax.set_title(title)
+        ax.set_xlabel("number of input views")
+        ax.set_xticks(view_counts)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel(METRICS.get(metric, (metric,))[0])
+    axes[0][-1].legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    _save(fig, path)
+    return True
+
+
+def plot_category_bars(records: list[dict], metric: str, cell: Cell, path: Path) -> None:
+    """Per-category bars of one cell, models side by side, seen categories first and shaded."""
+    plt = _pyplot()
+    table = category_means(records, metric, cell)
+    seen_of = {r["category"]: bool(r.get("seen")) for r in records}
+    categories = sorted(table, key=lambda c: (not seen_of.get(c, False), c))
+    models = ordered_models({m for t in table.values() for m in t})
+    width = 0.8 / max(len(models), 1)
+    fig, ax = plt.subplots(figsize=(max(6, 0.6 * len(categories) * max(1, len(models) / 2)), 3.6))
+    for k, model in enumerate(models):
+        xs = [i + (k - (len(models) - 1) / 2) * width for i in range(len(categories))]
+        ax.bar(xs, [table[c].get(model, float("nan")) for c in categories], width, label=MODEL_NAMES.get(model, model))
+    for i, c in enumerate(categories):
+        if seen_of.get(c):
+            ax.axvspan(i - 0.5, i + 0.5, color="0.9", zorder=-1)
+    ax.set_xticks(range(len(categories)))
+    ax.set_xticklabels(categories, rotation=35, ha="right")
+    ax.set_ylabel(METRICS.get(metric, (metric,))[0])
+    ax.set_title(f"{METRICS.get(metric, (metric,))[0]} per category, {cell.label} (shaded: seen in training)")
+    ax.legend(fontsize=8)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def _nan(value: Any) -> bool:
+    return value is None or (isinstance(value, float) and math.isnan(value))
+
+
+def _save(fig, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    _pyplot().close(fig)
+
+
+# --------------------------------------------------------------------------------------------
+# The report itself.
+# --------------------------------------------------------------------------------------------
+
+
+def _sections(records: list[dict]) -> list[tuple[str, Cell, bool | None]]:
+    out = []
+    for cell in cells(records):
+        seen_values = {bool(r.get("seen")) for r in records}
+        for seen in (True, False):
+            if seen in seen_values:
+                out.append((f"{'Seen' if seen else 'Unseen'} categories, {cell.label}", cell, seen))
+    return out
+
+
+def build_report(study_dir: str | Path) -> dict[str, Path]:
+    """Write ``report.md``, ``report.html`` and ``plots/*.png`` from ``results.json``."""
+    study_dir = Path(study_dir)
+    results = load_results(study_dir)
+    records = results["records"]
+    if not records:
+        raise InputError("results.json has no records", study_dir / "results.json")
+    plots: list[tuple[str, Path]] = []
+    for regime in sorted({str(r.get("viewpoints", "default")) for r in records}):
+        for metric in ("iou", "fscore"):
+            path = study_dir / "plots" / f"{metric}_vs_views_{_slug(regime)}.png"
+            if plot_metric_vs_views(records, metric, path, regime):
+                plots.append((f"{METRICS[metric][0]} vs number of views ({regime} viewpoints)", path))
+    for cell in cells(records):
+        path = study_dir / "plots" / f"iou_per_category_{cell.views}v_{_slug(cell.viewpoints)}.png"
+        plot_category_bars(records, "iou", cell, path)
+        plots.append((f"IoU per category, {cell.label}", path))
+
+    md = [f"# Study `{results.get('study', study_dir.name)}`", ""]
+    ds = results.get("dataset", {})
+    md += [
+        f"Data set `{ds.get('id', '?')}` ({ds.get('description', '')}); models: "
+        + ", ".join(MODEL_NAMES.get(m, m) for m in ordered_models(results["runs"]))
+        + f"; generated {results.get('generated', '')}.",
+        "",
+        "Chamfer-L1 is in OccNet's table unit: one tenth of the maximal edge length of the unit cube as 1. "
+        "F-score at 1% of the unit cube. Means average the per-category means. Bold: best of the group.",
+        "",
+    ]
+    failures = failure_counts(records)
+    if failures:
+        md += ["Failed/empty predictions (counted with OccNet's worst-case values): "
+               + ", ".join(f"{MODEL_NAMES.get(m, m)}: {n}" for m, n in failures.items()), ""]
+    for title, cell, seen in _sections(records):
+        md += [f"## {title}", "", paper_table(records, cell, seen)]
+    md += ["## Plots", ""]
+    for title, path in plots:
+        md += [f"### {title}", "", f"![{title}]({path.relative_to(study_dir).as_posix()})", ""]
+    quali = results.get("qualitative", [])
+    if quali:
+        md += ["## Qualitative results", "",
+               "Each figure: the input views (top row), then each model's mesh rendered by our renderer from 5 orbit views.", ""]
+        for q in quali:
+            rel = Path(q["figure"]).as_posix()
+            md += [f"### {q['category']} / {q['object']} ({'seen' if q.get('seen') else 'unseen'})", "", f"![{q['object']}]({rel})", ""]
+    md_text = "\n".join(md)
+    write_text(study_dir / "report.md", md_text)
+    write_text(study_dir / "report.html", markdown_to_html(md_text, study_dir, title=f"Study {results.get('study', '')}"))
+    return {"md": study_dir / "report.md", "html": study_dir / "report.html"}
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "-", text).strip("-") or "default"
+
+
+def _inline(text: str) -> str:
+    text = html.escape(text)
+    text = re.sub(r"\*\*(.+?)\*\*", r"<b>\1</b>", text)
+    return re.sub(r"`(.+?)`", r"<code>\1</code>", text)
+
+
+def markdown_to_html(md_text: str, base: Path, title: str) -> str:
+    """Render the small markdown subset the report uses; images are embedded as base64."""
+    out = [f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>",
+           "<style>body{font-family:sans-serif;max-width:1200px;margin:2em auto;padding:0 1em}"
+           "table{border-collapse:collapse;font-size:12px;margin-bottom:1.5em}td,th{border:1px solid #ccc;padding:2px 6px;text-align:right}"
+           "td:first-child,th:first-child{text-align:left}img{max-width:100%}</style></head><body>"]
+    table: list[list[str]] = []
+
+    def flush_table() -> None:
+        if not table:
+            return
+        out.append("<table><tr>" + "".join(f"<th>{_inline(c)}</th>" for c in table[0]) + "</tr>")
+        for row in table[2:]:
+            out.append("<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in row) + "</tr>")
+        out.append("</table>")
+        table.clear()
+
+    for line in md_text.splitlines():
+        if line.startswith("|"):
+            table.append([c.strip() for c in line.strip().strip("|").split("|")])
+            continue
+        flush_table()
+        image = re.fullmatch(r"!\[(.*)\]\((.+)\)", line.strip())
+        if image:
+            path = base / image.group(2)
+            if path.is_file():
+                data = base64.b64encode(path.read_bytes()).decode()
+                out.append(f"<p><img alt='{html.escape(image.group(1))}' src='data:image/png;base64,{data}'></p>")
+            else:
+                out.append(f"<p><i>missing image {html.escape(image.group(2))}</i></p>")
+        elif line.startswith("#"):
+            level = len(line) - len(line.lstrip("#"))
+            out.append(f"<h{level}>{_inline(line[level:].strip())}</h{level}>")
+        elif line.strip():
+            out.append(f"<p>{_inline(line)}</p>")
+    flush_table()
+    out.append("</body></html>")
+    return "\n".join(out)

@@ -1,0 +1,80 @@
+"""Report tables and files from a synthetic results.json with known numbers."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from pipelines import report
+from pipelines.cli import main
+from render.errors import InputError
+
+
+def _records():
+    recs = []
+    # two categories, two models, 1 and 5 views; values chosen so means are known exactly.
+    for model, base in (("occnet", 0.2), ("3d43d", 0.4)):
+        for category, seen, shift in (("chair", True, 0.2), ("lamp", False, 0.0)):
+            for views in (1, 5):
+                for k, noise in enumerate((-0.05, 0.05)):
+                    recs.append({
+                        "model": model, "category": category, "object": f"{category}-{k}", "seen": seen,
+                        "views": views, "viewpoints": "default",
+                        "iou": base + shift + 0.1 * (views == 5) + noise,
+                        "chamfer_l1": 1.0 - base, "normal_consistency": 0.7, "fscore": base,
+                        "failed": False,
+                    })
+    return recs
+
+
+@pytest.fixture
+def study_dir(tmp_path):
+    results = {"study": "toy", "runs": {"occnet": {}, "3d43d": {}}, "dataset": {"id": "abc"}, "records": _records()}
+    (tmp_path / "results.json").write_text(json.dumps(results))
+    return tmp_path
+
+
+def test_category_means_known_values():
+    table = report.category_means(_records(), "iou", report.Cell(5, "default"))
+    assert table["chair"]["3d43d"] == pytest.approx(0.4 + 0.2 + 0.1)
+    assert table["lamp"]["occnet"] == pytest.approx(0.2 + 0.1)
+
+
+def test_paper_table_layout_and_bold_best():
+    text = report.paper_table(_records(), report.Cell(1, "default"), seen=False)
+    lines = text.strip().splitlines()
+    assert lines[0].startswith("| category | IoU · OccNet | IoU · 3D43D")
+    assert lines[2].startswith("| lamp | 0.200 | **0.400**")
+    assert lines[-1].startswith("| **mean** |")
+    # lower Chamfer is better: 3D43D has 0.6 < 0.8, so it is bold.
+    assert "**0.600**" in lines[2]
+
+
+def test_headline_mean_over_categories():
+    h = report.headline(_records(), seen=None)
+    assert h["1 view"]["3d43d"] == pytest.approx(((0.6) + (0.4)) / 2)
+    assert math.isclose(h["5 views"]["occnet"], ((0.5) + (0.3)) / 2)
+
+
+def test_build_report_holds_the_numbers(study_dir):
+    paths = report.build_report(study_dir)
+    md = paths["md"].read_text()
+    assert "0.700" in md and "Unseen categories, 5 views" in md
+    html = paths["html"].read_text()
+    assert "<table>" in html and "data:image/png;base64," in html
+    assert (study_dir / "plots" / "iou_vs_views_default.png").stat().st_size > 1000
+
+
+def test_report_cli(study_dir, capsys):
+    assert main(["report", str(study_dir)]) == 0
+    out = capsys.readouterr().out
+    assert "report:" in out and "3D43D" in out
+
+
+def test_report_missing_results(tmp_path, capsys):
+    with pytest.raises(InputError):
+        report.load_results(tmp_path)
+    assert main(["report", str(tmp_path)]) == 2
+    assert "no results.json" in capsys.readouterr().err
