@@ -147,7 +147,8 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
 def _unknown_key(key: str, valid: list[str], where: str) -> InputError:
     close = difflib.get_close_matches(key, valid, n=1)
     hint = f" (did you mean {close[0]!r}?)" if close else f" (valid keys: {', '.join(sorted(valid))})"
-    return InputError(f"unknown config key {where + '.' if where else ''}{key!r}{hint}")
+    full = f"{where}.{key}" if where else key
+    return InputError(f"unknown config key {full!r}{hint}")
 
 
 def from_dict(cls: type[T], data: dict[str, Any], where: str = "") -> T:

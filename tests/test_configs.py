@@ -1,0 +1,120 @@
+"""The dataclass config machinery: docstrings, strict loading, presets, CLI flags, ids."""
+
+from __future__ import annotations
+
+import argparse
+import re
+from dataclasses import dataclass, field
+from typing import Literal
+
+import pytest
+
+from render import configs
+from render.atomic import atomic_dir, atomic_path, remove_stale_temporaries, write_json
+from render.errors import InputError
+
+
+@dataclass
+class Inner:
+    lr: float = 1e-4
+    """Learning rate of Adam."""
+    steps: int = 10
+    """Optimizer steps."""
+
+
+@dataclass
+class Outer:
+    name: str = "x"
+    """A name."""
+    kind: Literal["a", "b"] = "a"
+    """Which kind."""
+    views: tuple[int, ...] = (1, 5)
+    """View counts."""
+    flag: bool = False
+    """A switch."""
+    inner: Inner = field(default_factory=Inner)
+    """Nested settings."""
+
+
+def test_field_docs_are_read_from_source():
+    docs = configs.field_docs(Outer)
+    assert docs["kind"] == "Which kind."
+    assert configs.field_docs(Inner)["lr"] == "Learning rate of Adam."
+
+
+def test_from_dict_nested_and_coerced():
+    cfg = configs.from_dict(Outer, {"views": [2, 3], "inner": {"steps": "20"}})
+    assert cfg.views == (2, 3) and cfg.inner.steps == 20 and cfg.inner.lr == 1e-4
+
+
+@pytest.mark.parametrize(
+    "data, message",
+    [
+        ({"inner": {"stpes": 3}}, "unknown config key 'inner.stpes' (did you mean 'steps'?)"),
+        ({"kind": "c"}, "kind must be one of 'a', 'b'"),
+        ({"inner": {"steps": 2.5}}, "inner.steps must be an integer"),
+        ({"flag": "maybe"}, "flag must be true or false"),
+    ],
+)
+def test_from_dict_rejects_bad_input(data, message):
+    with pytest.raises(InputError, match=re.escape(message)):
+        configs.from_dict(Outer, data)
+
+
+def test_apply_overrides_dotted_and_nested_do_not_mutate():
+    base = Outer()
+    a = configs.apply_overrides(base, {"inner.lr": 1e-3, "views": "1,2,3"})
+    b = configs.apply_overrides(base, {"inner": {"lr": 1e-3}, "views": [1, 2, 3]})
+    assert a == b and a.inner.lr == 1e-3 and a.views == (1, 2, 3)
+    assert base.inner.lr == 1e-4
+    with pytest.raises(InputError, match="unknown config key"):
+        configs.apply_overrides(base, {"inner.nope": 1})
+
+
+def test_cli_flags_generated_with_help():
+    parser = argparse.ArgumentParser()
+    configs.add_arguments(parser, Outer)
+    assert "Learning rate of Adam." in parser.format_help()
+    args = parser.parse_args(["--inner.lr", "0.5", "--kind", "b", "--flag"])
+    assert configs.overrides_from_args(args) == {"inner.lr": 0.5, "kind": "b", "flag": True}
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--kind", "z"])
+
+
+def test_config_id_depends_on_content_only():
+    assert configs.config_id(Outer()) == configs.config_id(Outer())
+    assert configs.config_id(Outer()) != configs.config_id(configs.apply_overrides(Outer(), {"inner.steps": 11}))
+
+
+def test_load_toml_errors(tmp_path):
+    with pytest.raises(InputError, match="no such config file"):
+        configs.load_toml(tmp_path / "missing.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("a = [")
+    with pytest.raises(InputError, match="not valid TOML"):
+        configs.load_toml(bad)
+
+
+def test_atomic_path_leaves_nothing_on_failure(tmp_path):
+    target = tmp_path / "out.json"
+    with pytest.raises(RuntimeError):
+        with atomic_path(target) as tmp:
+            tmp.write_text("half")
+            raise RuntimeError("killed")
+    assert list(tmp_path.iterdir()) == []
+    write_json(target, {"a": 1})
+    assert target.read_text().strip().startswith("{")
+
+
+def test_atomic_dir_replaces_whole_and_stale_cleanup(tmp_path):
+    target = tmp_path / "obj"
+    with atomic_dir(target) as tmp:
+        (tmp / "a.txt").write_text("1")
+    assert (target / "a.txt").exists()
+    with pytest.raises(RuntimeError):
+        with atomic_dir(target) as tmp:
+            (tmp / "b.txt").write_text("2")
+            raise RuntimeError("killed")
+    assert sorted(p.name for p in target.iterdir()) == ["a.txt"]
+    (tmp_path / ".obj.123.tmp").mkdir()
+    assert remove_stale_temporaries(tmp_path) == 1
