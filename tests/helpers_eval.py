@@ -53,11 +53,22 @@ def box_mesh(side: float, offset=(0.0, 0.0, 0.0)) -> trimesh.Trimesh:
     return mesh
 
 
-def ground_truth_of(mesh: trimesh.Trimesh, n_points: int = 20_000, n_surface: int = 20_000, seed: int = 1) -> GroundTruth:
-    """Exact ground truth of a closed mesh: uniform points in the padded cube + surface samples."""
+def inside_sphere(radius: float):
+    return lambda p: np.linalg.norm(p, axis=1) < radius
+
+
+def inside_box(side: float, offset=(0.0, 0.0, 0.0)):
+    return lambda p: np.abs(p - np.asarray(offset)).max(axis=1) < side / 2
+
+
+def ground_truth_of(
+    mesh: trimesh.Trimesh, inside, n_points: int = 20_000, n_surface: int = 20_000, seed: int = 1
+) -> GroundTruth:
+    """Ground truth of a closed mesh: uniform points in the padded cube with their analytic
+    occupancy ``inside(points (N, 3)) -> (N,) bool``, and surface samples with normals."""
     rng = np.random.default_rng(seed)
     points = rng.uniform(-0.55, 0.55, size=(n_points, 3)).astype(np.float32)
-    occupancies = mesh.contains(points)
+    occupancies = inside(points)
     surface, normals = sample_surface(mesh, n_surface, seed=seed)
     return GroundTruth(points, occupancies, surface.astype(np.float32), normals.astype(np.float32))
 

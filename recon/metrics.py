@@ -1,0 +1,268 @@
+"""OccNet's mesh metrics (Mescheder et al. 2019, ``im2mesh/eval.py``) and the F-score.
+
+All lengths are in normalized object units (the object fits the unit cube, conventions.md).
+
+* **IoU** on the uniform points of ``points.npz``: predicted occupancy = inside the predicted
+  mesh by the generalized winding number (``w > 0.5``, as ``render/groundtruth.py``).
+* **Accuracy** = mean distance from points sampled on the prediction to the nearest ground-truth
+  surface point; **completeness** = the other way; **Chamfer-L1** = ½ (accuracy + completeness);
+  **Chamfer-L2** = ½ (mean squared accuracy + mean squared completeness). Nearest neighbours by a
+  KD-tree (``scipy.spatial.cKDTree``).
+* **Normal consistency** = ½ (mean |n_pred · n_gt(nn)| + mean |n_gt · n_pred(nn)|), unit normals.
+* **F-score@τ** (Tatarchenko et al. 2019, as ConvONet): precision = share of predicted points
+  within τ of the ground truth, recall = share of ground-truth points within τ of the prediction,
+  F = 2PR / (P + R) (0 when P + R = 0).
+* An empty prediction gets im2mesh's worst case: accuracy = completeness = √3 (the diagonal of
+  the unit cube), squared ones 3, normal consistency -1, IoU 0, F-score 0.
+
+Tables report Chamfer-L1 in OccNet's unit, one tenth of the object's largest bounding-box edge;
+for normalized objects that is ``CHAMFER_L1_TABLE_SCALE * chamfer_l1``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+from render.errors import InputError
+
+#: Chamfer-L1 in OccNet's table unit (1/10 of the max bounding-box edge = 0.1 normalized units)
+CHAMFER_L1_TABLE_SCALE = 10.0
+
+#: im2mesh's EMPTY_PCL_DICT / EMPTY_PCL_DICT_NORMALS, and IoU 0, for an empty prediction
+WORST_DISTANCE = math.sqrt(3.0)
+WORST_SQUARED_DISTANCE = 3.0
+WORST_NORMAL_CONSISTENCY = -1.0
+
+
+@dataclass(frozen=True)
+class MetricsConfig:
+    n_surface_points: int = 100_000
+    """Points sampled on the predicted mesh for Chamfer, normals and F-score (OccNet: 100k)."""
+    fscore_thresholds: tuple[float, ...] = (0.01, 0.015, 0.02)
+    """F-score distance thresholds, in normalized units (0.01 = 1% of the unit cube)."""
+    seed: int = 0
+    """Seed of the surface sampling on the predicted mesh."""
+
+
+@dataclass
+class MeshMetrics:
+    iou: float
+    """Volumetric IoU on the uniform points."""
+    chamfer_l1: float
+    """½ (accuracy + completeness), normalized units."""
+    chamfer_l2: float
+    """½ (accuracy² + completeness²) means, normalized units squared."""
+    accuracy: float
+    """Mean distance prediction -> ground truth."""
+    completeness: float
+    """Mean distance ground truth -> prediction."""
+    normal_consistency: float
+    """½ (mean |n_pred · n_gt| both ways)."""
+    fscore: dict[float, float] = field(default_factory=dict)
+    """F-score per threshold."""
+    empty: bool = False
+    """True when the prediction had no faces and worst-case values were used."""
+
+    def as_row(self) -> dict[str, float]:
+        """Flat columns for a CSV row (F-scores as ``fscore@<τ>``)."""
+        row: dict[str, float] = {
+            "iou": self.iou, "chamfer_l1": self.chamfer_l1, "chamfer_l2": self.chamfer_l2,
+            "accuracy": self.accuracy, "completeness": self.completeness,
+            "normal_consistency": self.normal_consistency,
+        }
+        row.update({fscore_column(t): v for t, v in self.fscore.items()})
+        row["empty"] = float(self.empty)
+        return row
+
+
+def fscore_column(threshold: float) -> str:
+    """CSV column name of the F-score at ``threshold`` (``fscore@0.01``)."""
+    return f"fscore@{threshold:g}"
+
+
+@dataclass
+class GroundTruth:
+    points: np.ndarray
+    """(N, 3) float32 uniform points in the padded cube (``points.npz``)."""
+    occupancies: np.ndarray
+    """(N,) bool occupancy of ``points``."""
+    surface_points: np.ndarray
+    """(M, 3) float32 surface samples (``pointcloud.npz``)."""
+    surface_normals: np.ndarray
+    """(M, 3) float32 unit normals of ``surface_points``."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Primitives
+# ---------------------------------------------------------------------------------------------
+
+
+def _check_points(name: str, points: np.ndarray) -> np.ndarray:
+    points = np.asarray(points)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"{name} must have shape (N, 3), got {points.shape}")
+    return points
+
+
+def nearest_neighbors(query: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """KD-tree nearest neighbour of each query point (N, 3) in reference (M, 3) -> (dist (N,), idx (N,))."""
+    query, reference = _check_points("query", query), _check_points("reference", reference)
+    dist, idx = cKDTree(reference).query(query, k=1, workers=-1)
+    return dist, idx
+
+
+def nearest_neighbors_brute(
+    query: np.ndarray, reference: np.ndarray, chunk: int = 1024
+) -> tuple[np.ndarray, np.ndarray]:
+    """Brute-force version of :func:`nearest_neighbors` (all pairwise distances, in chunks)."""
+    query = _check_points("query", query).astype(np.float64)
+    reference = _check_points("reference", reference).astype(np.float64)
+    dist = np.empty(len(query))
+    idx = np.empty(len(query), dtype=np.int64)
+    for start in range(0, len(query), chunk):
+        d2 = ((query[start : start + chunk, None, :] - reference[None]) ** 2).sum(-1)
+        best = d2.argmin(axis=1)
+        idx[start : start + chunk] = best
+        dist[start : start + chunk] = np.sqrt(d2[np.arange(len(best)), best])
+    return dist, idx
+
+
+def unit_vectors(vectors: np.ndarray) -> np.ndarray:
+    """Rows of (N, 3) scaled to unit length (zero rows stay zero)."""
+    norm = np.linalg.norm(vectors, axis=-1, keepdims=True)
+    return vectors / np.where(norm > 0, norm, 1.0)
+
+
+def mesh_occupancy(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
+    """Inside test (N,) bool of points (N, 3): generalized winding number > 0.5 (libigl)."""
+    import igl
+
+    points = _check_points("points", points)
+    if len(mesh.faces) == 0:
+        return np.zeros(len(points), dtype=bool)
+    winding = igl.fast_winding_number(
+        np.ascontiguousarray(mesh.vertices, dtype=np.float64),
+        np.ascontiguousarray(mesh.faces, dtype=np.int64),
+        np.ascontiguousarray(points, dtype=np.float64),
+    )
+    return winding > 0.5
+
+
+def iou(occupancy_pred: np.ndarray, occupancy_gt: np.ndarray) -> float:
+    """|pred ∧ gt| / |pred ∨ gt| of two (N,) bool arrays; 1 when both are empty."""
+    occupancy_pred, occupancy_gt = np.asarray(occupancy_pred, bool), np.asarray(occupancy_gt, bool)
+    if occupancy_pred.shape != occupancy_gt.shape:
+        raise ValueError(f"occupancies must have equal shapes, got {occupancy_pred.shape} and {occupancy_gt.shape}")
+    union = np.logical_or(occupancy_pred, occupancy_gt).sum()
+    if union == 0:
+        return 1.0
+    return float(np.logical_and(occupancy_pred, occupancy_gt).sum() / union)
+
+
+def sample_surface(mesh: trimesh.Trimesh, count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Area-uniform surface samples of ``mesh`` -> points (count, 3), unit face normals (count, 3)."""
+    points, face_index = trimesh.sample.sample_surface(mesh, count, seed=seed)
+    return np.asarray(points), unit_vectors(np.asarray(mesh.face_normals)[face_index])
+
+
+# ---------------------------------------------------------------------------------------------
+# Metrics
+# ---------------------------------------------------------------------------------------------
+
+
+def point_cloud_metrics(
+    pred_points: np.ndarray,
+    pred_normals: np.ndarray,
+    gt_points: np.ndarray,
+    gt_normals: np.ndarray,
+    thresholds: tuple[float, ...] = (0.01, 0.015, 0.02),
+) -> dict[str, float]:
+    """Accuracy, completeness, Chamfer-L1/L2, normal consistency, F-scores of two oriented clouds.
+
+    Args:
+        pred_points, pred_normals: (N, 3) predicted surface samples and normals.
+        gt_points, gt_normals: (M, 3) ground-truth samples and normals.
+        thresholds: F-score distances.
+
+    Returns keys ``accuracy, completeness, chamfer_l1, chamfer_l2, normal_consistency`` and
+    ``fscore@<τ>``. Normals are normalized here; their sign does not matter.
+    """
+    for name, array in (("pred_normals", pred_normals), ("gt_normals", gt_normals)):
+        _check_points(name, array)
+    if len(pred_points) != len(pred_normals) or len(gt_points) != len(gt_normals):
+        raise ValueError("points and normals must have the same length")
+    if len(pred_points) == 0 or len(gt_points) == 0:
+        raise ValueError("point_cloud_metrics needs non-empty point clouds")
+    pred_normals, gt_normals = unit_vectors(pred_normals), unit_vectors(gt_normals)
+    dist_acc, idx_acc = nearest_neighbors(pred_points, gt_points)
+    dist_comp, idx_comp = nearest_neighbors(gt_points, pred_points)
+    normals_acc = np.abs((pred_normals * gt_normals[idx_acc]).sum(-1)).mean()
+    normals_comp = np.abs((gt_normals * pred_normals[idx_comp]).sum(-1)).mean()
+    out = {
+        "accuracy": float(dist_acc.mean()),
+        "completeness": float(dist_comp.mean()),
+        "chamfer_l1": float(0.5 * (dist_acc.mean() + dist_comp.mean())),
+        "chamfer_l2": float(0.5 * ((dist_acc**2).mean() + (dist_comp**2).mean())),
+        "normal_consistency": float(0.5 * (normals_acc + normals_comp)),
+    }
+    for t in thresholds:
+        precision, recall = (dist_acc <= t).mean(), (dist_comp <= t).mean()
+        out[fscore_column(t)] = float(2 * precision * recall / (precision + recall)) if precision + recall > 0 else 0.0
+    return out
+
+
+def worst_case_metrics(thresholds: tuple[float, ...]) -> MeshMetrics:
+    """im2mesh's values for an empty prediction (never drop it from a mean)."""
+    return MeshMetrics(
+        iou=0.0, chamfer_l1=WORST_DISTANCE, chamfer_l2=WORST_SQUARED_DISTANCE,
+        accuracy=WORST_DISTANCE, completeness=WORST_DISTANCE,
+        normal_consistency=WORST_NORMAL_CONSISTENCY, fscore={t: 0.0 for t in thresholds}, empty=True,
+    )
+
+
+def evaluate_mesh(mesh: trimesh.Trimesh | None, truth: GroundTruth, config: MetricsConfig | None = None) -> MeshMetrics:
+    """All OccNet metrics of a predicted mesh (normalized frame) against ``truth``.
+
+    ``mesh`` None or without faces counts as an empty prediction (:func:`worst_case_metrics`).
+    """
+    config = config or MetricsConfig()
+    if mesh is None or len(mesh.faces) == 0 or not np.isfinite(mesh.vertices).all() or mesh.area <= 0:
+        return worst_case_metrics(config.fscore_thresholds)
+    occupancy = mesh_occupancy(mesh, truth.points)
+    points, normals = sample_surface(mesh, config.n_surface_points, seed=config.seed)
+    cloud = point_cloud_metrics(points, normals, truth.surface_points, truth.surface_normals, config.fscore_thresholds)
+    return MeshMetrics(
+        iou=iou(occupancy, truth.occupancies),
+        chamfer_l1=cloud["chamfer_l1"], chamfer_l2=cloud["chamfer_l2"],
+        accuracy=cloud["accuracy"], completeness=cloud["completeness"],
+        normal_consistency=cloud["normal_consistency"],
+        fscore={t: cloud[fscore_column(t)] for t in config.fscore_thresholds},
+    )
+
+
+def load_ground_truth(object_dir: str | Path) -> GroundTruth:
+    """Read ``points.npz`` and ``pointcloud.npz`` of an object folder (conventions.md)."""
+    object_dir = Path(object_dir)
+    arrays = {}
+    for name, keys in (("points.npz", ("points", "occupancies")), ("pointcloud.npz", ("points", "normals"))):
+        path = object_dir / name
+        if not path.is_file():
+            raise InputError("missing ground-truth file", path)
+        with np.load(path) as data:
+            missing = [k for k in keys if k not in data]
+            if missing:
+                raise InputError(f"missing keys {missing}", path)
+            arrays[name] = {k: data[k] for k in keys}
+    points = arrays["points.npz"]["points"].astype(np.float32)
+    occupancies = np.unpackbits(arrays["points.npz"]["occupancies"])[: len(points)].astype(bool)
+    return GroundTruth(
+        points=points, occupancies=occupancies,
+        surface_points=arrays["pointcloud.npz"]["points"].astype(np.float32),
+        surface_normals=unit_vectors(arrays["pointcloud.npz"]["normals"].astype(np.float32)),
+    )

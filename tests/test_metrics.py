@@ -1,0 +1,127 @@
+import math
+
+import numpy as np
+import pytest
+
+from helpers_eval import box_mesh, ground_truth_of, icosphere, inside_box, inside_sphere, write_ground_truth
+from recon.extraction import empty_mesh
+from recon.metrics import (
+    WORST_DISTANCE,
+    MetricsConfig,
+    evaluate_mesh,
+    fscore_column,
+    iou,
+    load_ground_truth,
+    mesh_occupancy,
+    nearest_neighbors,
+    nearest_neighbors_brute,
+    point_cloud_metrics,
+)
+from render.errors import InputError
+
+FEW = MetricsConfig(n_surface_points=20_000)
+
+
+def _spacing(area: float, n: int) -> float:
+    """Typical distance from a surface point to the nearest of n samples on a surface of ``area``."""
+    return 0.5 * math.sqrt(area / n)
+
+
+def test_identical_meshes_are_perfect():
+    mesh = icosphere(0.35, subdivisions=4)
+    # ground truth occupancy as render/groundtruth decides it: the winding number of the same mesh
+    truth = ground_truth_of(mesh, lambda p: mesh_occupancy(mesh, p), n_surface=FEW.n_surface_points)
+    m = evaluate_mesh(mesh, truth, MetricsConfig(n_surface_points=20_000, seed=1))  # same samples
+    assert m.iou == 1.0
+    assert m.chamfer_l1 == pytest.approx(0.0, abs=1e-6) and m.chamfer_l2 == pytest.approx(0.0, abs=1e-9)
+    assert m.normal_consistency == pytest.approx(1.0, abs=1e-3)  # float16-free, exact samples
+    assert all(v == 1.0 for v in m.fscore.values()) and not m.empty
+
+
+def test_concentric_spheres_analytic_iou_and_chamfer():
+    r_pred, r_gt = 0.25, 0.3
+    gt = icosphere(r_gt)
+    truth = ground_truth_of(gt, inside_sphere(r_gt), n_points=40_000)
+    m = evaluate_mesh(icosphere(r_pred), truth, FEW)
+    assert m.iou == pytest.approx((r_pred / r_gt) ** 3, abs=0.02)
+    tol = _spacing(4 * math.pi * r_gt**2, 20_000) + 1e-3  # nn-sample bias + icosphere facets
+    gap = r_gt - r_pred
+    assert m.accuracy == pytest.approx(gap, abs=tol)
+    assert m.completeness == pytest.approx(gap, abs=tol)
+    assert m.chamfer_l1 == pytest.approx(gap, abs=tol)
+    assert m.chamfer_l2 == pytest.approx(gap**2, abs=2 * gap * tol)
+    assert m.normal_consistency == pytest.approx(1.0, abs=2e-3)
+    assert m.fscore[0.01] == 0.0 and m.fscore[0.02] == 0.0  # gap 0.05 > every threshold
+
+
+def test_translated_cube_analytic_iou_and_chamfer():
+    side, shift = 0.5, 0.1
+    h = side / 2
+    truth = ground_truth_of(box_mesh(side), inside_box(side), n_points=40_000, n_surface=50_000)
+    m = evaluate_mesh(box_mesh(side, (shift, 0, 0)), truth, MetricsConfig(n_surface_points=50_000))
+    assert m.iou == pytest.approx((side - shift) / (side + shift), abs=0.02)
+    # Exact mean distance from the shifted cube's surface to the cube's surface (per face group):
+    # +x face: shift; -x face (inside): E[min(shift, u, v)], u, v ~ U[0, h]; 4 sides: shift/side
+    # of each lies outside with mean distance shift/2.
+    inner = (h / 3) * (1 - (1 - shift / h) ** 3)
+    expected = (side**2 * shift + side**2 * inner + 4 * side * shift * shift / 2) / (6 * side**2)
+    tol = _spacing(6 * side**2, 50_000)
+    assert m.accuracy == pytest.approx(expected, abs=tol)
+    assert m.completeness == pytest.approx(expected, abs=tol)  # symmetric
+    assert m.chamfer_l1 == pytest.approx(expected, abs=tol)
+
+
+def test_empty_prediction_gets_worst_case_values():
+    truth = ground_truth_of(icosphere(0.3, 3), inside_sphere(0.3), n_points=1000, n_surface=1000)
+    m = evaluate_mesh(empty_mesh(), truth, FEW)
+    assert m.empty and m.iou == 0.0
+    assert m.chamfer_l1 == WORST_DISTANCE and m.accuracy == WORST_DISTANCE and m.chamfer_l2 == 3.0
+    assert m.normal_consistency == -1.0 and set(m.fscore.values()) == {0.0}
+    assert evaluate_mesh(None, truth, FEW).empty
+    row = m.as_row()
+    assert row["empty"] == 1.0 and row[fscore_column(0.01)] == 0.0
+
+
+def test_kdtree_equals_brute_force():
+    rng = np.random.default_rng(0)
+    query, reference = rng.normal(size=(300, 3)), rng.normal(size=(500, 3))
+    d_fast, i_fast = nearest_neighbors(query, reference)
+    d_slow, i_slow = nearest_neighbors_brute(query, reference, chunk=64)
+    np.testing.assert_allclose(d_fast, d_slow, rtol=1e-12)
+    np.testing.assert_array_equal(i_fast, i_slow)
+
+
+def test_fscore_known_values():
+    # gt: 4 points; pred: 2 points at 0.005 from gt[0..1], 2 points far away
+    gt = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+    pred = np.array([[0.005, 0, 0], [1.005, 0, 0], [5, 5, 5], [6, 6, 6]], float)
+    normals = np.tile([0.0, 0.0, 2.0], (4, 1))  # not unit: normalized inside
+    out = point_cloud_metrics(pred, normals, gt, normals, thresholds=(0.01,))
+    p, r = 0.5, 0.5
+    assert out[fscore_column(0.01)] == pytest.approx(2 * p * r / (p + r))
+    assert out["normal_consistency"] == pytest.approx(1.0)
+    far = [np.linalg.norm(gt - q, axis=1).min() for q in pred[2:]]
+    assert out["accuracy"] == pytest.approx((0.005 + 0.005 + sum(far)) / 4)
+    assert out["completeness"] == pytest.approx((0.005 + 0.005 + 2 * math.sqrt(1 + 0.005**2)) / 4)
+
+
+def test_iou_and_occupancy():
+    assert iou(np.array([1, 1, 0, 0], bool), np.array([1, 0, 1, 0], bool)) == pytest.approx(1 / 3)
+    assert iou(np.zeros(3, bool), np.zeros(3, bool)) == 1.0
+    with pytest.raises(ValueError, match="equal shapes"):
+        iou(np.zeros(3, bool), np.zeros(4, bool))
+    occ = mesh_occupancy(box_mesh(0.5), np.array([[0, 0, 0], [0.3, 0, 0], [0.24, 0.24, 0.24]]))
+    np.testing.assert_array_equal(occ, [True, False, True])
+    with pytest.raises(ValueError, match=r"\(N, 3\)"):
+        mesh_occupancy(box_mesh(0.5), np.zeros((2, 2)))
+
+
+def test_load_ground_truth_round_trip(tmp_path):
+    truth = ground_truth_of(icosphere(0.3, 3), inside_sphere(0.3), n_points=1001, n_surface=500)
+    write_ground_truth(tmp_path / "obj", truth)
+    loaded = load_ground_truth(tmp_path / "obj")
+    np.testing.assert_array_equal(loaded.occupancies, truth.occupancies)
+    np.testing.assert_allclose(loaded.points, truth.points, atol=1e-3)
+    np.testing.assert_allclose(np.linalg.norm(loaded.surface_normals, axis=1), 1.0, atol=1e-6)
+    with pytest.raises(InputError, match="missing ground-truth file"):
+        load_ground_truth(tmp_path / "nothing")
