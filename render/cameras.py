@@ -1,0 +1,217 @@
+"""Camera conventions in numpy (see docs/conventions.md, "Cameras").
+
+* OpenCV camera frame: x right, y down, z forward.  ``T = [R | t]`` (3, 4) maps world to camera,
+  ``x_cam = R @ x_world + t``; the camera centre is ``C = -R^T t``.
+* ``K`` (3, 3) in pixels; the centre of pixel (column i, row j) is ``(i + 0.5, j + 0.5)``.
+* Mitsuba's perspective sensor: local +X left, +Y up, +Z forward; ``fov`` along x;
+  ``principal_point_offset_x/y`` shift the film sample position in units of the image width/height,
+  so ``cx = W/2 - offset_x * W`` and ``cy = H/2 - offset_y * H``.
+* OpenGL/Blender (nerfstudio ``transforms.json``): x right, y up, z backwards, camera-to-world.
+
+All functions take and return float64 numpy arrays and check their shapes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: OpenCV camera axes expressed in Mitsuba's camera axes (and back): flip x and y.
+OPENCV_TO_MITSUBA = np.diag([-1.0, -1.0, 1.0, 1.0])
+#: OpenCV camera axes to OpenGL camera axes: flip y and z.
+OPENCV_TO_OPENGL = np.diag([1.0, -1.0, -1.0, 1.0])
+
+
+def _check(name: str, array: np.ndarray, shape: tuple[int | None, ...]) -> np.ndarray:
+    array = np.asarray(array, dtype=np.float64)
+    if array.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, array.shape)):
+        want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
+        raise ValueError(f"{name} must have shape {want}, got {array.shape}")
+    return array
+
+
+def intrinsics_from_fov(
+    fov_deg: float, width: int, height: int, fov_axis: str = "x",
+    principal_point: tuple[float, float] | None = None,
+) -> np.ndarray:
+    """Pixel K (3, 3) of a square-pixel camera with field of view ``fov_deg`` along ``fov_axis``.
+
+    The principal point defaults to the image centre ``(W/2, H/2)``.
+    """
+    if not 0.0 < fov_deg < 180.0:
+        raise ValueError(f"fov_deg must be in (0, 180), got {fov_deg}")
+    if fov_axis not in ("x", "y"):
+        raise ValueError(f"fov_axis must be 'x' or 'y', got {fov_axis!r}")
+    extent = width if fov_axis == "x" else height
+    focal = 0.5 * extent / np.tan(np.radians(fov_deg) / 2.0)
+    cx, cy = principal_point if principal_point is not None else (width / 2.0, height / 2.0)
+    return np.array([[focal, 0.0, cx], [0.0, focal, cy], [0.0, 0.0, 1.0]])
+
+
+def fov_from_intrinsics(K: np.ndarray, width: int, height: int, fov_axis: str = "x") -> float:
+    """Field of view in degrees along ``fov_axis`` of pixel intrinsics ``K`` (3, 3)."""
+    K = _check("K", K, (3, 3))
+    if fov_axis == "x":
+        return float(np.degrees(2.0 * np.arctan(0.5 * width / K[0, 0])))
+    if fov_axis == "y":
+        return float(np.degrees(2.0 * np.arctan(0.5 * height / K[1, 1])))
+    raise ValueError(f"fov_axis must be 'x' or 'y', got {fov_axis!r}")
+
+
+def look_at(eye: np.ndarray, target: np.ndarray = (0.0, 0.0, 0.0), up: np.ndarray = (0.0, 1.0, 0.0)) -> np.ndarray:
+    """OpenCV world-to-camera ``T`` (3, 4) of a camera at ``eye`` looking at ``target``.
+
+    Image "up" (-y of the camera) points along ``up`` projected on the image plane; when the view
+    direction is parallel to ``up``, -z is used as up instead.
+    """
+    eye, target, up = (_check(n, v, (3,)) for n, v in (("eye", eye), ("target", target), ("up", up)))
+    forward = target - eye
+    norm = np.linalg.norm(forward)
+    if norm < 1e-12:
+        raise ValueError("look_at: eye and target coincide")
+    z = forward / norm
+    x = np.cross(z, up)  # camera x (right) = forward x up
+    if np.linalg.norm(x) < 1e-9 * max(1.0, np.linalg.norm(up)):
+        x = np.cross(z, np.array([0.0, 0.0, 1.0]))
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    R = np.stack([x, y, z])
+    return np.concatenate([R, (-R @ eye)[:, None]], axis=1)
+
+
+def spherical_to_position(azimuth_deg: np.ndarray, elevation_deg: np.ndarray, distance: np.ndarray) -> np.ndarray:
+    """Camera positions (N, 3): azimuth around +y (0 on +z, towards +x), elevation above xz."""
+    az, el = np.radians(np.asarray(azimuth_deg, float)), np.radians(np.asarray(elevation_deg, float))
+    d = np.asarray(distance, float)
+    return np.stack([d * np.cos(el) * np.sin(az), d * np.sin(el), d * np.cos(el) * np.cos(az)], axis=-1)
+
+
+def position_to_spherical(position: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Inverse of :func:`spherical_to_position`: (azimuth_deg in [0, 360), elevation_deg, distance)."""
+    p = _check("position", position, (None, 3))
+    d = np.linalg.norm(p, axis=1)
+    el = np.degrees(np.arcsin(np.clip(p[:, 1] / np.maximum(d, 1e-300), -1.0, 1.0)))
+    az = np.degrees(np.arctan2(p[:, 0], p[:, 2])) % 360.0
+    return az, el, d
+
+
+def camera_center(T: np.ndarray) -> np.ndarray:
+    """Camera centre in the world, ``C = -R^T t``, of ``T`` (3, 4) -> (3,)."""
+    T = _check("T", T, (3, 4))
+    return -T[:, :3].T @ T[:, 3]
+
+
+def to_homogeneous(T: np.ndarray) -> np.ndarray:
+    """(3, 4) -> (4, 4) with a last row ``[0, 0, 0, 1]``."""
+    T = _check("T", T, (3, 4))
+    return np.concatenate([T, [[0.0, 0.0, 0.0, 1.0]]], axis=0)
+
+
+def project(points: np.ndarray, K: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Project world ``points`` (N, 3): pixel coordinates (N, 2) ``(u, v)`` and z-depth (N,)."""
+    points, K, T = _check("points", points, (None, 3)), _check("K", K, (3, 3)), _check("T", T, (3, 4))
+    cam = points @ T[:, :3].T + T[:, 3]
+    pix = cam @ K.T
+    return pix[:, :2] / pix[:, 2:3], cam[:, 2]
+
+
+def pixel_centers(width: int, height: int) -> np.ndarray:
+    """Pixel-centre coordinates (H, W, 2) as ``(u, v) = (i + 0.5, j + 0.5)``."""
+    u, v = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
+    return np.stack([u, v], axis=-1)
+
+
+def pixel_rays(K: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Camera-frame ray directions (H, W, 3) through pixel centres, scaled to z = 1."""
+    K = _check("K", K, (3, 3))
+    uv = pixel_centers(width, height)
+    homo = np.concatenate([uv, np.ones_like(uv[..., :1])], axis=-1)
+    return homo @ np.linalg.inv(K).T
+
+
+def unproject_depth(depth: np.ndarray, K: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """World points (H, W, 3) of z-``depth`` (H, W) at pixel centres (background depth 0 -> camera centre)."""
+    depth = _check("depth", depth, (None, None))
+    T = _check("T", T, (3, 4))
+    cam = pixel_rays(K, depth.shape[1], depth.shape[0]) * depth[..., None]
+    return (cam - T[:, 3]) @ T[:, :3]  # R^T (x_cam - t)
+
+
+# ---------------------------------------------------------------------------------------------
+# Mitsuba <-> OpenCV.
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MitsubaCamera:
+    """The parameters of a Mitsuba ``perspective`` sensor."""
+
+    to_world: np.ndarray
+    """(4, 4) camera-to-world matrix in Mitsuba's camera axes (+X left, +Y up, +Z forward)."""
+    fov_deg: float
+    """Field of view along x, degrees (``fov_axis = "x"``)."""
+    principal_point_offset_x: float
+    """Principal point shift in units of the image width (``cx = W/2 - offset_x W``)."""
+    principal_point_offset_y: float
+    """Principal point shift in units of the image height (``cy = H/2 - offset_y H``)."""
+
+
+def opencv_to_mitsuba(K: np.ndarray, T: np.ndarray, width: int, height: int) -> MitsubaCamera:
+    """Mitsuba sensor parameters of the OpenCV camera ``K`` (3, 3), ``T`` (3, 4).
+
+    Mitsuba's perspective sensor has square pixels and no skew: ``fx != fy`` or a skew raise.
+    """
+    K, T = _check("K", K, (3, 3)), _check("T", T, (3, 4))
+    if abs(K[0, 0] - K[1, 1]) > 1e-6 * K[0, 0] or abs(K[0, 1]) > 1e-9 * K[0, 0]:
+        raise ValueError(f"Mitsuba's perspective sensor needs fx == fy and no skew, got K={K.tolist()}")
+    cam_to_world = np.linalg.inv(to_homogeneous(T))
+    return MitsubaCamera(
+        to_world=cam_to_world @ OPENCV_TO_MITSUBA,
+        fov_deg=fov_from_intrinsics(K, width, height, "x"),
+        principal_point_offset_x=float((0.5 * width - K[0, 2]) / width),
+        principal_point_offset_y=float((0.5 * height - K[1, 2]) / height),
+    )
+
+
+def mitsuba_to_opencv(camera: MitsubaCamera, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """OpenCV ``(K (3, 3), T (3, 4))`` of Mitsuba sensor parameters (inverse of :func:`opencv_to_mitsuba`)."""
+    to_world = _check("to_world", camera.to_world, (4, 4))
+    cx = width * (0.5 - camera.principal_point_offset_x)
+    cy = height * (0.5 - camera.principal_point_offset_y)
+    K = intrinsics_from_fov(camera.fov_deg, width, height, "x", principal_point=(cx, cy))
+    cam_to_world = to_world @ OPENCV_TO_MITSUBA
+    return K, np.linalg.inv(cam_to_world)[:3]
+
+
+def opengl_camera_to_world(T: np.ndarray) -> np.ndarray:
+    """nerfstudio / Blender pose (4, 4): camera-to-world with camera x right, y up, z backwards."""
+    return np.linalg.inv(to_homogeneous(T)) @ OPENCV_TO_OPENGL
+
+
+def opencv_from_opengl(camera_to_world: np.ndarray) -> np.ndarray:
+    """OpenCV ``T`` (3, 4) of an OpenGL camera-to-world pose (inverse of :func:`opengl_camera_to_world`)."""
+    pose = _check("camera_to_world", camera_to_world, (4, 4))
+    return np.linalg.inv(pose @ OPENCV_TO_OPENGL)[:3]
+
+
+# ---------------------------------------------------------------------------------------------
+# OccNet's cameras.npz: world_mat over the original mesh coordinates.
+# ---------------------------------------------------------------------------------------------
+
+
+def world_mat_from_normalized(T: np.ndarray, loc: np.ndarray, scale: float) -> np.ndarray:
+    """OccNet ``world_mat`` (3, 4) over original coordinates, of normalized-frame ``T`` (3, 4).
+
+    With ``x_n = (x_o - loc) / scale``: ``world_mat = [R / scale | t - R @ loc / scale]``.
+    """
+    T, loc = _check("T", T, (3, 4)), _check("loc", loc, (3,))
+    R, t = T[:, :3], T[:, 3]
+    return np.concatenate([R / scale, (t - R @ loc / scale)[:, None]], axis=1)
+
+
+def normalized_from_world_mat(world_mat: np.ndarray, loc: np.ndarray, scale: float) -> np.ndarray:
+    """Normalized-frame ``T`` (3, 4) recovered as OccNet's ``fix_Rt_camera``: ``R' = R s``, ``t' = t + R loc``."""
+    world_mat, loc = _check("world_mat", world_mat, (3, 4)), _check("loc", loc, (3,))
+    R, t = world_mat[:, :3], world_mat[:, 3]
+    return np.concatenate([R * scale, (t + R @ loc)[:, None]], axis=1)

@@ -1,0 +1,70 @@
+"""Paths and names of object folders and data set roots (docs/conventions.md, "Object folders").
+
+No heavy imports: this module is used by the CLI before Mitsuba is loaded.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+#: Per-view file folders and suffixes of an object folder.
+VIEW_FILES = {"img": ".png", "mask": ".png", "depth": ".npz", "normal": ".npz"}
+#: Per-object camera files.
+CAMERA_FILES = ("img/cameras.npz", "cameras.json", "transforms.json")
+#: Written at a data set root when some objects failed.
+FAILURES_FILE = "failures.json"
+
+
+def view_name(index: int) -> str:
+    """File stem of view ``index``: three digits (``000``)."""
+    return f"{index:03d}"
+
+
+def object_dir(root: str | Path, category: str, model_id: str) -> Path:
+    """``<root>/<category>/<model_id>``."""
+    return Path(root) / category / model_id
+
+
+def view_paths(object_folder: str | Path, index: int) -> dict[str, Path]:
+    """The files of view ``index``: ``{"img": .../img/000.png, "mask": ..., "depth": ..., "normal": ...}``."""
+    folder = Path(object_folder)
+    return {kind: folder / kind / f"{view_name(index)}{suffix}" for kind, suffix in VIEW_FILES.items()}
+
+
+def render_files(object_folder: str | Path, num_views: int) -> list[Path]:
+    """Every file the renderer writes into an object folder of ``num_views`` views."""
+    folder = Path(object_folder)
+    files = [folder / name for name in CAMERA_FILES]
+    for k in range(num_views):
+        files.extend(view_paths(folder, k).values())
+    return files
+
+
+def num_views(object_folder: str | Path) -> int | None:
+    """Number of views listed in the object's ``cameras.json`` (None when missing or unreadable)."""
+    try:
+        return len(json.loads((Path(object_folder) / "cameras.json").read_text())["views"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def is_complete(object_folder: str | Path, required: tuple[str, ...] = ()) -> bool:
+    """True when the object's render outputs (per its ``cameras.json``) and ``required`` extra files exist."""
+    folder = Path(object_folder)
+    n = num_views(folder)
+    if n is None:
+        return False
+    return all(p.is_file() for p in render_files(folder, n)) and all((folder / r).is_file() for r in required)
+
+
+def list_objects(root: str | Path) -> list[tuple[str, str, Path]]:
+    """``(category, model_id, folder)`` of every object folder under ``root`` (temporaries skipped), sorted."""
+    root = Path(root)
+    found = []
+    if not root.is_dir():
+        return found
+    for category in sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")):
+        for model in sorted(p for p in category.iterdir() if p.is_dir() and not p.name.startswith(".")):
+            found.append((category.name, model.name, model))
+    return found

@@ -1,0 +1,251 @@
+"""Mesh input: find meshes (files, folders, ShapeNet v1/v2), load, validate, colour, normalize.
+
+Everything a renderer needs ends up in a :class:`PreparedMesh`: normalized vertices (OccNet
+normalization: ``loc`` = bounding-box centre, ``scale`` = largest bounding-box edge), triangles,
+and one linear-RGB reflectance per vertex.  Colours come from, in order:
+
+* per-face colours (``mesh.visual.face_colors``, e.g. procedural parts): the faces are unmerged
+  so that each face keeps its own colour exactly;
+* per-vertex colours;
+* materials (OBJ ``.mtl`` is read by trimesh, one sub-mesh per material; GLB/GLTF PBR materials):
+  the material's diffuse colour, or its texture sampled at the vertices' UVs;
+* otherwise the default colour.
+
+Bad input raises :class:`InputError` with one line naming the file and the problem.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from render.errors import InputError
+
+#: Mesh file extensions read through trimesh.
+MESH_SUFFIXES = (".obj", ".ply", ".stl", ".glb", ".gltf", ".off")
+#: Category given to meshes that are not in a ShapeNet-style folder.
+DEFAULT_CATEGORY = "meshes"
+
+
+@dataclass(frozen=True)
+class MeshSource:
+    """One object to render: its file and its place in the output layout."""
+
+    path: Path
+    """The mesh file."""
+    category: str
+    """Output category folder (ShapeNet synset id, or :data:`DEFAULT_CATEGORY`)."""
+    model_id: str
+    """Output model id (ShapeNet model id, or the file stem)."""
+
+
+@dataclass(frozen=True)
+class PreparedMesh:
+    """A validated, coloured mesh in the normalized object frame."""
+
+    vertices: np.ndarray
+    """(V, 3) float32 normalized vertex positions (the object fits in [-0.5, 0.5]^3)."""
+    faces: np.ndarray
+    """(F, 3) uint32 triangle vertex indices."""
+    colors: np.ndarray
+    """(V, 3) float32 linear-RGB diffuse reflectance per vertex, in [0, 1]."""
+    loc: np.ndarray
+    """(3,) float64 bounding-box centre of the original mesh."""
+    scale: float
+    """Largest bounding-box edge of the original mesh."""
+    source: str
+    """Where the mesh came from (a path, or ``<trimesh>``)."""
+
+    def original_vertices(self) -> np.ndarray:
+        """(V, 3) vertices in the original mesh coordinates: ``x_n * scale + loc``."""
+        return self.vertices.astype(np.float64) * self.scale + self.loc
+
+
+def srgb_to_linear(c: np.ndarray) -> np.ndarray:
+    """sRGB-encoded values in [0, 1] (any shape) to linear RGB."""
+    c = np.asarray(c, dtype=np.float64)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def occnet_normalization(vertices: np.ndarray) -> tuple[np.ndarray, float]:
+    """OccNet normalization of ``vertices`` (V, 3): ``(loc (3,), scale)`` = bbox centre, largest edge."""
+    vertices = np.asarray(vertices, dtype=np.float64)
+    if vertices.ndim != 2 or vertices.shape[1] != 3:
+        raise ValueError(f"vertices must have shape (V, 3), got {vertices.shape}")
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    return (lo + hi) / 2.0, float((hi - lo).max())
+
+
+# ---------------------------------------------------------------------------------------------
+# Finding meshes.
+# ---------------------------------------------------------------------------------------------
+
+
+def _source_of(path: Path) -> MeshSource:
+    if path.name == "model.obj" and path.parent.parent != path.parent:  # ShapeNet v1
+        return MeshSource(path, path.parent.parent.name or DEFAULT_CATEGORY, path.parent.name)
+    if path.name == "model_normalized.obj" and path.parent.name == "models":  # ShapeNet v2
+        model = path.parent.parent
+        return MeshSource(path, model.parent.name or DEFAULT_CATEGORY, model.name)
+    return MeshSource(path, DEFAULT_CATEGORY, path.stem)
+
+
+def find_meshes(inputs: list[str | Path]) -> list[MeshSource]:
+    """Mesh files named by ``inputs`` (files or folders, searched recursively), sorted, deduplicated.
+
+    ShapeNet v1 (``<synset>/<id>/model.obj``) and v2 (``<synset>/<id>/models/model_normalized.obj``)
+    folders give ``category = synset`` and ``model_id = id``; other files ``category = "meshes"``
+    and ``model_id = stem``.  Two inputs with the same (category, model_id) raise InputError.
+    """
+    found: dict[tuple[str, str], MeshSource] = {}
+    for item in inputs:
+        item = Path(item)
+        if item.is_file():
+            paths = [item]
+        elif item.is_dir():
+            paths = sorted(p for p in item.rglob("*") if p.suffix.lower() in MESH_SUFFIXES and p.is_file())
+            shapenet = [p for p in paths if p.name in ("model.obj", "model_normalized.obj")]
+            paths = shapenet or paths  # inside ShapeNet folders, ignore stray part files
+        else:
+            raise InputError("no such file or folder", item)
+        for path in paths:
+            src = _source_of(path.resolve())
+            key = (src.category, src.model_id)
+            if key in found and found[key].path != src.path:
+                raise InputError(f"two inputs map to {src.category}/{src.model_id}: {found[key].path}", path)
+            found[key] = src
+    return sorted(found.values(), key=lambda s: (s.category, s.model_id))
+
+
+# ---------------------------------------------------------------------------------------------
+# Loading and validation.
+# ---------------------------------------------------------------------------------------------
+
+
+def _check_referenced_files(path: Path) -> None:
+    """Raise InputError when an OBJ's .mtl or texture, or a .gltf's buffer/image, is missing."""
+    suffix = path.suffix.lower()
+    if suffix == ".obj":
+        text = path.read_text(errors="replace")
+        for mtl_name in re.findall(r"^\s*mtllib\s+(.+?)\s*$", text, flags=re.M):
+            mtl = path.parent / mtl_name
+            if not mtl.is_file():
+                raise InputError(f"missing material file {mtl_name}", path)
+            for line in mtl.read_text(errors="replace").splitlines():
+                parts = line.split()
+                if parts and parts[0].lower() in ("map_kd", "map_ka") and len(parts) > 1:
+                    texture = parts[-1]
+                    if not (mtl.parent / texture).is_file():
+                        raise InputError(f"missing texture {texture} (referenced by {mtl_name})", path)
+    elif suffix == ".gltf":
+        try:
+            doc = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise InputError(f"cannot read mesh: {exc}", path) from None
+        for entry in doc.get("images", []) + doc.get("buffers", []):
+            uri = entry.get("uri", "")
+            if uri and not uri.startswith("data:") and not (path.parent / uri).is_file():
+                raise InputError(f"missing texture or buffer {uri}", path)
+
+
+def load_mesh(path: str | Path) -> list:
+    """Read a mesh file into a list of ``trimesh.Trimesh`` (one per material, transforms applied)."""
+    import trimesh
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("no such mesh file", path)
+    if path.suffix.lower() not in MESH_SUFFIXES:
+        raise InputError(f"unsupported mesh format {path.suffix!r} (use {', '.join(MESH_SUFFIXES)})", path)
+    _check_referenced_files(path)
+    try:
+        loaded = trimesh.load(path, process=False)
+    except Exception as exc:  # trimesh raises many types for unreadable files
+        raise InputError(f"cannot read mesh: {type(exc).__name__}: {exc}".splitlines()[0], path) from None
+    if isinstance(loaded, trimesh.Scene):
+        parts = [g for g in loaded.dump(concatenate=False) if isinstance(g, trimesh.Trimesh)]
+    elif isinstance(loaded, trimesh.Trimesh):
+        parts = [loaded]
+    else:
+        raise InputError(f"not a triangle mesh (trimesh read a {type(loaded).__name__})", path)
+    return parts
+
+
+def _part_arrays(part, default_linear: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(vertices, faces, linear colours per vertex) of one trimesh part."""
+    vertices = np.asarray(part.vertices, dtype=np.float64)
+    faces = np.asarray(part.faces, dtype=np.int64).reshape(-1, 3)
+    visual = part.visual
+    kind = getattr(visual, "kind", None)
+    if kind == "face":
+        face_rgb = srgb_to_linear(np.asarray(visual.face_colors)[:, :3] / 255.0)
+        return vertices[faces].reshape(-1, 3), np.arange(3 * len(faces)).reshape(-1, 3), np.repeat(face_rgb, 3, axis=0)
+    if kind == "vertex":
+        return vertices, faces, srgb_to_linear(np.asarray(visual.vertex_colors)[:, :3] / 255.0)
+    if kind == "texture":
+        material = visual.material
+        image = getattr(material, "image", None) or getattr(material, "baseColorTexture", None)
+        if image is not None and visual.uv is not None and len(visual.uv) == len(vertices):
+            colors = np.asarray(visual.to_color().vertex_colors)[:, :3] / 255.0
+            return vertices, faces, srgb_to_linear(colors)
+        main = getattr(material, "main_color", None)
+        if main is not None:
+            rgb = srgb_to_linear(np.asarray(main)[:3] / 255.0)
+            return vertices, faces, np.broadcast_to(rgb, vertices.shape)
+    return vertices, faces, np.broadcast_to(default_linear, vertices.shape)
+
+
+def prepare_mesh(
+    mesh, default_color: tuple[float, float, float] = (0.7, 0.7, 0.7), source: str | None = None
+) -> PreparedMesh:
+    """Validate, colour and normalize ``mesh`` (a path, a ``trimesh.Trimesh`` or a list of them).
+
+    ``default_color`` is sRGB in [0, 1], used where the mesh has no colours or materials.
+    Raises InputError for empty meshes, non-finite vertices and zero surface area.
+    """
+    import trimesh
+
+    if isinstance(mesh, (str, Path)):
+        source = str(mesh) if source is None else source
+        parts = load_mesh(mesh)
+    elif isinstance(mesh, trimesh.Trimesh):
+        parts = [mesh]
+    elif isinstance(mesh, trimesh.Scene):
+        parts = [g for g in mesh.dump(concatenate=False) if isinstance(g, trimesh.Trimesh)]
+    elif isinstance(mesh, (list, tuple)):
+        parts = list(mesh)
+    else:
+        raise TypeError(f"mesh must be a path, trimesh.Trimesh/Scene or list of Trimesh, got {type(mesh).__name__}")
+    source = source or "<trimesh>"
+    default_linear = srgb_to_linear(np.asarray(default_color, dtype=np.float64))
+    arrays = [_part_arrays(p, default_linear) for p in parts if len(p.faces)]
+    if not arrays:
+        raise InputError("mesh has no faces", source)
+    offsets = np.cumsum([0] + [len(v) for v, _, _ in arrays[:-1]])
+    vertices = np.concatenate([v for v, _, _ in arrays])
+    faces = np.concatenate([f + o for (_, f, _), o in zip(arrays, offsets)])
+    colors = np.concatenate([c for _, _, c in arrays])
+    if len(vertices) == 0:
+        raise InputError("mesh has no vertices", source)
+    bad = ~np.isfinite(vertices).all(axis=1)
+    if bad.any():
+        raise InputError(f"mesh has {int(bad.sum())} vertices with NaN/inf coordinates", source)
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise InputError("mesh faces index missing vertices", source)
+    tri = vertices[faces]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()
+    loc, scale = occnet_normalization(vertices)
+    if not area > 1e-12 * max(scale, 1e-300) ** 2 or scale <= 0:
+        raise InputError("mesh has zero surface area", source)
+    return PreparedMesh(
+        vertices=((vertices - loc) / scale).astype(np.float32),
+        faces=faces.astype(np.uint32),
+        colors=np.clip(colors, 0.0, 1.0).astype(np.float32),
+        loc=loc,
+        scale=scale,
+        source=source,
+    )

@@ -1,0 +1,235 @@
+"""The renderer: per view RGB, mask, z-depth and world-frame normals, as numpy arrays.
+
+Two Mitsuba passes per view share one scene:
+
+* colour: ``spp`` random samples, Gaussian pixel filter, the template's integrator with emitters
+  hidden, RGBA; composited over the background colour (or kept transparent);
+* AOVs: one un-jittered sample at every pixel centre with a box filter (depth, geometric normal),
+  so depth/mask/normals are exact at the pixel centre.  Mitsuba's ray starts on the near-clip
+  plane, so its ``depth`` AOV is the distance ``t`` from there along the ray; the z-depth is
+  ``z = t * d_z + near_clip`` with ``d_z`` the z of the unit ray direction in camera space.
+
+The object's buffers are swapped through ``mi.traverse()`` between objects; the scene, sensors and
+integrators are built once per :class:`Renderer`, so memory stays bounded.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from render import cameras, scene as scene_lib, variant
+from render.configs import to_dict
+from render.meshes import PreparedMesh, prepare_mesh, srgb_to_linear
+from render.viewpoints import ViewpointConfig, Viewpoints, sample_viewpoints
+
+#: Near and far clip planes of every sensor (normalized units).
+NEAR_CLIP, FAR_CLIP = 1e-2, 1e3
+
+
+@dataclass
+class RenderConfig:
+    """How objects are rendered."""
+
+    width: int = 64
+    """Image width in pixels."""
+    height: int = 64
+    """Image height in pixels."""
+    spp: int = 16
+    """Samples per pixel of the colour pass (depth, mask and normals use one sample at the pixel centre)."""
+    fov_deg: float = 49.13
+    """Horizontal field of view in degrees (49.13 = Blender's 35 mm default, as 3D-R2N2)."""
+    scene: str = "studio"
+    """Lighting template: a name in scenes/ (studio, uniform) or a path to a JSON template."""
+    background: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    """Solid background colour, sRGB in [0, 1] (ignored when transparent)."""
+    transparent: bool = False
+    """Write RGBA images with a transparent background instead of a solid colour."""
+    default_color: tuple[float, float, float] = (0.7, 0.7, 0.7)
+    """Diffuse colour (sRGB in [0, 1]) of meshes without colours or materials."""
+    seed: int = 0
+    """Base seed: viewpoints and render noise of each object derive from it (same seed, same images)."""
+    variant: str = ""
+    """Mitsuba variant; empty chooses llvm_ad_rgb when libLLVM >= 16 is found, else scalar_rgb."""
+    threads: int = 0
+    """Dr.Jit worker threads per process; 0 uses all cores."""
+    views: ViewpointConfig = field(default_factory=ViewpointConfig)
+    """Viewpoint sampler."""
+
+
+@dataclass(frozen=True)
+class RenderResult:
+    """The N rendered views of one object (normalized object frame, OpenCV cameras)."""
+
+    rgb: np.ndarray
+    """(N, H, W, 3) uint8 sRGB over the background, or (N, H, W, 4) RGBA when transparent."""
+    mask: np.ndarray
+    """(N, H, W) bool: the object covers the pixel centre."""
+    depth: np.ndarray
+    """(N, H, W) float32 z-depth along the optical axis; 0 on background."""
+    normal: np.ndarray
+    """(N, H, W, 3) float32 unit world-frame normals facing the camera; 0 on background."""
+    K: np.ndarray
+    """(N, 3, 3) pixel intrinsics."""
+    viewpoints: Viewpoints
+    """Poses (``viewpoints.T`` (N, 3, 4) world-to-camera) and their spherical coordinates."""
+    loc: np.ndarray
+    """(3,) OccNet normalization centre of the original mesh."""
+    scale: float
+    """OccNet normalization scale of the original mesh."""
+    seed: int
+    """Seed of this object's viewpoints and render noise."""
+    sampler: dict[str, Any]
+    """The viewpoint sampler config (plain dict), recorded with the output."""
+    source: str
+    """Where the mesh came from."""
+
+    @property
+    def T(self) -> np.ndarray:
+        """(N, 3, 4) world-to-camera extrinsics."""
+        return self.viewpoints.T
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """(W, H)."""
+        return int(self.depth.shape[2]), int(self.depth.shape[1])
+
+
+def view_seed(seed: int, view: int) -> int:
+    """A 32-bit render seed for view ``view`` of an object with seed ``seed``."""
+    return int(np.random.SeedSequence([seed & 0xFFFFFFFF, view]).generate_state(1)[0])
+
+
+def linear_to_srgb8(linear: np.ndarray) -> np.ndarray:
+    """Linear values (any shape) to 8-bit sRGB."""
+    c = np.clip(linear, 0.0, 1.0)
+    srgb = np.where(c <= 0.0031308, 12.92 * c, 1.055 * np.power(c, 1 / 2.4) - 0.055)
+    return np.round(srgb * 255.0).astype(np.uint8)
+
+
+def depth_from_ray_distance(t: np.ndarray, K: np.ndarray, near_clip: float) -> np.ndarray:
+    """z-depth (H, W) from Mitsuba's depth AOV ``t`` (H, W) (distance from the near-clip plane along the ray)."""
+    rays = cameras.pixel_rays(K, t.shape[1], t.shape[0])
+    dz = 1.0 / np.linalg.norm(rays, axis=-1)
+    return np.where(t > 0, t * dz + near_clip, 0.0).astype(np.float32)
+
+
+class Renderer:
+    """Renders objects with one reusable Mitsuba scene.
+
+    Example::
+
+        renderer = Renderer(RenderConfig(width=128, height=128))
+        result = renderer.render("chair.obj")          # or a trimesh.Trimesh / PreparedMesh
+        result.rgb.shape  # (24, 128, 128, 3)
+    """
+
+    def __init__(self, config: RenderConfig | None = None):
+        self.config = config = config or RenderConfig()
+        self.variant = variant.configure(config.variant or None)
+        self._mi = mi = variant.mitsuba_module(config.variant or None)
+        variant.set_thread_count(config.threads)
+        self._template = scene_lib.load_template(config.scene)
+        self._scene: Any = None
+        self._scene_params: Any = None
+        self._sensors = {}
+        self._sensor_params = {}
+        for name, centres in (("rgb", False), ("aov", True)):
+            sensor = mi.load_dict(scene_lib.sensor_dict(
+                config.width, config.height, config.fov_deg, config.spp, centres, NEAR_CLIP, FAR_CLIP))
+            self._sensors[name], self._sensor_params[name] = sensor, mi.traverse(sensor)
+        self._rgb_integrator = mi.load_dict({**self._template.integrator, "hide_emitters": True})
+        self._aov_integrator = mi.load_dict({"type": "aov", "aovs": "dd:depth,nn:geo_normal"})
+        self._background = (
+            None if config.transparent
+            else srgb_to_linear(np.asarray(config.background)).astype(np.float32)
+        )
+
+    @property
+    def default_K(self) -> np.ndarray:
+        """(3, 3) intrinsics of the configured width, height and fov."""
+        return cameras.intrinsics_from_fov(self.config.fov_deg, self.config.width, self.config.height)
+
+    def prepare(self, mesh: Any) -> PreparedMesh:
+        """``mesh`` (path, trimesh, or PreparedMesh) validated, coloured and normalized."""
+        if isinstance(mesh, PreparedMesh):
+            return mesh
+        return prepare_mesh(mesh, default_color=self.config.default_color)
+
+    def set_object(self, mesh: PreparedMesh) -> None:
+        """Put ``mesh`` into the scene (buffers swapped in place after the first object)."""
+        if self._scene is None:
+            self._scene, self._scene_params = scene_lib.build_scene(self._mi, self._template, mesh)
+        else:
+            scene_lib.set_mesh(self._mi, self._scene_params, mesh)
+
+    def _set_camera(self, name: str, K: np.ndarray, T: np.ndarray) -> None:
+        mi, params = self._mi, self._sensor_params[name]
+        cam = cameras.opencv_to_mitsuba(K, T, self.config.width, self.config.height)
+        params["to_world"] = mi.Transform4f(cam.to_world.tolist())
+        params["x_fov"] = cam.fov_deg
+        params["principal_point_offset_x"] = cam.principal_point_offset_x
+        params["principal_point_offset_y"] = cam.principal_point_offset_y
+        params.update()
+
+    def render_view(self, K: np.ndarray, T: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """One view of the current object: (rgb uint8 (H, W, 3|4), mask (H, W), depth (H, W), normal (H, W, 3))."""
+        mi = self._mi
+        self._set_camera("rgb", K, T)
+        rgba = np.asarray(mi.render(self._scene, sensor=self._sensors["rgb"], integrator=self._rgb_integrator,
+                                    seed=seed), dtype=np.float32)
+        self._set_camera("aov", K, T)
+        aov = np.asarray(mi.render(self._scene, sensor=self._sensors["aov"], integrator=self._aov_integrator,
+                                   seed=seed, spp=1), dtype=np.float32)
+        if aov.shape[-1] != 4:
+            raise RuntimeError(f"AOV pass returned {aov.shape[-1]} channels, expected 4 (depth, normal)")
+        depth = depth_from_ray_distance(aov[..., 0], K, NEAR_CLIP)
+        mask = depth > 0
+        normal = aov[..., 1:4]
+        normal = normal / np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True), 1e-12)
+        rays_world = cameras.pixel_rays(K, depth.shape[1], depth.shape[0]) @ np.asarray(T)[:, :3]
+        facing_away = np.einsum("hwc,hwc->hw", normal, rays_world) > 0
+        normal = np.where(facing_away[..., None], -normal, normal)
+        normal = np.where(mask[..., None], normal, 0.0).astype(np.float32)
+        alpha = rgba[..., 3:4]
+        if self._background is None:
+            straight = rgba[..., :3] / np.maximum(alpha, 1e-6)
+            alpha8 = np.round(np.clip(alpha, 0.0, 1.0) * 255.0).astype(np.uint8)  # coverage is linear
+            rgb = np.concatenate([linear_to_srgb8(straight), alpha8], axis=-1)
+        else:
+            rgb = linear_to_srgb8(rgba[..., :3] + (1.0 - alpha) * self._background)
+        return rgb, mask, depth, normal
+
+    def render(
+        self, mesh: Any, views: Viewpoints | None = None, seed: int | None = None, K: np.ndarray | None = None
+    ) -> RenderResult:
+        """Render every view of ``mesh`` (path, trimesh.Trimesh, or PreparedMesh).
+
+        Args:
+            views: poses to render; None samples ``config.views`` with ``seed``.
+            seed: this object's seed (viewpoints and noise); None uses ``config.seed``.
+            K: (3, 3) or (N, 3, 3) intrinsics; None uses the configured fov and image size.
+        """
+        seed = self.config.seed if seed is None else int(seed)
+        prepared = self.prepare(mesh)
+        views = sample_viewpoints(self.config.views, seed) if views is None else views
+        n = len(views)
+        K_all = np.broadcast_to(self.default_K if K is None else np.asarray(K, float), (n, 3, 3)).copy()
+        self.set_object(prepared)
+        outputs = [self.render_view(K_all[k], views.T[k], view_seed(seed, k)) for k in range(n)]
+        rgb, mask, depth, normal = (np.stack([o[i] for o in outputs]) for i in range(4))
+        return RenderResult(
+            rgb=rgb, mask=mask, depth=depth, normal=normal, K=K_all, viewpoints=views,
+            loc=prepared.loc, scale=prepared.scale, seed=seed, sampler=to_dict(self.config.views),
+            source=prepared.source,
+        )
+
+
+def render_views(
+    mesh: Any, config: RenderConfig | None = None, views: Viewpoints | None = None, seed: int | None = None
+) -> RenderResult:
+    """Render ``mesh`` to arrays without touching disk (notebook API); see :meth:`Renderer.render`."""
+    return Renderer(config).render(mesh, views=views, seed=seed)

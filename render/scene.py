@@ -1,0 +1,151 @@
+"""Mitsuba scenes: lighting templates from ``scenes/*.json`` plus one updatable mesh.
+
+A template (``scenes/<name>.json``, or any JSON path) holds
+
+* ``integrator``: a Mitsuba integrator dict for the colour pass (``path``, ``direct``...);
+* ``environment``: ``{"type": "constant", "radiance": r}`` or ``{"type": "studio", "ambient": a,
+  "resolution": [W, H], "softboxes": [{"azimuth_deg", "elevation_deg", "radius_deg",
+  "intensity"}...]}`` (soft boxes painted into an environment map, so they light every viewpoint
+  and can never be hit by a depth ray).
+
+The object is one ``mi.Mesh`` built with the Python mesh API and filled through
+``mi.traverse()``; a new object replaces its buffers (the scene is never reloaded, so memory stays
+bounded over thousands of objects).  Its BSDF is two-sided diffuse with the per-vertex colour
+attribute ``vertex_color``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+
+from render.cameras import spherical_to_position
+from render.errors import InputError
+from render.meshes import PreparedMesh
+
+#: Folder of the built-in scene templates.
+SCENES_DIR = Path(__file__).resolve().parent.parent / "scenes"
+#: Name of the object mesh inside the Mitsuba scene.
+MESH_KEY = "object"
+
+
+@dataclass(frozen=True)
+class SceneTemplate:
+    """A lighting set-up read from JSON."""
+
+    name: str
+    """Template name (file stem)."""
+    description: str
+    """What the lighting looks like."""
+    integrator: dict[str, Any]
+    """Mitsuba integrator dict of the colour pass."""
+    environment: dict[str, Any]
+    """Environment description (see module docstring)."""
+
+
+def available_templates() -> list[str]:
+    """Names of the built-in templates in ``scenes/``."""
+    return sorted(p.stem for p in SCENES_DIR.glob("*.json"))
+
+
+def load_template(name: str) -> SceneTemplate:
+    """The template ``name`` (built-in) or at path ``name`` (``*.json``); InputError if unknown."""
+    path = Path(name) if name.endswith(".json") else SCENES_DIR / f"{name}.json"
+    if not path.is_file():
+        raise InputError(f"unknown scene template {name!r} (built-in: {', '.join(available_templates())})")
+    try:
+        data = json.loads(path.read_text())
+        template = SceneTemplate(
+            name=path.stem, description=data.get("description", ""),
+            integrator=dict(data["integrator"]), environment=dict(data["environment"]),
+        )
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise InputError(f"bad scene template: {exc}", path) from None
+    if template.environment.get("type") not in ("constant", "studio"):
+        raise InputError(f"environment.type must be 'constant' or 'studio', got {template.environment.get('type')!r}", path)
+    return template
+
+
+def studio_environment(env: dict[str, Any]) -> np.ndarray:
+    """Latitude-longitude radiance map (H, W, 3) float32 of a ``studio`` environment.
+
+    Texel (u, v) looks along Mitsuba's envmap direction ``(sin t sin p, cos t, -sin t cos p)``
+    with ``p = 2 pi u``, ``t = pi v``.
+    """
+    width, height = env.get("resolution", (256, 128))
+    u = (np.arange(width) + 0.5) / width
+    v = (np.arange(height) + 0.5) / height
+    phi, theta = np.meshgrid(2 * np.pi * u, np.pi * v)
+    dirs = np.stack([np.sin(theta) * np.sin(phi), np.cos(theta), -np.sin(theta) * np.cos(phi)], axis=-1)
+    radiance = np.full((height, width), float(env.get("ambient", 0.3)))
+    for box in env.get("softboxes", []):
+        centre = spherical_to_position(box["azimuth_deg"], box["elevation_deg"], 1.0)
+        angle = np.degrees(np.arccos(np.clip(dirs @ centre, -1.0, 1.0)))
+        radius = float(box["radius_deg"])
+        edge = np.clip((radius - angle) / (0.5 * radius) + 0.5, 0.0, 1.0)
+        radiance += float(box["intensity"]) * edge * edge * (3 - 2 * edge)  # smoothstep edge
+    return np.repeat(radiance[..., None], 3, axis=-1).astype(np.float32)
+
+
+def emitter_dict(mi: ModuleType, template: SceneTemplate) -> dict[str, Any]:
+    """Mitsuba emitter dict of ``template``'s environment."""
+    env = template.environment
+    if env["type"] == "constant":
+        return {"type": "constant", "radiance": {"type": "rgb", "value": float(env.get("radiance", 1.0))}}
+    return {"type": "envmap", "bitmap": mi.Bitmap(studio_environment(env))}
+
+
+def create_mesh(mi: ModuleType, mesh: PreparedMesh) -> Any:
+    """A ``mi.Mesh`` (two-sided diffuse, per-vertex colour) holding ``mesh``."""
+    props = mi.Properties()
+    props["bsdf"] = mi.load_dict({
+        "type": "twosided",
+        "bsdf": {"type": "diffuse", "reflectance": {"type": "mesh_attribute", "name": "vertex_color"}},
+    })
+    shape = mi.Mesh(MESH_KEY, len(mesh.vertices), len(mesh.faces), props=props)
+    shape.add_attribute("vertex_color", 3, mi.Float(np.zeros(3 * len(mesh.vertices), np.float32)))
+    return shape
+
+
+def build_scene(mi: ModuleType, template: SceneTemplate | None, mesh: PreparedMesh) -> tuple[Any, Any]:
+    """A Mitsuba scene with ``template``'s lighting (None: no emitter) and ``mesh``; returns (scene, params)."""
+    scene_dict: dict[str, Any] = {"type": "scene", MESH_KEY: create_mesh(mi, mesh)}
+    if template is not None:
+        scene_dict["environment"] = emitter_dict(mi, template)
+    scene = mi.load_dict(scene_dict)
+    params = mi.traverse(scene)
+    set_mesh(mi, params, mesh)
+    return scene, params
+
+
+def set_mesh(mi: ModuleType, params: Any, mesh: PreparedMesh) -> None:
+    """Replace the object's buffers in a scene's ``params`` (from ``mi.traverse``) and update it."""
+    params[f"{MESH_KEY}.vertex_positions"] = mi.Float(np.ascontiguousarray(mesh.vertices, np.float32).ravel())
+    params[f"{MESH_KEY}.faces"] = mi.UInt32(np.ascontiguousarray(mesh.faces, np.uint32).ravel())
+    params[f"{MESH_KEY}.vertex_color"] = mi.Float(np.ascontiguousarray(mesh.colors, np.float32).ravel())
+    params.update()
+
+
+def sensor_dict(
+    width: int, height: int, fov_deg: float, spp: int, pixel_centres: bool, near_clip: float, far_clip: float
+) -> dict[str, Any]:
+    """A Mitsuba perspective sensor dict (pose set later through ``mi.traverse``).
+
+    ``pixel_centres``: one un-jittered sample at each pixel centre with a box filter (the AOV
+    pass); otherwise ``spp`` random samples with Mitsuba's default Gaussian filter (colour pass).
+    """
+    film: dict[str, Any] = {"type": "hdrfilm", "width": width, "height": height, "pixel_format": "rgba"}
+    if pixel_centres:
+        film["rfilter"] = {"type": "box"}
+        sampler = {"type": "stratified", "sample_count": 1, "jitter": False}
+    else:
+        sampler = {"type": "independent", "sample_count": spp}
+    return {
+        "type": "perspective", "fov": fov_deg, "fov_axis": "x", "near_clip": near_clip,
+        "far_clip": far_clip, "film": film, "sampler": sampler,
+    }

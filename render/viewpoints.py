@@ -1,0 +1,152 @@
+"""Viewpoint samplers: seedable, and recorded with every rendered object.
+
+One typed config (:class:`ViewpointConfig`) with a ``kind``:
+
+* ``sphere``: directions uniform on the unit sphere, at ``distance``;
+* ``ring``: ``count`` azimuths evenly spaced (from a seeded random start when ``random_start``)
+  at the fixed elevation ``elevation_deg``;
+* ``r2n2``: the 3D-R2N2 scheme (Choy et al. 2016): azimuth U[0, 360), elevation U[25, 30] deg,
+  distance U[0.65, 0.95] x 1.75;
+* ``band``: directions uniform on the sphere between elevations ``elevation_range`` (lo, hi)
+  (held-out-viewpoint studies);
+* ``poses``: an explicit list read from the JSON file ``poses_file``: a list of objects, each
+  either ``{"azimuth_deg", "elevation_deg", "distance"}`` or ``{"T": 3x4 OpenCV world-to-camera}``.
+
+Cameras look at the origin with up = +y (see docs/conventions.md).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from render import cameras
+from render.errors import InputError
+
+#: 3D-R2N2 ranges (Choy et al. 2016).
+R2N2_ELEVATION_DEG = (25.0, 30.0)
+R2N2_DISTANCE_RATIO = (0.65, 0.95)
+R2N2_DISTANCE_SCALE = 1.75
+
+
+@dataclass
+class ViewpointConfig:
+    """How the views of an object are chosen."""
+
+    kind: Literal["sphere", "ring", "r2n2", "band", "poses"] = "sphere"
+    """Sampler: sphere (uniform), ring (fixed elevation), r2n2 (Choy et al.), band (elevation range), poses (JSON file)."""
+    count: int = 24
+    """Number of views per object (ignored by kind=poses, which renders every pose of the file)."""
+    distance: float = 2.0
+    """Camera distance from the origin, normalized units (sphere, ring, band)."""
+    elevation_deg: float = 30.0
+    """Elevation of the ring, degrees (kind=ring)."""
+    random_start: bool = False
+    """Start the ring at a seeded random azimuth instead of 0 (kind=ring)."""
+    elevation_range: tuple[float, float] = (-10.0, 40.0)
+    """Elevation band (lo, hi) in degrees (kind=band)."""
+    poses_file: str = ""
+    """JSON file of explicit poses (kind=poses)."""
+
+
+@dataclass(frozen=True)
+class Viewpoints:
+    """A set of N camera poses (OpenCV, normalized frame) and how they were made."""
+
+    T: np.ndarray
+    """(N, 3, 4) world-to-camera extrinsics."""
+    azimuth_deg: np.ndarray
+    """(N,) azimuths, degrees in [0, 360)."""
+    elevation_deg: np.ndarray
+    """(N,) elevations, degrees."""
+    distance: np.ndarray
+    """(N,) distances of the camera centre from the origin."""
+
+    def __len__(self) -> int:
+        return len(self.T)
+
+
+def from_spherical(azimuth_deg: np.ndarray, elevation_deg: np.ndarray, distance: np.ndarray) -> Viewpoints:
+    """Viewpoints looking at the origin (up = +y) from spherical coordinates (N,) each."""
+    az = np.asarray(azimuth_deg, float) % 360.0
+    el, d = np.asarray(elevation_deg, float), np.broadcast_to(np.asarray(distance, float), az.shape).copy()
+    if not az.shape == el.shape == d.shape or az.ndim != 1:
+        raise ValueError(f"azimuth, elevation, distance must be (N,) each, got {az.shape}, {el.shape}, {d.shape}")
+    if np.any(d <= 0):
+        raise ValueError("camera distances must be positive")
+    eyes = cameras.spherical_to_position(az, el, d)
+    T = np.stack([cameras.look_at(eye) for eye in eyes]) if len(eyes) else np.zeros((0, 3, 4))
+    return Viewpoints(T=T, azimuth_deg=az, elevation_deg=el, distance=d)
+
+
+def from_extrinsics(T: np.ndarray) -> Viewpoints:
+    """Viewpoints of explicit extrinsics ``T`` (N, 3, 4); spherical coordinates of their centres."""
+    T = np.asarray(T, float)
+    if T.ndim != 3 or T.shape[1:] != (3, 4):
+        raise ValueError(f"T must have shape (N, 3, 4), got {T.shape}")
+    centres = np.stack([cameras.camera_center(t) for t in T]) if len(T) else np.zeros((0, 3))
+    az, el, d = cameras.position_to_spherical(centres)
+    return Viewpoints(T=T, azimuth_deg=az, elevation_deg=el, distance=d)
+
+
+def _uniform_elevation(rng: np.random.Generator, n: int, lo_deg: float, hi_deg: float) -> np.ndarray:
+    """Elevations whose directions are uniform on the sphere band [lo, hi] (uniform in sin)."""
+    s = rng.uniform(np.sin(np.radians(lo_deg)), np.sin(np.radians(hi_deg)), n)
+    return np.degrees(np.arcsin(s))
+
+
+def load_poses(path: str | Path) -> Viewpoints:
+    """Explicit poses from a JSON file (see module docstring); bad files raise InputError."""
+    path = Path(path)
+    try:
+        entries = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InputError(f"cannot read poses: {exc}", path) from None
+    if isinstance(entries, dict):
+        entries = entries.get("views", entries.get("poses"))
+    if not isinstance(entries, list) or not entries:
+        raise InputError("poses file must hold a non-empty list of poses", path)
+    if all("T" in e for e in entries):
+        T = np.asarray([e["T"] for e in entries], float)
+        if T.shape[1:] != (3, 4):
+            raise InputError(f"each T must be 3x4, got {T.shape[1:]}", path)
+        return from_extrinsics(T)
+    try:
+        return from_spherical(
+            [e["azimuth_deg"] for e in entries], [e["elevation_deg"] for e in entries],
+            [e["distance"] for e in entries],
+        )
+    except (KeyError, TypeError) as exc:
+        raise InputError(f"each pose needs T or azimuth_deg/elevation_deg/distance ({exc})", path) from None
+
+
+def sample_viewpoints(config: ViewpointConfig, seed: int) -> Viewpoints:
+    """The viewpoints of ``config``, reproducible given ``seed``."""
+    n = config.count
+    if config.kind != "poses" and n < 1:
+        raise InputError(f"views.count must be >= 1, got {n}")
+    rng = np.random.default_rng(seed)
+    if config.kind == "sphere":
+        return from_spherical(rng.uniform(0.0, 360.0, n), _uniform_elevation(rng, n, -90.0, 90.0), config.distance)
+    if config.kind == "band":
+        lo, hi = config.elevation_range
+        if not -90.0 <= lo <= hi <= 90.0:
+            raise InputError(f"views.elevation_range must satisfy -90 <= lo <= hi <= 90, got {(lo, hi)}")
+        return from_spherical(rng.uniform(0.0, 360.0, n), _uniform_elevation(rng, n, lo, hi), config.distance)
+    if config.kind == "ring":
+        start = rng.uniform(0.0, 360.0) if config.random_start else 0.0
+        return from_spherical(start + np.arange(n) * 360.0 / n, np.full(n, config.elevation_deg), config.distance)
+    if config.kind == "r2n2":
+        az = rng.uniform(0.0, 360.0, n)
+        el = rng.uniform(*R2N2_ELEVATION_DEG, n)
+        d = rng.uniform(*R2N2_DISTANCE_RATIO, n) * R2N2_DISTANCE_SCALE
+        return from_spherical(az, el, d)
+    if config.kind == "poses":
+        if not config.poses_file:
+            raise InputError("views.kind=poses needs views.poses_file")
+        return load_poses(config.poses_file)
+    raise InputError(f"unknown viewpoint sampler {config.kind!r}")
