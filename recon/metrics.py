@@ -247,22 +247,22 @@ def evaluate_mesh(mesh: trimesh.Trimesh | None, truth: GroundTruth, config: Metr
 
 
 def load_ground_truth(object_dir: str | Path) -> GroundTruth:
-    """Read ``points.npz`` and ``pointcloud.npz`` of an object folder (conventions.md)."""
+    """Read ``points.npz`` (via :func:`recon.data.read_points`) and ``pointcloud.npz`` of an object."""
+    from recon.data import read_points
+
     object_dir = Path(object_dir)
-    arrays = {}
-    for name, keys in (("points.npz", ("points", "occupancies")), ("pointcloud.npz", ("points", "normals"))):
-        path = object_dir / name
-        if not path.is_file():
-            raise InputError("missing ground-truth file", path)
+    uniform = read_points(object_dir / "points.npz")
+    path = object_dir / "pointcloud.npz"
+    if not path.is_file():
+        raise InputError("missing ground-truth file", path)
+    try:
         with np.load(path) as data:
-            missing = [k for k in keys if k not in data]
-            if missing:
-                raise InputError(f"missing keys {missing}", path)
-            arrays[name] = {k: data[k] for k in keys}
-    points = arrays["points.npz"]["points"].astype(np.float32)
-    occupancies = np.unpackbits(arrays["points.npz"]["occupancies"])[: len(points)].astype(bool)
+            surface, normals = np.asarray(data["points"], np.float32), np.asarray(data["normals"], np.float32)
+    except Exception as exc:  # noqa: BLE001 - corrupt archive, missing key
+        raise InputError(f"corrupted point cloud file: {exc}", path) from None
+    if surface.ndim != 2 or surface.shape[1] != 3 or normals.shape != surface.shape:
+        raise InputError(f"points and normals must both be (N, 3), got {surface.shape} and {normals.shape}", path)
     return GroundTruth(
-        points=points, occupancies=occupancies,
-        surface_points=arrays["pointcloud.npz"]["points"].astype(np.float32),
-        surface_normals=unit_vectors(arrays["pointcloud.npz"]["normals"].astype(np.float32)),
+        points=np.asarray(uniform["points"], np.float32), occupancies=uniform["occupancies"],
+        surface_points=surface, surface_normals=unit_vectors(normals),
     )

@@ -123,5 +123,8 @@ def test_load_ground_truth_round_trip(tmp_path):
     np.testing.assert_array_equal(loaded.occupancies, truth.occupancies)
     np.testing.assert_allclose(loaded.points, truth.points, atol=1e-3)
     np.testing.assert_allclose(np.linalg.norm(loaded.surface_normals, axis=1), 1.0, atol=1e-6)
-    with pytest.raises(InputError, match="missing ground-truth file"):
+    with pytest.raises(InputError, match="missing point file"):
         load_ground_truth(tmp_path / "nothing")
+    (tmp_path / "obj" / "pointcloud.npz").unlink()
+    with pytest.raises(InputError, match="missing ground-truth file"):
+        load_ground_truth(tmp_path / "obj")
