@@ -1,0 +1,220 @@
+"""Typed configs of the reconstruction models, their data and their training; presets.
+
+The base config holds the paper's hyper-parameters (224², U-Net/ResNet-50, C = 256, batch 128,
+2000 epochs, Adam 1e-4, 2048 points, 4 views). A preset is a dict of dotted overrides on it
+(:data:`PRESETS`); a model choice adds its own overrides (:data:`MODEL_OVERRIDES`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from render.configs import apply_overrides, from_dict, load_toml
+
+ModelName = Literal["3d43d", "p", "p+c", "occnet", "occnet-v"]
+MODEL_NAMES: tuple[str, ...] = ("3d43d", "p", "p+c", "occnet", "occnet-v")
+PIXEL_ALIGNED = ("3d43d", "p", "p+c")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    name: ModelName = "3d43d"
+    """Which model: 3d43d (P+C+V, the full model), p, p+c (the paper's ablations), occnet, occnet-v."""
+    backbone: str = "resnet50"
+    """ResNet of the U-Net encoder of the pixel-aligned models (a segmentation_models_pytorch name)."""
+    unet_decoder_channels: tuple[int, ...] = (256, 128, 64, 32, 16)
+    """Widths of the U-Net decoder stages (one per encoder stage, 5 for a ResNet)."""
+    feature_channels: int = 256
+    """C: channels of the per-view feature maps (pixel-aligned models)."""
+    hidden_dim: int = 256
+    """Width of g and f (the paper: 256)."""
+    point_blocks: int = 3
+    """ResNet blocks of g, the per-view point-feature MLP."""
+    decoder_blocks: int = 5
+    """ResNet blocks of f, the occupancy decoder."""
+    variance: Literal["elementwise", "norm"] = "elementwise"
+    """3D43D's ĝ: element-wise variance over views (default), or the paper's Eq. 2, the mean over
+    views of ||ḡ - g_i||₂ (one number per point)."""
+    global_backbone: Literal["resnet18", "resnet34", "resnet50"] = "resnet18"
+    """ResNet of OccNet's global image encoder."""
+    global_dim: int = 256
+    """Size of OccNet's global image feature."""
+    encoder_weights: str = ""
+    """Local file (.safetensors or a torch state dict) with ResNet weights for the image encoder;
+    empty: random initialization."""
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    root: str = ""
+    """Data-set folder (our layout, or OccNet's preprocessed ShapeNet)."""
+    categories: tuple[str, ...] = ()
+    """Category folders or names to use (metadata.yaml names work); empty: all."""
+    image_folder: str = "auto"
+    """Images per object: 'img' (ours), 'img_choy2016' (OccNet's), or 'auto' (whichever exists)."""
+    image_size: int = 224
+    """Images are resized to this width and height (K follows)."""
+    num_views: int = 4
+    """Views per object and training step, drawn at random without repetition."""
+    num_points: int = 2048
+    """Query points per object and training step, drawn at random from the point files."""
+    surface_fraction: float = 0.0
+    """Share of the training points drawn from points_surface.npz instead of points.npz (0: OccNet's
+    uniform points only)."""
+    color_jitter: tuple[float, ...] = (0.2, 0.2, 0.2, 0.02)
+    """kornia ColorJiggle brightness, contrast, saturation, hue, drawn per view; all 0: off."""
+    train_split: str = "train"
+    """Split file (<split>.lst) used for training."""
+    val_split: str = "val"
+    """Split file used for validation."""
+    val_objects: int = 64
+    """Validation objects (the first ones of the split, in a fixed order)."""
+    val_points: int = 10000
+    """Fixed points per validation object (a fixed subset of points.npz)."""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    lr: float = 1e-4
+    """Adam learning rate (other Adam settings: PyTorch's defaults)."""
+    batch_size: int = 128
+    """Objects per step."""
+    epochs: int = 2000
+    """Passes over the training objects (training stops at epochs or max_steps, what comes first)."""
+    max_steps: int = 0
+    """Stop after this many steps; 0: no limit besides epochs."""
+    val_every: int = 2000
+    """Validate (IoU) every this many steps, and at the end."""
+    checkpoint_every: int = 500
+    """Write the 'last' checkpoint every this many steps, and at the end."""
+    log_every: int = 50
+    """Append a training line to metrics.jsonl every this many steps."""
+    iou_threshold: float = 0.2
+    """Occupancy probability threshold for validation IoU (OccNet's image setting)."""
+    device: Literal["auto", "cpu", "cuda"] = "auto"
+    """Where to train: auto = CUDA when available, else CPU."""
+    mixed_precision: bool = True
+    """bfloat16 autocast on CUDA (ignored on CPU)."""
+    seed: int = 0
+    """Seed of every random choice; a CPU run with the same seed is reproducible."""
+    tensorboard: bool = True
+    """Also write TensorBoard logs when the tensorboard package is installed."""
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    model: ModelConfig = field(default_factory=ModelConfig)
+    """The network."""
+    data: DataConfig = field(default_factory=DataConfig)
+    """What it is trained on."""
+    train: TrainConfig = field(default_factory=TrainConfig)
+    """How it is trained."""
+
+
+#: presets: dotted overrides of the base (= the paper's settings).
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "cpu": {
+        "model.backbone": "resnet18",
+        "model.unet_decoder_channels": (64, 64, 32, 32, 32),
+        "model.feature_channels": 64,
+        "model.hidden_dim": 128,
+        "data.image_size": 64,
+        "data.num_points": 1024,
+        "data.surface_fraction": 0.5,
+        "data.val_objects": 32,
+        "data.val_points": 4096,
+        "train.batch_size": 8,
+        "train.lr": 3e-4,
+        "train.max_steps": 600,
+        "train.val_every": 200,
+        "train.checkpoint_every": 100,
+        "train.log_every": 10,
+    },
+    "smoke": {
+        "model.backbone": "resnet18",
+        "model.unet_decoder_channels": (16, 16, 16, 16, 16),
+        "model.feature_channels": 16,
+        "model.hidden_dim": 32,
+        "model.point_blocks": 1,
+        "model.decoder_blocks": 2,
+        "model.global_dim": 32,
+        "data.image_size": 32,
+        "data.num_views": 2,
+        "data.num_points": 256,
+        "data.val_objects": 4,
+        "data.val_points": 512,
+        "train.batch_size": 2,
+        "train.max_steps": 4,
+        "train.val_every": 2,
+        "train.checkpoint_every": 2,
+        "train.log_every": 1,
+    },
+}
+
+#: what choosing a model changes besides model.name: OccNet is a single-view model in training
+#: (multi-view at inference by averaging its global features, as the paper did).
+MODEL_OVERRIDES: dict[str, dict[str, Any]] = {
+    "3d43d": {}, "p": {}, "p+c": {},
+    "occnet": {"data.num_views": 1},
+    "occnet-v": {"data.num_views": 1},
+}
+
+
+def resolve_config(
+    preset: str = "paper",
+    model: str | None = None,
+    config_file: str | Path | None = None,
+    overrides: dict[str, Any] | None = None,
+) -> ExperimentConfig:
+    """Base → preset → model choice → TOML file → explicit overrides, each a layer of overrides."""
+    from render.errors import InputError
+
+    if preset not in PRESETS:
+        raise InputError(f"unknown preset {preset!r} (choose from {', '.join(PRESETS)})")
+    cfg = apply_overrides(ExperimentConfig(), PRESETS[preset])
+    if model is not None:
+        if model not in MODEL_OVERRIDES:
+            raise InputError(f"unknown model {model!r} (choose from {', '.join(MODEL_NAMES)})")
+        cfg = apply_overrides(cfg, {"model.name": model, **MODEL_OVERRIDES[model]})
+    if config_file is not None:
+        cfg = apply_overrides(cfg, load_toml(config_file))
+    if overrides:
+        cfg = apply_overrides(cfg, overrides)
+    check_config(cfg)
+    return cfg
+
+
+def config_from_dict(data: dict[str, Any]) -> ExperimentConfig:
+    """Strict loader of a saved (resolved) config."""
+    cfg = from_dict(ExperimentConfig, data)
+    check_config(cfg)
+    return cfg
+
+
+def check_config(cfg: ExperimentConfig) -> None:
+    """Value checks that types alone cannot express; InputError names the key."""
+    from render.errors import InputError
+
+    m, d, t = cfg.model, cfg.data, cfg.train
+    stride = 2 ** len(m.unet_decoder_channels)
+    checks = [
+        (d.image_size > 0 and (m.name not in PIXEL_ALIGNED or d.image_size % stride == 0),
+         f"data.image_size must be a positive multiple of {stride} for the U-Net, got {d.image_size}"),
+        (d.num_views >= 1, f"data.num_views must be >= 1, got {d.num_views}"),
+        (d.num_points >= 1, f"data.num_points must be >= 1, got {d.num_points}"),
+        (0.0 <= d.surface_fraction <= 1.0, f"data.surface_fraction must be in [0, 1], got {d.surface_fraction}"),
+        (len(d.color_jitter) == 4 and all(v >= 0 for v in d.color_jitter),
+         f"data.color_jitter must be 4 numbers >= 0 (brightness, contrast, saturation, hue), got {d.color_jitter}"),
+        (m.feature_channels >= 1 and m.hidden_dim >= 1, "model widths must be >= 1"),
+        (m.point_blocks >= 0 and m.decoder_blocks >= 0, "model block counts must be >= 0"),
+        (t.batch_size >= 1, f"train.batch_size must be >= 1, got {t.batch_size}"),
+        (t.lr > 0, f"train.lr must be > 0, got {t.lr}"),
+        (min(t.val_every, t.checkpoint_every, t.log_every) >= 1, "train.*_every must be >= 1"),
+        (0.0 < t.iou_threshold < 1.0, f"train.iou_threshold must be in (0, 1), got {t.iou_threshold}"),
+    ]
+    for ok, message in checks:
+        if not ok:
+            raise InputError(message)

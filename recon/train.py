@@ -1,0 +1,252 @@
+"""Training loop shared by every model: Adam, BCE with logits, validation IoU, checkpoints, resume.
+
+Reproducibility: every step seeds its own generators from ``(train.seed, step)`` (object order
+from ``(seed, epoch)``, view/point choice and colour jitter from ``(seed, step)``), so a run
+resumed from a checkpoint replays exactly the steps an uninterrupted run would take; no random
+state has to be carried in the checkpoint. On CPU the same seed gives the same parameters.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from recon import runs
+from recon.config import ExperimentConfig
+from recon.data import OccupancyDataset, collate, color_jiggle, dataset_id, list_objects
+from recon.models import build_model
+from render.atomic import write_json, write_text
+from render.configs import to_dict
+from render.errors import InputError
+
+log = logging.getLogger(__name__)
+
+#: config sections/keys a resumed run may change (they do not change what a step computes).
+RESUMABLE_CHANGES = ("train.max_steps", "train.epochs", "train.val_every", "train.checkpoint_every",
+                     "train.log_every", "train.device", "train.tensorboard", "data.root")
+
+
+def select_device(choice: str) -> torch.device:
+    if choice == "cuda" and not torch.cuda.is_available():
+        raise InputError("train.device is 'cuda' but no CUDA device is available")
+    return torch.device("cuda" if choice in ("auto", "cuda") and torch.cuda.is_available() else "cpu")
+
+
+def occupancy_loss(logits: torch.Tensor, occupancies: torch.Tensor) -> torch.Tensor:
+    """BCE with logits summed over points and averaged over the batch (OccNet): (B, N), (B, N) → ()."""
+    return F.binary_cross_entropy_with_logits(logits.float(), occupancies, reduction="none").sum(-1).mean()
+
+
+def iou(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """IoU of boolean occupancies per object: (B, N), (B, N) → (B,); 1 when both are empty."""
+    inter = (predicted & target).sum(-1).float()
+    union = (predicted | target).sum(-1).float()
+    return torch.where(union > 0, inter / union.clamp_min(1), torch.ones_like(union))
+
+
+def flatten(cfg: Any, prefix: str = "") -> dict[str, Any]:
+    out = {}
+    for k, v in to_dict(cfg).items() if not isinstance(cfg, dict) else cfg.items():
+        if isinstance(v, dict):
+            out.update(flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def config_differences(a: ExperimentConfig, b: ExperimentConfig) -> list[str]:
+    fa, fb = flatten(a), flatten(b)
+    return [k for k in fa if fa[k] != fb[k]]
+
+
+@dataclass
+class RunState:
+    step: int = 0
+    best_iou: float = -1.0
+    best_step: int = -1
+
+
+class Trainer:
+    """Trains ``cfg`` into ``run_dir``. Every input check happens in ``__init__``, before any work."""
+
+    def __init__(self, cfg: ExperimentConfig, run_dir: str | Path, resume: bool = False, progress: bool = True):
+        self.run_dir = Path(run_dir)
+        self.progress = progress
+        last = runs.checkpoint_path(self.run_dir, "last")
+        resume_state = None
+        if resume:
+            resume_state = runs.read_checkpoint(last)
+            saved = runs.checkpoint_config(resume_state, last)
+            changed = [k for k in config_differences(saved, cfg) if k not in RESUMABLE_CHANGES]
+            if changed:
+                raise InputError(f"incompatible checkpoint: the run was trained with other {', '.join(changed)}", last)
+        elif last.exists():
+            raise InputError("run folder already holds a checkpoint; pass --resume or another --out", self.run_dir)
+        if not cfg.data.root:
+            raise InputError("no data set given (--data ROOT)")
+        self.cfg = cfg
+        self.device = select_device(cfg.train.device)
+        d = cfg.data
+        train_records = list_objects(d.root, d.categories, d.train_split)
+        val_records = list_objects(d.root, d.categories, d.val_split)[: d.val_objects] if d.val_objects else []
+        self.dataset_id = dataset_id(d.root, train_records)
+        if resume_state is not None and resume_state["dataset_id"] != self.dataset_id:
+            raise InputError(f"incompatible checkpoint: trained on data set {resume_state['dataset_id']}, "
+                             f"now {self.dataset_id}", last)
+        self.categories = sorted({r.category for r in train_records})
+        self.train_set = OccupancyDataset(train_records, d, progress=progress)
+        self.val_set = OccupancyDataset(val_records, d, progress=progress) if val_records else None
+        torch.manual_seed(cfg.train.seed)
+        self.state = RunState()
+        self.metrics: list[dict[str, Any]] = []
+        if resume_state is None:
+            self.model = build_model(cfg.model).to(self.device)
+            self.optimizer = torch.optim.Adam(self.model.parameters(), lr=cfg.train.lr)
+        else:
+            self.model = runs.model_from_state(cfg, resume_state, last).to(self.device)
+            self.optimizer = torch.optim.Adam(self.model.parameters(), lr=cfg.train.lr)
+            try:
+                self.optimizer.load_state_dict(resume_state["optimizer"])
+            except (KeyError, ValueError) as exc:
+                raise InputError(f"incompatible checkpoint optimizer state: {exc}", last) from None
+            self.state = RunState(int(resume_state["step"]), float(resume_state["best_iou"]), int(resume_state["best_step"]))
+            path = runs.metrics_path(self.run_dir)
+            if path.is_file():
+                lines = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+                self.metrics = [m for m in lines if m["step"] <= self.state.step]
+        self.steps_per_epoch = math.ceil(len(self.train_set) / cfg.train.batch_size)
+        limit = cfg.train.epochs * self.steps_per_epoch
+        self.total_steps = min(limit, cfg.train.max_steps) if cfg.train.max_steps else limit
+        self.autocast = (torch.autocast("cuda", dtype=torch.bfloat16)
+                         if self.device.type == "cuda" and cfg.train.mixed_precision else contextlib.nullcontext())
+
+    # -- one step ----------------------------------------------------------------------------
+    def batch_indices(self, step: int) -> np.ndarray:
+        epoch, offset = divmod(step, self.steps_per_epoch)
+        order = np.random.default_rng([self.cfg.train.seed, epoch]).permutation(len(self.train_set))
+        bs = self.cfg.train.batch_size
+        return order[offset * bs: (offset + 1) * bs]
+
+    def make_batch(self, step: int) -> dict[str, torch.Tensor]:
+        rng = np.random.default_rng([self.cfg.train.seed, step, 1])
+        torch.manual_seed(self.cfg.train.seed * 1_000_003 + step)
+        batch = collate([self.train_set.sample(int(i), rng) for i in self.batch_indices(step)])
+        batch = {k: v.to(self.device) for k, v in batch.items()}
+        batch["inputs"] = color_jiggle(batch["inputs"], self.cfg.data.color_jitter)
+        return batch
+
+    def train_step(self, step: int) -> float:
+        self.model.train()
+        batch = self.make_batch(step)
+        with self.autocast:
+            logits = self.model(batch["inputs"], batch["inputs.camera_mat"], batch["inputs.world_mat"], batch["points"])
+        loss = occupancy_loss(logits, batch["points.occ"])
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimizer.step()
+        return float(loss.detach())
+
+    @torch.no_grad()
+    def validate(self) -> float:
+        """Mean IoU over the validation objects (fixed views and points)."""
+        assert self.val_set is not None
+        self.model.eval()
+        scores = []
+        bs = max(1, self.cfg.train.batch_size)
+        for start in range(0, len(self.val_set), bs):
+            batch = collate([self.val_set.validation_item(i) for i in range(start, min(start + bs, len(self.val_set)))])
+            batch = {k: v.to(self.device) for k, v in batch.items()}
+            with self.autocast:
+                logits = self.model(batch["inputs"], batch["inputs.camera_mat"], batch["inputs.world_mat"], batch["points_iou"])
+            pred = torch.sigmoid(logits.float()) >= self.cfg.train.iou_threshold
+            scores.append(iou(pred, batch["points_iou.occ"] > 0.5))
+        self.model.train()
+        return float(torch.cat(scores).mean())
+
+    # -- bookkeeping -------------------------------------------------------------------------
+    def checkpoint_state(self) -> dict[str, Any]:
+        return {
+            "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
+            "step": self.state.step, "config": json.dumps(to_dict(self.cfg)), "dataset_id": self.dataset_id,
+            "categories": self.categories, "best_iou": self.state.best_iou, "best_step": self.state.best_step,
+        }
+
+    def record(self, entry: dict[str, Any], writer: Any) -> None:
+        self.metrics.append(entry)
+        write_text(runs.metrics_path(self.run_dir), "".join(json.dumps(m) + "\n" for m in self.metrics))
+        if writer is not None:
+            for k, v in entry.items():
+                if k not in ("step", "split") and isinstance(v, (int, float)):
+                    writer.add_scalar(f"{entry['split']}/{k}", v, entry["step"])
+
+    def tensorboard(self) -> Any:
+        if not self.cfg.train.tensorboard:
+            return None
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+        except ImportError:
+            return None
+        return SummaryWriter(str(self.run_dir / "tensorboard"))
+
+    def run(self) -> dict[str, Any]:
+        """Train to ``total_steps``; returns (and writes) the summary."""
+        from tqdm import tqdm
+
+        t = self.cfg.train
+        runs.save_config(self.run_dir, self.cfg)
+        writer = self.tensorboard()
+        bar = tqdm(total=self.total_steps, initial=self.state.step, desc=f"train {self.cfg.model.name}",
+                   disable=not self.progress, dynamic_ncols=True)
+        start_time, start_step = time.perf_counter(), self.state.step
+        window_time, window_loss, window_n = time.perf_counter(), 0.0, 0
+        while self.state.step < self.total_steps:
+            loss = self.train_step(self.state.step)
+            self.state.step += 1
+            step = self.state.step
+            window_loss, window_n = window_loss + loss, window_n + 1
+            bar.update(1)
+            if step % t.log_every == 0 or step == self.total_steps:
+                elapsed = time.perf_counter() - window_time
+                rate = window_n * t.batch_size / max(elapsed, 1e-9)
+                self.record({"step": step, "split": "train", "loss": window_loss / window_n,
+                             "objects_per_s": rate, "epoch": (step - 1) // self.steps_per_epoch}, writer)
+                bar.set_postfix(loss=f"{window_loss / window_n:.2f}", obj_s=f"{rate:.1f}")
+                window_time, window_loss, window_n = time.perf_counter(), 0.0, 0
+            if self.val_set is not None and (step % t.val_every == 0 or step == self.total_steps):
+                score = self.validate()
+                self.record({"step": step, "split": "val", "iou": score}, writer)
+                if score > self.state.best_iou:
+                    self.state.best_iou, self.state.best_step = score, step
+                    runs.save_checkpoint(runs.checkpoint_path(self.run_dir, "best"), self.checkpoint_state())
+            if step % t.checkpoint_every == 0 or step == self.total_steps:
+                runs.save_checkpoint(runs.checkpoint_path(self.run_dir, "last"), self.checkpoint_state())
+        bar.close()
+        if writer is not None:
+            writer.close()
+        if self.val_set is None and self.state.step > 0:  # no validation: the last state is the best
+            runs.save_checkpoint(runs.checkpoint_path(self.run_dir, "best"), self.checkpoint_state())
+        summary = {
+            "model": self.cfg.model.name, "steps": self.state.step, "dataset_id": self.dataset_id,
+            "train_objects": len(self.train_set), "val_objects": len(self.val_set) if self.val_set else 0,
+            "best_iou": self.state.best_iou, "best_step": self.state.best_step,
+            "seconds": round(time.perf_counter() - start_time, 2), "steps_this_session": self.state.step - start_step,
+            "device": str(self.device),
+        }
+        write_json(self.run_dir / "summary.json", summary)
+        return summary
+
+
+def train(cfg: ExperimentConfig, run_dir: str | Path, resume: bool = False, progress: bool = True) -> dict[str, Any]:
+    """Check inputs, then train; see :class:`Trainer`."""
+    return Trainer(cfg, run_dir, resume=resume, progress=progress).run()
+
