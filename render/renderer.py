@@ -15,9 +15,9 @@ integrators are built once per :class:`Renderer`, so memory stays bounded.
 
 from __future__ import annotations
 
+import zlib
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -96,6 +96,12 @@ class RenderResult:
     def image_size(self) -> tuple[int, int]:
         """(W, H)."""
         return int(self.depth.shape[2]), int(self.depth.shape[1])
+
+
+def object_seed(base_seed: int, category: str, model_id: str) -> int:
+    """The seed of object ``category/model_id`` in a run with ``base_seed`` (independent of order and workers)."""
+    key = zlib.crc32(f"{category}/{model_id}".encode())
+    return int(np.random.SeedSequence([base_seed & 0xFFFFFFFF, key]).generate_state(1)[0] >> 1)
 
 
 def view_seed(seed: int, view: int) -> int:
@@ -204,7 +210,8 @@ class Renderer:
         return rgb, mask, depth, normal
 
     def render(
-        self, mesh: Any, views: Viewpoints | None = None, seed: int | None = None, K: np.ndarray | None = None
+        self, mesh: Any, views: Viewpoints | None = None, seed: int | None = None, K: np.ndarray | None = None,
+        on_view: Callable[[int], None] | None = None,
     ) -> RenderResult:
         """Render every view of ``mesh`` (path, trimesh.Trimesh, or PreparedMesh).
 
@@ -212,6 +219,7 @@ class Renderer:
             views: poses to render; None samples ``config.views`` with ``seed``.
             seed: this object's seed (viewpoints and noise); None uses ``config.seed``.
             K: (3, 3) or (N, 3, 3) intrinsics; None uses the configured fov and image size.
+            on_view: called with the view index after each view (progress bars).
         """
         seed = self.config.seed if seed is None else int(seed)
         prepared = self.prepare(mesh)
@@ -219,7 +227,11 @@ class Renderer:
         n = len(views)
         K_all = np.broadcast_to(self.default_K if K is None else np.asarray(K, float), (n, 3, 3)).copy()
         self.set_object(prepared)
-        outputs = [self.render_view(K_all[k], views.T[k], view_seed(seed, k)) for k in range(n)]
+        outputs = []
+        for k in range(n):
+            outputs.append(self.render_view(K_all[k], views.T[k], view_seed(seed, k)))
+            if on_view is not None:
+                on_view(k)
         rgb, mask, depth, normal = (np.stack([o[i] for o in outputs]) for i in range(4))
         return RenderResult(
             rgb=rgb, mask=mask, depth=depth, normal=normal, K=K_all, viewpoints=views,

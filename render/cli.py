@@ -1,0 +1,224 @@
+"""``3d43d render INPUT... --out DIR``: posed multi-view renderings in the OccNet layout.
+
+Resumable (complete objects are skipped; each object is written atomically), robust to bad meshes
+(one-line error, listed in ``<out>/failures.json``, exit status 1) and parallel (``--workers N``
+local processes, each recycled after ``--recycle-every`` objects so memory stays bounded).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import multiprocessing as mp
+import os
+import queue
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Callable
+
+from render import configs, layout
+from render.atomic import remove_stale_temporaries, write_json
+from render.errors import InputError
+from render.meshes import MeshSource, find_meshes
+from render.renderer import RenderConfig, object_seed
+
+HELP = "render posed RGB, masks, depth and normals of meshes into OccNet-style object folders"
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What happened to one object."""
+
+    source: MeshSource
+    """The object."""
+    error: str | None
+    """One-line error, or None when it was rendered."""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("inputs", nargs="+", metavar="INPUT", help="mesh files or folders (ShapeNet v1/v2 folders too)")
+    parser.add_argument("--out", required=True, type=Path, help="output data set root")
+    parser.add_argument("--config", type=Path, help="TOML file of render settings (flags override it)")
+    parser.add_argument("--workers", type=int, default=1, help="parallel render processes (default: 1)")
+    parser.add_argument("--recycle-every", type=int, default=500,
+                        help="restart a worker process after this many objects (bounds memory; default: 500)")
+    configs.add_arguments(parser, RenderConfig)
+
+
+def resolve_config(args: argparse.Namespace) -> RenderConfig:
+    """The render config: defaults, then ``--config`` TOML, then flags."""
+    cfg = RenderConfig()
+    if getattr(args, "config", None):
+        cfg = configs.from_dict(RenderConfig, configs.load_toml(args.config), where=str(args.config))
+    return configs.apply_overrides(cfg, configs.overrides_from_args(args))
+
+
+def render_object(renderer, source: MeshSource, out: Path, on_view: Callable[[int], None],
+                  write: Callable[[Callable[[], None]], None]) -> Outcome:
+    """Render one object and hand its (atomic) write to ``write``; bad input becomes an Outcome error."""
+    from render.writer import write_object_folder
+
+    seed = object_seed(renderer.config.seed, source.category, source.model_id)
+    try:
+        result = renderer.render(source.path, seed=seed, on_view=on_view)
+    except InputError as exc:
+        return Outcome(source, str(exc) if exc.path else f"{source.path}: {exc}")
+    except Exception as exc:  # a broken mesh must not end a run over thousands of objects
+        return Outcome(source, f"{source.path}: {type(exc).__name__}: {exc}".splitlines()[0])
+    write(lambda: write_object_folder(result, layout.object_dir(out, source.category, source.model_id)))
+    return Outcome(source, None)
+
+
+def _render_serial(cfg: RenderConfig, todo: list[MeshSource], out: Path, bar, report: Callable[[Outcome], None]) -> None:
+    """Render in this process; each object's files are written by a thread while the next renders."""
+    from render.renderer import Renderer
+
+    renderer = Renderer(cfg)
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        pending: list[tuple[Outcome, Future]] = []
+
+        def flush(keep: int) -> None:
+            while len(pending) > keep:
+                outcome, future = pending.pop(0)
+                try:
+                    future.result()
+                except OSError as exc:
+                    outcome = Outcome(outcome.source, f"{outcome.source.path}: cannot write: {exc}")
+                report(outcome)
+
+        for source in todo:
+            futures: list[Future] = []
+            outcome = render_object(renderer, source, out, lambda k: bar.update(1),
+                                    lambda job: futures.append(pool.submit(job)))
+            if futures:
+                pending.append((outcome, futures[0]))
+                flush(keep=1)
+            else:
+                report(outcome)
+        flush(keep=0)
+
+
+def _worker_main(cfg: RenderConfig, out: Path, tasks, results, max_objects: int) -> None:
+    """A worker process: render tasks until a None sentinel, or recycle after ``max_objects``."""
+    from render.renderer import Renderer
+
+    renderer = Renderer(cfg)
+    for _ in range(max_objects):
+        item = tasks.get()
+        if item is None:
+            results.put(("exit", os.getpid(), None))
+            return
+        index, source = item
+        results.put(("start", os.getpid(), index))
+        outcome = render_object(renderer, source, out, lambda k: results.put(("view", os.getpid(), 1)),
+                                lambda job: job())
+        results.put(("done", os.getpid(), outcome))
+    results.put(("recycle", os.getpid(), None))
+
+
+def _render_parallel(cfg: RenderConfig, todo: list[MeshSource], out: Path, workers: int, recycle: int, bar,
+                     report: Callable[[Outcome], None]) -> None:
+    """Render in ``workers`` spawned processes; a crashed worker fails its object and is replaced."""
+    ctx = mp.get_context("spawn")
+    tasks, results = ctx.Queue(), ctx.Queue()
+    for item in enumerate(todo):
+        tasks.put(item)
+    for _ in range(workers):
+        tasks.put(None)
+    cfg = replace(cfg, threads=cfg.threads or max(1, (os.cpu_count() or 1) // workers))
+
+    def spawn():
+        p = ctx.Process(target=_worker_main, args=(cfg, out, tasks, results, recycle), daemon=True)
+        p.start()
+        return p
+
+    procs = {p.pid: p for p in (spawn() for _ in range(workers))}
+    current: dict[int, int] = {}
+    finished = 0
+    while finished < len(todo):
+        try:
+            kind, pid, payload = results.get(timeout=1.0)
+        except queue.Empty:
+            for pid, p in list(procs.items()):
+                if not p.is_alive():
+                    del procs[pid]
+                    if pid in current:
+                        source = todo[current.pop(pid)]
+                        report(Outcome(source, f"{source.path}: render process died (exit code {p.exitcode})"))
+                        finished += 1
+                    new = spawn()
+                    procs[new.pid] = new
+            continue
+        if kind == "view":
+            bar.update(payload)
+        elif kind == "start":
+            current[pid] = payload
+        elif kind == "done":
+            current.pop(pid, None)
+            report(payload)
+            finished += 1
+        elif kind == "recycle":
+            procs.pop(pid).join()
+            new = spawn()
+            procs[new.pid] = new
+    for p in procs.values():
+        p.join(timeout=10)
+        if p.is_alive():
+            p.terminate()
+
+
+def _views_per_object(cfg: RenderConfig) -> int:
+    if cfg.views.kind == "poses":
+        from render.viewpoints import load_poses
+
+        return len(load_poses(cfg.views.poses_file))
+    return cfg.views.count
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    cfg = resolve_config(args)
+    if args.workers < 1:
+        raise InputError(f"--workers must be >= 1, got {args.workers}")
+    out: Path = args.out
+    sources = find_meshes(args.inputs)
+    if not sources:
+        raise InputError("no mesh files found (" + ", ".join(str(i) for i in args.inputs) + ")")
+    for category in sorted({s.category for s in sources}):
+        remove_stale_temporaries(out / category)
+    todo = [s for s in sources if not layout.is_complete(layout.object_dir(out, s.category, s.model_id))]
+    skipped = len(sources) - len(todo)
+    failures: list[dict] = []
+    rendered = 0
+    views_per_object = _views_per_object(cfg)
+    bar = tqdm(total=len(todo) * views_per_object, unit="view", desc=f"0/{len(todo)} objects", dynamic_ncols=True)
+
+    def report(outcome: Outcome) -> None:
+        nonlocal rendered
+        if outcome.error is None:
+            rendered += 1
+        else:
+            failures.append({"category": outcome.source.category, "model_id": outcome.source.model_id,
+                             "input": str(outcome.source.path), "error": outcome.error})
+            bar.write(f"error: {outcome.error}")
+            bar.update(views_per_object)  # a bad mesh fails before its first view
+        bar.set_description(f"{rendered + len(failures)}/{len(todo)} objects")
+
+    try:
+        if todo and args.workers == 1:
+            _render_serial(cfg, todo, out, bar, report)
+        elif todo:
+            _render_parallel(cfg, todo, out, min(args.workers, len(todo)), args.recycle_every, bar, report)
+    finally:
+        bar.close()
+        failures_path = out / layout.FAILURES_FILE
+        if failures:
+            write_json(failures_path, sorted(failures, key=lambda f: (f["category"], f["model_id"])))
+        elif rendered == len(todo):
+            failures_path.unlink(missing_ok=True)  # every earlier failure has now been rendered
+    print(f"rendered {rendered}, skipped {skipped} (already done), failed {len(failures)} -> {out}"
+          + (f" (see {out / layout.FAILURES_FILE})" if failures else ""))
+    return 1 if failures else 0
