@@ -104,3 +104,64 @@ class SphereModel(torch.nn.Module):
 
     def forward(self, images, K, T, points):
         return self.decode(self.encode(images, K, T), points)
+
+
+# ---------------------------------------------------------------------------------------------
+# A tiny data set in the conventions.md layout and stand-in runs
+# ---------------------------------------------------------------------------------------------
+
+
+def sphere_cameras(count: int, size: int, distance: float = 2.0, seed: int = 0):
+    """``count`` OpenCV cameras looking at the origin: azimuths evenly spaced, elevations 0..60 deg."""
+    from render.cameras import intrinsics_from_fov, look_at, spherical_to_position
+
+    azimuth = np.linspace(0, 360, count, endpoint=False)
+    elevation = np.linspace(0, 60, count)
+    eyes = spherical_to_position(azimuth, elevation, np.full(count, distance))
+    K = intrinsics_from_fov(40.0, size, size)
+    return [(K, look_at(eye), float(a), float(e)) for eye, a, e in zip(eyes, azimuth, elevation)]
+
+
+def make_eval_dataset(root: Path, categories=("ball", "orb"), per_category: int = 2, views: int = 6,
+                      size: int = 24, radius: float = 0.3, n_points: int = 4000) -> Path:
+    """Objects that are all spheres of ``radius``; view k is a flat grey image of brightness
+    0.7 + 0.3 k / (views - 1), so :class:`SphereModel` predicts a radius that depends on the views."""
+    import json
+
+    import yaml
+    from PIL import Image
+
+    root.mkdir(parents=True, exist_ok=True)
+    (root / "metadata.yaml").write_text(yaml.safe_dump({c: {"id": c, "name": c.capitalize()} for c in categories}))
+    (root / "dataset.json").write_text(json.dumps({"id": "tiny-spheres"}))
+    sphere = icosphere(radius, subdivisions=3)
+    for category in categories:
+        ids = [f"{category}-{i:05d}" for i in range(per_category)]
+        (root / category).mkdir(exist_ok=True)
+        (root / category / "test.lst").write_text("\n".join(ids) + "\n")
+        for i, model_id in enumerate(ids):
+            obj = root / category / model_id
+            (obj / "img").mkdir(parents=True, exist_ok=True)
+            cams = []
+            for k, (K, T, az, el) in enumerate(sphere_cameras(views, size, seed=i)):
+                value = int(255 * (0.7 + 0.3 * k / max(views - 1, 1)))
+                Image.new("RGB", (size, size), (value,) * 3).save(obj / "img" / f"{k:03d}.png")
+                cams.append({"file": f"img/{k:03d}.png", "K": K.tolist(), "T": T.tolist(),
+                             "azimuth_deg": az, "elevation_deg": el, "distance": 2.0})
+            (obj / "cameras.json").write_text(json.dumps({
+                "frame": "opencv", "coordinates": "normalized", "image_size": [size, size],
+                "loc": [0, 0, 0], "scale": 1.0, "views": cams}))
+            write_ground_truth(obj, ground_truth_of(sphere, inside_sphere(radius), n_points, n_points, seed=i))
+    return root
+
+
+def stand_in_loader(models: dict[str, torch.nn.Module], image_size: int = 16):
+    """A ``recon.runs.load_model`` stand-in: run folder name -> (model, ExperimentConfig, info)."""
+    from recon.config import ExperimentConfig
+
+    def load_model(run_dir, which="best", device="cpu"):
+        name = Path(run_dir).name
+        info = {"dataset_id": "tiny-spheres:train", "step": 1, "image_size": image_size, "checkpoint": f"{name}/{which}"}
+        return models[name].to(device).eval(), ExperimentConfig(), info
+
+    return load_model

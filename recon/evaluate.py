@@ -1,0 +1,460 @@
+"""Evaluate trained runs with OccNet's metrics: runs × objects × view counts × viewpoint regimes.
+
+For every cell the views are drawn by :func:`choose_views`, seeded by the object, the view count
+and the regime only, so every model sees the same inputs. Each (run, object) is written to
+``DIR/objects/<run>/<category>/<model_id>.json`` as soon as it is done, so an interrupted
+evaluation resumes object by object. The outputs of one call:
+
+* ``objects.csv``: one row per run × object × view count × regime (all metrics, view ids, status);
+* ``table.md``: per view count and regime, a paper-style table (categories as rows, metric groups
+  as columns with the runs side by side, the class mean last, Chamfer-L1 in OccNet's unit);
+* ``summary.json``: the evaluation config, every run's config and data-set ids, per-category and
+  mean metrics, and the number of empty / failed predictions.
+
+Viewpoint regimes (``viewpoints``), chosen among an object's stored views:
+
+* ``all``: any view;
+* ``elevation:LO:HI``: views whose elevation (degrees above the xz-plane) lies in [LO, HI];
+* ``within:DEG``: all chosen views within DEG degrees (angle between viewing directions from the
+  origin) of the first one, a narrow baseline.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import logging
+import math
+import time
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+import yaml
+
+from recon.extraction import ExtractionConfig, ExtractionResult, extract_mesh
+from recon.metrics import CHAMFER_L1_TABLE_SCALE, MetricsConfig, MeshMetrics, evaluate_mesh, fscore_column, load_ground_truth, worst_case_metrics
+from render.atomic import atomic_path, write_json, write_text
+from render.cameras import position_to_spherical
+from render.configs import config_id, to_dict
+from render.errors import InputError
+
+logger = logging.getLogger(__name__)
+
+#: run_dir, which, device -> (model, config, info), as recon.runs.load_model
+ModelLoader = Callable[..., tuple[torch.nn.Module, Any, dict[str, Any]]]
+
+
+@dataclass(frozen=True)
+class EvaluationConfig:
+    split: str = "test"
+    """Split file (<category>/<split>.lst) of the objects to evaluate."""
+    categories: tuple[str, ...] = ()
+    """Category folders or metadata.yaml names; empty: all."""
+    views: tuple[int, ...] = (1, 2, 3, 5)
+    """Numbers of input views."""
+    viewpoints: tuple[str, ...] = ("all",)
+    """Viewpoint regimes: 'all', 'elevation:LO:HI', 'within:DEG' (see recon/evaluate.py)."""
+    seed: int = 0
+    """Seed of the view choice (shared by every model)."""
+    checkpoint: str = "best"
+    """Checkpoint of each run: 'best' (validation IoU) or 'last'."""
+    device: str = "auto"
+    """Torch device; 'auto': CUDA when available, else CPU."""
+    save_meshes: bool = False
+    """Also write every predicted mesh (PLY) under DIR/meshes/."""
+    extraction: ExtractionConfig = field(default_factory=ExtractionConfig)
+    """Mesh extraction."""
+    metrics: MetricsConfig = field(default_factory=MetricsConfig)
+    """Metric settings."""
+
+    def __post_init__(self) -> None:
+        if not self.views or min(self.views) < 1:
+            raise InputError(f"views must be positive counts, got {self.views}")
+        for spec in self.viewpoints:
+            parse_regime(spec)
+
+
+# ---------------------------------------------------------------------------------------------
+# Views: regimes and the shared seeded choice
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ViewpointRegime:
+    kind: str
+    """'all', 'elevation' or 'within'."""
+    low: float = -90.0
+    """Elevation range start (degrees), for 'elevation'."""
+    high: float = 90.0
+    """Elevation range end (degrees), for 'elevation'."""
+    degrees: float = 180.0
+    """Largest angle to the first view, for 'within'."""
+
+
+def parse_regime(spec: str) -> ViewpointRegime:
+    """'all' | 'elevation:LO:HI' | 'within:DEG' -> :class:`ViewpointRegime` (InputError otherwise)."""
+    parts = spec.split(":")
+    try:
+        if parts == ["all"]:
+            return ViewpointRegime("all")
+        if parts[0] == "elevation" and len(parts) == 3:
+            low, high = float(parts[1]), float(parts[2])
+            if low <= high:
+                return ViewpointRegime("elevation", low=low, high=high)
+        if parts[0] == "within" and len(parts) == 2 and float(parts[1]) > 0:
+            return ViewpointRegime("within", degrees=float(parts[1]))
+    except ValueError:
+        pass
+    raise InputError(f"viewpoint regime {spec!r} is not 'all', 'elevation:LO:HI' (LO <= HI) or 'within:DEG'")
+
+
+def view_directions(T: np.ndarray) -> np.ndarray:
+    """Unit directions (V, 3) from the origin to the camera centres ``C = -R^T t`` of T (V, 3, 4)."""
+    centres = -np.einsum("vji,vj->vi", T[:, :, :3], T[:, :, 3])
+    return centres / np.linalg.norm(centres, axis=1, keepdims=True)
+
+
+def choose_views(T: np.ndarray, count: int, regime: str, seed: int, key: str) -> list[int]:
+    """Seeded choice of ``count`` distinct views among the V stored ones (T (V, 3, 4)).
+
+    The generator depends only on ``seed``, ``key`` (the object), ``count`` and ``regime``, never
+    on the model, so every run gets the same views. InputError when the object has too few views
+    in the regime.
+    """
+    spec = parse_regime(regime)
+    rng = np.random.default_rng([seed, zlib.crc32(key.encode()), count, zlib.crc32(regime.encode())])
+    directions = view_directions(T)
+    candidates = np.arange(len(T))
+    if spec.kind == "elevation":
+        _, elevation, _ = position_to_spherical(directions)
+        candidates = candidates[(elevation >= spec.low - 1e-6) & (elevation <= spec.high + 1e-6)]
+    if spec.kind == "within":
+        close = np.degrees(np.arccos(np.clip(directions @ directions.T, -1, 1))) <= spec.degrees + 1e-6
+        anchors = candidates[close.sum(axis=1) >= count]
+        if len(anchors) == 0:
+            raise InputError(f"no {count} views lie within {spec.degrees:g} degrees of each other", key)
+        anchor = int(rng.choice(anchors))
+        others = np.setdiff1d(candidates[close[anchor]], [anchor])
+        return [anchor] + [int(v) for v in rng.choice(others, size=count - 1, replace=False)]
+    if len(candidates) < count:
+        raise InputError(f"{count} views wanted in regime {regime!r}, the object has {len(candidates)}", key)
+    return [int(v) for v in rng.choice(candidates, size=count, replace=False)]
+
+
+def stored_extrinsics(object_dir: Path, image_folder: str) -> np.ndarray:
+    """T (V, 3, 4) of every stored view of an object (normalized frame), via recon.data."""
+    from PIL import Image
+
+    from recon.data import find_image_folder, list_view_files, read_cameras
+
+    folder = find_image_folder(object_dir, image_folder)
+    with Image.open(list_view_files(folder)[0]) as im:
+        size = im.size
+    return read_cameras(object_dir, folder, size)[1]
+
+
+# ---------------------------------------------------------------------------------------------
+# One prediction
+# ---------------------------------------------------------------------------------------------
+
+
+def resolve_device(device: str) -> torch.device:
+    """'auto' -> CUDA when available, else CPU; anything else as torch reads it."""
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(device)
+
+
+def reconstruct(
+    model: torch.nn.Module, images: torch.Tensor, K: torch.Tensor, T: torch.Tensor,
+    config: ExtractionConfig, device: torch.device,
+) -> ExtractionResult:
+    """Mesh of one object from its posed views: images (V, 3, H, W) in [0, 1], K (V, 3, 3), T (V, 3, 4)."""
+    if images.ndim != 4 or K.shape != (len(images), 3, 3) or T.shape != (len(images), 3, 4):
+        raise ValueError(f"expected images (V, 3, H, W), K (V, 3, 3), T (V, 3, 4); got "
+                         f"{tuple(images.shape)}, {tuple(K.shape)}, {tuple(T.shape)}")
+    model.eval()
+    with torch.no_grad():
+        code = model.encode(images[None].to(device), K[None].to(device), T[None].to(device))
+
+    def field(points: torch.Tensor) -> torch.Tensor:
+        return model.decode(code, points[None].to(device))[0].float().cpu()
+
+    return extract_mesh(field, config)
+
+
+# ---------------------------------------------------------------------------------------------
+# The loop
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass
+class RunHandle:
+    label: str
+    """Column name of the run (its folder name, made unique)."""
+    run_dir: Path
+    """The run folder."""
+    model: torch.nn.Module
+    """The loaded model."""
+    config: Any
+    """Its resolved training config."""
+    info: dict[str, Any]
+    """recon.runs.load_model's info (dataset_id, step, image_size, ...)."""
+
+
+def _labels(run_dirs: list[Path]) -> list[str]:
+    labels: list[str] = []
+    for run_dir in run_dirs:
+        base = Path(run_dir).resolve().name or "run"
+        label, k = base, 2
+        while label in labels:
+            label, k = f"{base}-{k}", k + 1
+        labels.append(label)
+    return labels
+
+
+def _mesh_path(out: Path, run: str, category: str, model_id: str, views: int, regime: str) -> Path:
+    safe = regime.replace(":", "_")
+    return out / "meshes" / run / category / model_id / f"{views}views-{safe}.ply"
+
+
+def evaluate_object(run: RunHandle, record, config: EvaluationConfig, out: Path, device: torch.device) -> list[dict[str, Any]]:
+    """All (view count, regime) rows of one run on one object."""
+    from recon.data import load_views
+
+    image_folder = run.config.data.image_folder
+    truth = load_ground_truth(record.path)
+    T_all = stored_extrinsics(record.path, image_folder)
+    key = f"{record.category}/{record.model_id}"
+    rows = []
+    for count in config.views:
+        for regime in config.viewpoints:
+            row: dict[str, Any] = {"run": run.label, "category": record.category, "model_id": record.model_id,
+                                   "views": count, "viewpoints": regime, "view_ids": "", "status": "ok", "reason": ""}
+            start = time.perf_counter()
+            try:
+                ids = choose_views(T_all, count, regime, config.seed, key)
+                row["view_ids"] = " ".join(map(str, ids))
+                views = load_views(record.path, ids, int(run.info["image_size"]), image_folder=image_folder)
+                result = reconstruct(run.model, views["images"], views["K"], views["T"], config.extraction, device)
+                mesh, n_queries = result.mesh, result.n_queries
+            except (InputError, RuntimeError, ValueError) as exc:
+                logger.warning("%s %s, %d views, %s: prediction failed: %s", run.label, key, count, regime, exc)
+                mesh, n_queries, row["status"], row["reason"] = None, 0, "failed", str(exc).splitlines()[0]
+            extraction_s = time.perf_counter() - start
+            metrics: MeshMetrics = evaluate_mesh(mesh, truth, config.metrics)
+            if metrics.empty and row["status"] == "ok":
+                row["status"] = "empty"
+            if mesh is not None and config.save_meshes and len(mesh.faces):
+                with atomic_path(_mesh_path(out, run.label, record.category, record.model_id, count, regime)) as tmp:
+                    mesh.export(tmp)
+            metric_row = metrics.as_row()
+            metric_row.pop("empty")
+            row.update(metric_row)
+            row.update(faces=0 if mesh is None else len(mesh.faces), queries=n_queries,
+                       extraction_s=round(extraction_s, 4), metrics_s=round(time.perf_counter() - start - extraction_s, 4))
+            rows.append(row)
+    return rows
+
+
+def _fingerprint(config: EvaluationConfig, run: RunHandle) -> str:
+    settings = to_dict(dataclasses.replace(config, save_meshes=False, device="auto", categories=()))
+    return config_id({"evaluation": settings, "checkpoint": run.info.get("checkpoint"), "step": run.info.get("step")})
+
+
+def _cached_rows(path: Path, fingerprint: str, config: EvaluationConfig, out: Path) -> list[dict[str, Any]] | None:
+    import json
+
+    if not path.is_file():
+        return None
+    try:
+        stored = json.loads(path.read_text())
+    except json.JSONDecodeError:
+        return None
+    if stored.get("fingerprint") != fingerprint:
+        return None
+    rows = stored["rows"]
+    if config.save_meshes and any(
+        r["faces"] and not _mesh_path(out, r["run"], r["category"], r["model_id"], r["views"], r["viewpoints"]).is_file()
+        for r in rows
+    ):
+        return None
+    return rows
+
+
+def load_runs(run_dirs: list[Path], config: EvaluationConfig, device: torch.device, load_model: ModelLoader | None) -> list[RunHandle]:
+    """Load every run's model (``recon.runs.load_model`` unless a loader is given)."""
+    if load_model is None:
+        from recon.runs import load_model
+    return [
+        RunHandle(label, Path(run_dir), *load_model(run_dir, which=config.checkpoint, device=device))
+        for label, run_dir in zip(_labels(run_dirs), run_dirs)
+    ]
+
+
+def evaluate_runs(
+    run_dirs: list[str | Path], data_root: str | Path, out: str | Path, config: EvaluationConfig | None = None,
+    load_model: ModelLoader | None = None, progress: bool = True,
+) -> dict[str, Any]:
+    """Evaluate runs on a data set split and write objects.csv, table.md and summary.json into ``out``.
+
+    Returns the summary (as written to summary.json).
+    """
+    from tqdm import tqdm
+
+    from recon.data import dataset_id, list_objects
+
+    config = config or EvaluationConfig()
+    out, data_root = Path(out), Path(data_root)
+    if not run_dirs:
+        raise InputError("give at least one run folder (--run runs/NAME)")
+    records = list_objects(data_root, config.categories, config.split)
+    if not records:
+        raise InputError(f"no objects in split {config.split!r}", data_root)
+    device = resolve_device(config.device)
+    runs = load_runs([Path(r) for r in run_dirs], config, device, load_model)
+    rows: list[dict[str, Any]] = []
+    reused = 0
+    with tqdm(total=len(runs) * len(records), desc="evaluate", unit="object", disable=not progress) as bar:
+        for run in runs:
+            fingerprint = _fingerprint(config, run)
+            for record in records:
+                bar.set_postfix_str(f"{run.label} {record.category}/{record.model_id}")
+                path = out / "objects" / run.label / record.category / f"{record.model_id}.json"
+                cached = _cached_rows(path, fingerprint, config, out)
+                if cached is None:
+                    cached = evaluate_object(run, record, config, out, device)
+                    write_json(path, {"fingerprint": fingerprint, "rows": cached})
+                else:
+                    reused += 1
+                rows.extend(cached)
+                bar.update()
+    names = category_names(data_root)
+    summary = summarize(rows, runs, config, dataset_id(data_root, records), names)
+    summary["reused_objects"] = reused
+    write_text(out / "objects.csv", rows_to_csv(rows))
+    write_text(out / "table.md", markdown_tables(summary, config, names))
+    write_json(out / "summary.json", summary)
+    return summary
+
+
+# ---------------------------------------------------------------------------------------------
+# Aggregation and tables
+# ---------------------------------------------------------------------------------------------
+
+METRIC_COLUMNS = ("iou", "chamfer_l1", "chamfer_l2", "accuracy", "completeness", "normal_consistency")
+
+
+def metric_columns(config: MetricsConfig) -> tuple[str, ...]:
+    return METRIC_COLUMNS + tuple(fscore_column(t) for t in config.fscore_thresholds)
+
+
+def cell_key(views: int, regime: str) -> str:
+    return f"{views}-views/{regime}"
+
+
+def summarize(rows: list[dict[str, Any]], runs: list[RunHandle], config: EvaluationConfig, data_id: str,
+              names: dict[str, str]) -> dict[str, Any]:
+    """Per run and cell: per-category means, the class mean (OccNet's), empty / failed counts."""
+    columns = metric_columns(config.metrics)
+    results: dict[str, Any] = {}
+    for run in runs:
+        per_run = results.setdefault(run.label, {})
+        for count in config.views:
+            for regime in config.viewpoints:
+                cell = [r for r in rows if r["run"] == run.label and r["views"] == count and r["viewpoints"] == regime]
+                categories = sorted({r["category"] for r in cell}, key=lambda c: names.get(c, c))
+                per_category = {
+                    c: {m: float(np.mean([r[m] for r in cell if r["category"] == c])) for m in columns}
+                    for c in categories
+                }
+                per_run[cell_key(count, regime)] = {
+                    "per_category": per_category,
+                    "mean": {m: float(np.mean([per_category[c][m] for c in categories])) for m in columns},
+                    "objects": len(cell),
+                    "empty": sum(r["status"] == "empty" for r in cell),
+                    "failed": sum(r["status"] == "failed" for r in cell),
+                }
+    return {
+        "dataset_id": data_id,
+        "evaluation": to_dict(config),
+        "worst_case_for_empty": worst_case_metrics(config.metrics.fscore_thresholds).as_row(),
+        "chamfer_l1_table_scale": CHAMFER_L1_TABLE_SCALE,
+        "runs": {
+            run.label: {"run_dir": str(run.run_dir), "info": run.info, "config": to_dict(run.config)} for run in runs
+        },
+        "results": results,
+    }
+
+
+def rows_to_csv(rows: list[dict[str, Any]]) -> str:
+    """The per-object rows as CSV text (columns in the order of the first row)."""
+    buffer = io.StringIO()
+    if rows:
+        writer = csv.DictWriter(buffer, fieldnames=list(rows[0]), lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+    return buffer.getvalue()
+
+
+def category_names(root: Path) -> dict[str, str]:
+    """Category folder -> display name (first name in metadata.yaml; the folder otherwise)."""
+    meta = Path(root) / "metadata.yaml"
+    if not meta.is_file():
+        return {}
+    try:
+        data = yaml.safe_load(meta.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise InputError(f"not valid YAML: {exc}", meta) from None
+    return {str(k): str((v or {}).get("name", k)).split(",")[0].strip() for k, v in data.items()}
+
+
+#: table column groups: (metric column, header, scale, decimals)
+TABLE_GROUPS = (
+    ("iou", "IoU ↑", 1.0, 3),
+    ("chamfer_l1", "Chamfer-L1 ↓ (1 = max edge/10)", CHAMFER_L1_TABLE_SCALE, 3),
+    ("normal_consistency", "Normal consistency ↑", 1.0, 3),
+)
+
+
+def markdown_tables(summary: dict[str, Any], config: EvaluationConfig, names: dict[str, str]) -> str:
+    """One paper-style table per (view count, regime): categories as rows, metric groups × runs."""
+    groups = TABLE_GROUPS + tuple(
+        (fscore_column(t), f"F-score@{100 * t:g}% ↑", 1.0, 3) for t in config.metrics.fscore_thresholds[:1]
+    )
+    runs = list(summary["results"])
+    lines = [
+        f"# Evaluation on `{summary['dataset_id']}` (split `{config.split}`)",
+        "",
+        "Means over the objects of each category; **mean** is the mean over categories (OccNet's class mean). "
+        f"Chamfer-L1 is ×{CHAMFER_L1_TABLE_SCALE:g} the normalized distance: OccNet's unit, 1/10 of the "
+        "object's largest bounding-box edge. F-score threshold in % of the unit cube. Empty or failed predictions "
+        "count with im2mesh's worst-case values.",
+        "",
+    ]
+    for count in config.views:
+        for regime in config.viewpoints:
+            key = cell_key(count, regime)
+            cells = {run: summary["results"][run][key] for run in runs}
+            categories = sorted({c for cell in cells.values() for c in cell["per_category"]}, key=lambda c: names.get(c, c))
+            lines += [f"## {count} view{'s' if count > 1 else ''}, viewpoints `{regime}`", ""]
+            header = ["category"] + [f"{title} · {run}" for _, title, _, _ in groups for run in runs]
+            lines.append("| " + " | ".join(header) + " |")
+            lines.append("|---|" + "---:|" * (len(header) - 1))
+            for name, getter in [(names.get(c, c), lambda cell, c=c: cell["per_category"].get(c)) for c in categories] + [
+                ("**mean**", lambda cell: cell["mean"])
+            ]:
+                values = []
+                for metric, _, scale, decimals in groups:
+                    for run in runs:
+                        stats = getter(cells[run])
+                        values.append("–" if stats is None or math.isnan(stats[metric]) else f"{scale * stats[metric]:.{decimals}f}")
+                lines.append("| " + " | ".join([name] + values) + " |")
+            counts = ", ".join(f"{run}: {cells[run]['empty']} empty, {cells[run]['failed']} failed of {cells[run]['objects']}" for run in runs)
+            lines += ["", f"Empty / failed predictions: {counts}.", ""]
+    return "\n".join(lines)

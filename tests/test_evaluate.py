@@ -1,0 +1,160 @@
+import csv
+import json
+import importlib.util
+
+import numpy as np
+import pytest
+
+from helpers_eval import SphereModel, make_eval_dataset, sphere_cameras, stand_in_loader
+from recon.evaluate import EvaluationConfig, choose_views, evaluate_runs, parse_regime, view_directions
+from recon.extraction import ExtractionConfig
+from recon.metrics import MetricsConfig, WORST_DISTANCE
+from render.errors import InputError
+
+SMALL = dict(
+    extraction=ExtractionConfig(resolution_0=8, upsampling_steps=1),
+    metrics=MetricsConfig(n_surface_points=2000),
+)
+
+
+def _T(views: int) -> np.ndarray:
+    return np.stack([T for _, T, _, _ in sphere_cameras(views, 16)])
+
+
+def test_choose_views_is_seeded_distinct_and_respects_regimes():
+    T = _T(12)  # elevations 0..60 deg
+    a = choose_views(T, 3, "all", seed=0, key="cat/obj")
+    assert a == choose_views(T, 3, "all", seed=0, key="cat/obj")
+    assert len(set(a)) == 3
+    assert a != choose_views(T, 3, "all", seed=0, key="cat/other") or a != choose_views(T, 3, "all", seed=1, key="cat/obj")
+    elevation = np.degrees(np.arcsin(view_directions(T)[:, 1]))
+    high = choose_views(T, 2, "elevation:30:60", seed=0, key="cat/obj")
+    assert all(30 - 1e-6 <= elevation[v] <= 60 + 1e-6 for v in high)
+    narrow = choose_views(T, 2, "within:40", seed=0, key="cat/obj")
+    d = view_directions(T)[narrow]
+    assert np.degrees(np.arccos(np.clip(d[0] @ d[1], -1, 1))) <= 40 + 1e-6
+    with pytest.raises(InputError, match="the object has 1"):
+        choose_views(T, 2, "elevation:0:1", seed=0, key="cat/obj")
+    with pytest.raises(InputError, match="within 1 degrees"):
+        choose_views(T, 3, "within:1", seed=0, key="cat/obj")
+
+
+@pytest.mark.parametrize("spec", ["some", "elevation:10", "elevation:30:10", "within:-3", "within:x"])
+def test_bad_regimes_are_input_errors(spec):
+    with pytest.raises(InputError, match="viewpoint regime"):
+        parse_regime(spec)
+    with pytest.raises(InputError):
+        EvaluationConfig(viewpoints=(spec,))
+
+
+def test_evaluate_two_runs_end_to_end_and_resume(tmp_path):
+    root = make_eval_dataset(tmp_path / "data")
+    runs = [tmp_path / "runs" / "good", tmp_path / "runs" / "empty"]
+    for r in runs:
+        r.mkdir(parents=True)
+    loader = stand_in_loader({"good": SphereModel(), "empty": SphereModel(empty=True)})
+    config = EvaluationConfig(views=(1, 2), viewpoints=("all", "elevation:20:60"), save_meshes=True, **SMALL)
+    out = tmp_path / "eval"
+    summary = evaluate_runs(runs, root, out, config, load_model=loader, progress=False)
+
+    with open(out / "objects.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 2 * 4 * 2 * 2  # runs x objects x view counts x regimes
+    good = [r for r in rows if r["run"] == "good"]
+    empty = [r for r in rows if r["run"] == "empty"]
+    assert all(r["status"] == "ok" and float(r["iou"]) > 0.5 for r in good)
+    assert all(r["status"] == "empty" and float(r["iou"]) == 0 and float(r["chamfer_l1"]) == pytest.approx(WORST_DISTANCE)
+               for r in empty)
+    # the same views for every model
+    key = lambda r: (r["category"], r["model_id"], r["views"], r["viewpoints"])
+    assert {key(r): r["view_ids"] for r in good} == {key(r): r["view_ids"] for r in empty}
+    # the brighter views give the good model a larger sphere: metrics depend on the chosen views
+    assert len({round(float(r["iou"]), 4) for r in good}) > 1
+
+    cell = summary["results"]["empty"]["1-views/all"]
+    assert cell["empty"] == 4 and cell["objects"] == 4 and cell["failed"] == 0
+    assert summary["results"]["good"]["2-views/all"]["mean"]["iou"] > 0.5
+    assert summary["dataset_id"].startswith("tiny-spheres:")
+    on_disk = json.loads((out / "summary.json").read_text())
+    assert on_disk["runs"]["good"]["info"]["dataset_id"] == "tiny-spheres:train"
+    assert "model" in on_disk["runs"]["good"]["config"]
+
+    table = (out / "table.md").read_text()
+    assert table.count("## ") == 4 and "Chamfer-L1 ↓ (1 = max edge/10) · good" in table
+    section = table.split("## 2 views, viewpoints `all`")[1].split("##")[0]
+    body = [line for line in section.splitlines() if line.startswith("| ")][1:]
+    assert [line.split(" | ")[0] for line in body] == ["| Ball", "| Orb", "| **mean**"]
+    assert "empty: 4 empty" in section
+    assert list((out / "meshes" / "good").rglob("*.ply")) and not (out / "meshes" / "empty").exists()
+
+    # resume: everything reused; a cached object is not recomputed (its stored value comes back)
+    cached = out / "objects" / "good" / "ball" / "ball-00000.json"
+    stored = json.loads(cached.read_text())
+    stored["rows"][0]["iou"] = 0.125
+    cached.write_text(json.dumps(stored))
+    (out / "objects" / "good" / "orb" / "orb-00001.json").unlink()
+    again = evaluate_runs(runs, root, out, config, load_model=loader, progress=False)
+    assert again["reused_objects"] == 7
+    with open(out / "objects.csv") as f:
+        assert float(next(csv.DictReader(f))["iou"]) == 0.125
+    # other settings: recomputed
+    other = evaluate_runs(runs, root, out, EvaluationConfig(views=(1, 2), viewpoints=("all", "elevation:20:60"),
+                          seed=5, **SMALL), load_model=loader, progress=False)
+    assert other["reused_objects"] == 0
+
+
+def test_failed_prediction_counts_as_worst_case(tmp_path):
+    root = make_eval_dataset(tmp_path / "data", categories=("ball",), per_category=1, views=3)
+    (tmp_path / "r").mkdir()
+    config = EvaluationConfig(views=(5,), **SMALL)  # more views than the object has
+    summary = evaluate_runs([tmp_path / "r"], root, tmp_path / "out", config,
+                            load_model=stand_in_loader({"r": SphereModel()}), progress=False)
+    cell = summary["results"]["r"]["5-views/all"]
+    assert cell["failed"] == 1 and cell["mean"]["iou"] == 0.0
+    with open(tmp_path / "out" / "objects.csv") as f:
+        row = next(csv.DictReader(f))
+    assert row["status"] == "failed" and "the object has 3" in row["reason"]
+
+
+def test_bad_inputs(tmp_path):
+    root = make_eval_dataset(tmp_path / "data", categories=("ball",), per_category=1, views=3)
+    with pytest.raises(InputError, match="no test2.lst"):
+        evaluate_runs([tmp_path], root, tmp_path / "o", EvaluationConfig(split="test2"), load_model=stand_in_loader({}))
+    with pytest.raises(InputError, match="at least one run"):
+        evaluate_runs([], root, tmp_path / "o", load_model=stand_in_loader({}))
+    with pytest.raises(InputError, match="views"):
+        EvaluationConfig(views=(0,))
+
+
+def _smoke_run(run_dir):
+    """An untrained smoke-preset 3D43D run folder written with recon.runs (the real model interface)."""
+    from recon.config import resolve_config
+    from recon.models import build_model
+    from recon.runs import save_checkpoint, save_config
+    from render.configs import to_dict
+
+    cfg = resolve_config("smoke", model="3d43d")
+    model = build_model(cfg.model)
+    save_config(run_dir, cfg)
+    state = {"model": model.state_dict(), "step": 0, "config": json.dumps(to_dict(cfg)), "dataset_id": "tiny"}
+    save_checkpoint(run_dir / "checkpoints" / "best.pt", state)
+
+
+@pytest.mark.skipif(importlib.util.find_spec("recon.runs") is None, reason="recon.runs (model helper) not landed")
+def test_evaluate_command_on_a_smoke_run(tmp_path, capsys):
+    from pipelines.cli import main
+
+    root = make_eval_dataset(tmp_path / "data", categories=("ball",), per_category=1, views=3)
+    run_dir = tmp_path / "runs" / "smoke"
+    _smoke_run(run_dir)
+    out = tmp_path / "eval"
+    argv = ["evaluate", "--run", str(run_dir), "--data", str(root), "--out", str(out), "--views", "1,2",
+            "--no-progress", "--extraction.resolution_0", "8", "--extraction.upsampling_steps", "1",
+            "--metrics.n_surface_points", "1000"]
+    assert main(argv) == 0
+    assert "smoke  2 views" in capsys.readouterr().out
+    assert {p.name for p in out.iterdir()} >= {"objects.csv", "table.md", "summary.json", "objects"}
+    bad = list(argv)
+    bad[2] = str(tmp_path / "runs" / "nope")
+    assert main(bad) == 2
+    assert "no such run folder" in capsys.readouterr().err
