@@ -60,24 +60,31 @@ def fov_from_intrinsics(K: np.ndarray, width: int, height: int, fov_axis: str = 
 
 
 def look_at(eye: np.ndarray, target: np.ndarray = (0.0, 0.0, 0.0), up: np.ndarray = (0.0, 1.0, 0.0)) -> np.ndarray:
-    """OpenCV world-to-camera ``T`` (3, 4) of a camera at ``eye`` looking at ``target``.
+    """OpenCV world-to-camera ``T`` (3, 4) of a camera at ``eye`` (3,) looking at ``target`` (3,).
 
     Image "up" (-y of the camera) points along ``up`` projected on the image plane; when the view
-    direction is parallel to ``up``, -z is used as up instead.
+    direction is parallel to ``up``, world +z is used to fix the image x axis instead.
     """
-    eye, target, up = (_check(n, v, (3,)) for n, v in (("eye", eye), ("target", target), ("up", up)))
-    forward = target - eye
-    norm = np.linalg.norm(forward)
-    if norm < 1e-12:
+    return look_at_batch(_check("eye", eye, (3,))[None], target, up)[0]
+
+
+def look_at_batch(eyes: np.ndarray, target: np.ndarray = (0.0, 0.0, 0.0), up: np.ndarray = (0.0, 1.0, 0.0)) -> np.ndarray:
+    """:func:`look_at` for many cameras: ``eyes`` (N, 3) -> ``T`` (N, 3, 4)."""
+    eyes = _check("eyes", eyes, (None, 3))
+    target, up = _check("target", target, (3,)), _check("up", up, (3,))
+    forward = target - eyes
+    norm = np.linalg.norm(forward, axis=1, keepdims=True)
+    if np.any(norm < 1e-12):
         raise ValueError("look_at: eye and target coincide")
     z = forward / norm
     x = np.cross(z, up)  # camera x (right) = forward x up
-    if np.linalg.norm(x) < 1e-9 * max(1.0, np.linalg.norm(up)):
-        x = np.cross(z, np.array([0.0, 0.0, 1.0]))
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    R = np.stack([x, y, z])
-    return np.concatenate([R, (-R @ eye)[:, None]], axis=1)
+    degenerate = np.linalg.norm(x, axis=1) < 1e-9 * max(1.0, float(np.linalg.norm(up)))
+    x[degenerate] = np.cross(z[degenerate], np.array([0.0, 0.0, 1.0]))
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    y = np.cross(z, x)  # camera y (down)
+    R = np.stack([x, y, z], axis=1)
+    t = -np.einsum("nij,nj->ni", R, eyes)
+    return np.concatenate([R, t[:, :, None]], axis=2)
 
 
 def spherical_to_position(azimuth_deg: np.ndarray, elevation_deg: np.ndarray, distance: np.ndarray) -> np.ndarray:

@@ -170,6 +170,8 @@ def load_mesh(path: str | Path) -> list:
         parts = [g for g in loaded.dump(concatenate=False) if isinstance(g, trimesh.Trimesh)]
     elif isinstance(loaded, trimesh.Trimesh):
         parts = [loaded]
+    elif type(loaded).__name__ in ("PointCloud", "Path2D", "Path3D"):
+        raise InputError(f"mesh has no faces (trimesh read a {type(loaded).__name__})", path)
     else:
         raise InputError(f"not a triangle mesh (trimesh read a {type(loaded).__name__})", path)
     return parts

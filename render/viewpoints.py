@@ -79,7 +79,7 @@ def from_spherical(azimuth_deg: np.ndarray, elevation_deg: np.ndarray, distance:
     if np.any(d <= 0):
         raise ValueError("camera distances must be positive")
     eyes = cameras.spherical_to_position(az, el, d)
-    T = np.stack([cameras.look_at(eye) for eye in eyes]) if len(eyes) else np.zeros((0, 3, 4))
+    T = cameras.look_at_batch(eyes)
     return Viewpoints(T=T, azimuth_deg=az, elevation_deg=el, distance=d)
 
 

@@ -1,0 +1,76 @@
+"""Shared helpers of the render tests: small meshes on disk, small configs, geometric checks."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from render.renderer import RenderConfig
+from render.viewpoints import ViewpointConfig
+
+
+def small_config(**overrides) -> RenderConfig:
+    """A fast render config (48x40 px, 4 spp, 3 views on the sphere)."""
+    views = overrides.pop("views", ViewpointConfig(kind="sphere", count=3, distance=2.2))
+    cfg = RenderConfig(width=48, height=40, spp=4, fov_deg=45.0, views=views)
+    for key, value in overrides.items():
+        setattr(cfg, key, value)
+    return cfg
+
+
+def lumpy_mesh() -> trimesh.Trimesh:
+    """A non-convex test object, off the origin and not unit-sized (so loc/scale matter)."""
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=0.8)
+    box = trimesh.creation.box(extents=(1.6, 0.5, 0.5))
+    box.apply_translation((0.4, 0.6, 0.0))
+    mesh = trimesh.util.concatenate([ball, box])
+    mesh.apply_scale((3.0, 2.0, 2.5))
+    mesh.apply_translation((10.0, -4.0, 2.0))
+    return mesh
+
+
+def write_meshes(folder: Path) -> dict[str, Path]:
+    """Write a few valid meshes in different formats into ``folder``; returns name -> path."""
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = {
+        "box": folder / "box.obj",
+        "ball": folder / "ball.ply",
+        "lumpy": folder / "lumpy.stl",
+    }
+    trimesh.creation.box(extents=(1.0, 2.0, 0.5)).export(paths["box"])
+    trimesh.creation.icosphere(subdivisions=2).export(paths["ball"])
+    lumpy_mesh().export(paths["lumpy"])
+    return paths
+
+
+def write_nan_obj(path: Path) -> Path:
+    """An OBJ whose third vertex is NaN."""
+    path.write_text("v 0 0 0\nv 1 0 0\nv nan 1 0\nf 1 2 3\n")
+    return path
+
+
+def mask_hits(mask: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """(N,) bool: a projected point ``uv`` (N, 2) is covered by the mask (H, W).
+
+    The mask is sampled at pixel centres, so a point inside the silhouette whose own pixel centre
+    lies just outside it counts as covered when one of the 4 pixel centres around it is covered
+    (the bilinear footprint of the point).
+    """
+    h, w = mask.shape
+    i0 = np.floor(uv[:, 0] - 0.5).astype(int)
+    j0 = np.floor(uv[:, 1] - 0.5).astype(int)
+    hit = np.zeros(len(uv), bool)
+    for di in (0, 1):
+        for dj in (0, 1):
+            i, j = i0 + di, j0 + dj
+            ok = (i >= 0) & (i < w) & (j >= 0) & (j < h)
+            hit[ok] |= mask[j[ok], i[ok]]
+    return hit
+
+
+def distance_to_surface(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
+    """(N,) distance of ``points`` (N, 3) to the surface of ``mesh``."""
+    _, dist, _ = trimesh.proximity.closest_point(mesh, points)
+    return dist
