@@ -158,3 +158,99 @@ def test_evaluate_command_on_a_smoke_run(tmp_path, capsys):
     bad[2] = str(tmp_path / "runs" / "nope")
     assert main(bad) == 2
     assert "no such run folder" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------------------------
+# 3d43d reconstruct
+# ---------------------------------------------------------------------------------------------
+
+
+class RecordingSphereModel(SphereModel):
+    """SphereModel that keeps the inputs of its last encode call."""
+
+    def encode(self, images, K, T):
+        self.seen = (images, K, T)
+        return super().encode(images, K, T)
+
+
+def _user_inputs(tmp_path, sizes=((40, 30), (24, 24)), mask=False):
+    from PIL import Image
+
+    cams, files = [], []
+    for k, ((W, H), (K, T, _, _)) in enumerate(zip(sizes, sphere_cameras(len(sizes), 1))):
+        K = np.array([[50.0, 0, W / 2], [0, 50.0, H / 2], [0, 0, 1]])
+        path = tmp_path / f"photo{k}.png"
+        pixels = np.zeros((H, W, 3), np.uint8)
+        pixels[..., 0] = 200  # red everywhere
+        Image.fromarray(pixels).save(path)
+        files.append(path)
+        if mask:
+            m = np.zeros((H, W), np.uint8)
+            m[: H // 2] = 255
+            Image.fromarray(m).save(tmp_path / f"mask{k}.png")
+        cams.append({"file": f"img/{path.name}", "K": K.tolist(), "T": T.tolist()})
+    cameras = tmp_path / "cameras.json"
+    cameras.write_text(json.dumps({"frame": "opencv", "coordinates": "normalized", "views": cams}))
+    return files, cameras
+
+
+def _reconstruct(monkeypatch, tmp_path, model, files, cameras, *extra):
+    import recon.runs
+    from pipelines.cli import main
+
+    monkeypatch.setattr(recon.runs, "load_model", stand_in_loader({"run": model}, image_size=16))
+    (tmp_path / "run").mkdir(exist_ok=True)
+    argv = ["reconstruct", "--run", str(tmp_path / "run"), *map(str, files), "--cameras", str(cameras),
+            "-o", str(tmp_path / "mesh.ply"), "--extraction.resolution_0", "8", "--extraction.upsampling_steps", "1", *extra]
+    return main(argv)
+
+
+def test_reconstruct_resizes_images_and_scales_K(monkeypatch, tmp_path, capsys):
+    import trimesh
+
+    files, cameras = _user_inputs(tmp_path)
+    model = RecordingSphereModel()
+    # the images are given in reverse order: cameras are matched by file name
+    assert _reconstruct(monkeypatch, tmp_path, model, files[::-1], cameras) == 0
+    images, K, T = model.seen
+    assert images.shape == (1, 2, 3, 16, 16)
+    np.testing.assert_allclose(K[0, 0].numpy(), [[50 * 16 / 24, 0, 8], [0, 50 * 16 / 24, 8], [0, 0, 1]], rtol=1e-6)
+    np.testing.assert_allclose(K[0, 1].numpy(), [[50 * 16 / 40, 0, 8], [0, 50 * 16 / 30, 8], [0, 0, 1]], rtol=1e-6)
+    mesh = trimesh.load(tmp_path / "mesh.ply")
+    assert len(mesh.faces) > 0 and "wrote" in capsys.readouterr().out
+
+
+def test_reconstruct_masks_the_background(monkeypatch, tmp_path):
+    files, cameras = _user_inputs(tmp_path, mask=True)
+    model = RecordingSphereModel()
+    masks = [tmp_path / "mask0.png", tmp_path / "mask1.png"]
+    assert _reconstruct(monkeypatch, tmp_path, model, files, cameras, "--masks", *map(str, masks)) == 0
+    image = model.seen[0][0, 1]  # (3, 16, 16), top half object (red), bottom half white background
+    np.testing.assert_allclose(image[:, -1, 0].numpy(), [1, 1, 1], atol=1e-6)
+    np.testing.assert_allclose(image[:, 0, 0].numpy(), [200 / 255, 0, 0], atol=1e-2)
+
+
+def test_reconstruct_bad_inputs_are_one_line_errors(monkeypatch, tmp_path, capsys):
+    files, cameras = _user_inputs(tmp_path)
+    model = SphereModel()
+    assert _reconstruct(monkeypatch, tmp_path, model, files[:1] + [tmp_path / "other.png"], cameras) == 2
+    assert "no such image" in capsys.readouterr().err  # matched by order; the second file is missing
+    assert _reconstruct(monkeypatch, tmp_path, model, files + [files[0]], cameras) == 2
+    assert "given twice" in capsys.readouterr().err
+    extra = tmp_path / "photo2.png"
+    extra.write_bytes(files[0].read_bytes())
+    assert _reconstruct(monkeypatch, tmp_path, model, files + [extra], cameras) == 2
+    assert "3 images but 2 cameras" in capsys.readouterr().err
+    (tmp_path / "broken.png").write_bytes(b"not a png")
+    assert _reconstruct(monkeypatch, tmp_path, model, [files[0], tmp_path / "broken.png"], cameras) == 2
+    assert "broken.png: unreadable image" in capsys.readouterr().err
+    meta = json.loads(cameras.read_text())
+    meta["views"][1]["K"][0][2] = 5000.0  # principal point far outside: the cube projects off the image
+    cameras.write_text(json.dumps(meta))
+    assert _reconstruct(monkeypatch, tmp_path, model, files, cameras) == 2
+    err = capsys.readouterr().err
+    assert "does not see the object region" in err and err.count("\n") == 1
+    meta["views"][1]["T"] = (-np.asarray(meta["views"][1]["T"])).tolist()  # looking away
+    cameras.write_text(json.dumps(meta))
+    assert _reconstruct(monkeypatch, tmp_path, model, files, cameras) == 2
+    assert "behind it" in capsys.readouterr().err
