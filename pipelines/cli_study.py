@@ -1,0 +1,74 @@
+"""``3d43d study STUDY.toml``: data set → training → evaluation grid → report, cached by stage."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+HELP = "run a study (data set, training of each model, evaluation grid, report); cached and resumable"
+
+DEFAULT_OUT = Path("runs/studies")
+DEFAULT_CACHE = Path("runs/cache")
+
+
+def add_study_arguments(parser: argparse.ArgumentParser) -> None:
+    """Flags shared by ``study`` and ``demo``."""
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="folder of study outputs (default: %(default)s)")
+    parser.add_argument("--cache", type=Path, default=DEFAULT_CACHE,
+                        help="folder of data sets shared between studies (default: %(default)s)")
+    parser.add_argument("--workers", type=int, default=2, help="processes for data-set building (default: %(default)s)")
+    parser.add_argument("--dry-run", action="store_true", help="print the plan and what is cached, do nothing")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a study setting, e.g. --set scope.max_objects=3 (value parsed as JSON when it can be)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("study", type=Path, help="study file (TOML), e.g. studies/unseen-categories.toml")
+    add_study_arguments(parser)
+
+
+def parse_overrides(items: list[str]) -> dict[str, Any]:
+    from render.errors import InputError
+
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise InputError(f"--set expects KEY=VALUE, got {item!r}")
+        try:
+            out[key.strip()] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key.strip()] = value
+    return out
+
+
+def run_study_file(path: Path, args: argparse.Namespace) -> int:
+    from pipelines.cli_report import headline_text
+    from pipelines.report import headline
+    from pipelines.study import describe_plan, plan_study, run_study
+    from pipelines.study_config import load_study
+
+    cfg = load_study(path, parse_overrides(args.overrides))
+    plan = plan_study(cfg, args.out, args.cache)
+    print(describe_plan(plan))
+    if args.dry_run:
+        return 0
+    results = run_study(plan, workers=args.workers, progress=not args.quiet)
+    print()
+    print(f"Unseen categories (mean over categories):")
+    print(headline_text(headline(results["records"], seen=False)))
+    if any(r["seen"] for r in results["records"]):
+        print("Seen categories:")
+        print(headline_text(headline(results["records"], seen=True)))
+    failed = sum(r["failed"] for r in results["records"])
+    if failed:
+        print(f"{failed} predictions were empty or failed (counted with OccNet's worst-case values)")
+    print(f"report: {results['report']['md']}\n        {results['report']['html']}")
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    return run_study_file(args.study, args)

@@ -1,0 +1,109 @@
+"""Qualitative figures as in the paper: the input views, then each model's mesh from 5 orbit views.
+
+One PNG per shown object, ``<study>/figures/<category>-<object>.png``: the first row holds the
+input views (the ones the evaluation chose for the largest view count), each further row one
+model's predicted mesh rendered by our renderer from 5 views on a ring at 30° elevation.  Meshes
+are predicted again for the few shown objects (cheaper than saving every evaluated mesh).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from render.atomic import atomic_path
+from render.configs import config_id
+
+TILE = 96
+ORBIT_VIEWS = 5
+
+
+def orbit_viewpoints(count: int = ORBIT_VIEWS, elevation_deg: float = 30.0, distance: float = 1.6):
+    """``count`` poses evenly spaced in azimuth on a ring, looking at the origin."""
+    from render.viewpoints import from_spherical
+
+    az = np.arange(count) * 360.0 / count + 20.0
+    return from_spherical(az, np.full(count, elevation_deg), np.full(count, distance))
+
+
+def _tile(image: np.ndarray) -> np.ndarray:
+    from PIL import Image
+
+    img = Image.fromarray(np.ascontiguousarray(image[..., :3])).resize((TILE, TILE), Image.BILINEAR)
+    return np.asarray(img)
+
+
+def compose(rows: list[tuple[str, list[np.ndarray]]]) -> np.ndarray:
+    """Stack labelled rows of images into one uint8 picture (label strip on the left)."""
+    from PIL import Image, ImageDraw
+
+    label_w, cols = 90, max(len(images) for _, images in rows)
+    canvas = Image.new("RGB", (label_w + cols * TILE, len(rows) * TILE), "white")
+    draw = ImageDraw.Draw(canvas)
+    for r, (label, images) in enumerate(rows):
+        draw.text((6, r * TILE + TILE // 2 - 6), label, fill="black")
+        for c, image in enumerate(images):
+            canvas.paste(Image.fromarray(_tile(image)), (label_w + c * TILE, r * TILE))
+    return np.asarray(canvas)
+
+
+def render_mesh_orbit(mesh: Any, renderer: Any) -> list[np.ndarray]:
+    """5 RGB views (uint8) of a trimesh mesh; grey tiles for an empty prediction."""
+    if mesh is None or len(mesh.faces) == 0:
+        return [np.full((TILE, TILE, 3), 200, np.uint8) for _ in range(ORBIT_VIEWS)]
+    return list(renderer.render(mesh, views=orbit_viewpoints()).rgb)
+
+
+def qualitative_figures(plan: Any, run_dirs: dict[str, Path], data_root: Path, categories: list[str],
+                        seen: set[str], progress: bool = True) -> list[dict[str, Any]]:
+    """Write the figures of a study (cached by the runs and objects they show); return their index."""
+    import torch
+    from tqdm import tqdm
+
+    from recon.data import list_objects, load_views
+    from recon.evaluate import category_names, choose_views, reconstruct, resolve_device, stored_extrinsics
+    from recon.runs import load_model
+    from render.renderer import Renderer, RenderConfig
+
+    per_category = plan.cfg.scope.qualitative_per_category
+    if per_category <= 0:
+        return []
+    ev = plan.cfg.evaluation
+    views, regime = max(ev.views), ev.viewpoints[0]
+    records = []
+    for category in categories:
+        records += list_objects(data_root, (category,), ev.split)[:per_category]
+    device = resolve_device(ev.device)
+    models = {m: load_model(d, which=ev.checkpoint, device=device) for m, d in run_dirs.items()}
+    renderer = Renderer(RenderConfig(width=TILE, height=TILE, spp=16, scene="studio"))
+    names = category_names(data_root)
+    key = config_id({"runs": {m: plan.trains[m].stage.id for m in run_dirs}, "views": views, "regime": regime,
+                     "seed": ev.seed, "extraction": ev.extraction}, 8)
+    index = []
+    for record in tqdm(records, desc="figures", unit="object", disable=not progress):
+        name = names.get(record.category, record.category)
+        path = plan.folder / "figures" / f"{name}-{record.model_id}-{key}.png"
+        entry = {"category": name, "object": record.model_id, "seen": record.category in seen,
+                 "figure": str(path.relative_to(plan.folder))}
+        index.append(entry)
+        if path.is_file():
+            continue
+        T_all = stored_extrinsics(record.path, "auto")
+        ids = choose_views(T_all, views, regime, ev.seed, f"{record.category}/{record.model_id}")
+        rows: list[tuple[str, list[np.ndarray]]] = []
+        inputs = None
+        for model, (net, cfg, info) in models.items():
+            loaded = load_views(record.path, ids, int(info["image_size"]), image_folder=cfg.data.image_folder)
+            if inputs is None:
+                inputs = [(img.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8) for img in loaded["images"]]
+                rows.append(("input", inputs))
+            with torch.no_grad():
+                result = reconstruct(net, loaded["images"], loaded["K"], loaded["T"], ev.extraction, device)
+            rows.append((model, render_mesh_orbit(result.mesh, renderer)))
+        from PIL import Image
+
+        with atomic_path(path) as tmp:
+            Image.fromarray(compose(rows)).save(tmp, format="PNG")
+    return index

@@ -1,0 +1,251 @@
+"""Run a study: data set → train each model → evaluate every grid cell → report.
+
+:func:`plan_study` turns a :class:`StudyConfig` into cached :class:`~pipelines.stages.Stage`\\ s
+(resolving every training config first, so a bad key fails before any work); :func:`run_study`
+runs what is not cached yet and writes ``results.json`` and the report.  Folders::
+
+    <cache>/datasets/<name>-<id>/      data sets, shared by every study with the same data config
+    <out>/<study>/train/<model>-<id>/run/         one training run per model
+    <out>/<study>/evaluate/<model>-<cell>-<id>/   one evaluation per model × grid cell
+    <out>/<study>/results.json, report.md, report.html, plots/, figures/
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import datetime as _dt
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pipelines.stages import Stage
+from pipelines.study_config import StudyConfig
+from render.atomic import write_json
+from render.configs import apply_overrides, to_dict
+from render.errors import InputError
+
+log = logging.getLogger(__name__)
+
+METRIC_KEYS = ("iou", "chamfer_l1", "chamfer_l2", "normal_consistency")
+
+
+@dataclass
+class TrainPlan:
+    model: str
+    stage: Stage
+    config: Any  # recon.config.ExperimentConfig (data.root filled in at run time)
+
+
+@dataclass
+class EvalPlan:
+    model: str
+    views: int
+    viewpoints: str
+    stage: Stage
+    config: Any  # recon.evaluate.EvaluationConfig
+
+
+@dataclass
+class StudyPlan:
+    cfg: StudyConfig
+    folder: Path
+    cache: Path
+    dataset: Stage
+    eval_dataset: Stage
+    trains: dict[str, TrainPlan] = field(default_factory=dict)
+    evals: list[EvalPlan] = field(default_factory=list)
+
+    def stages(self) -> list[tuple[Stage, Path]]:
+        out = [(self.dataset, self.cache)]
+        if self.eval_dataset is not self.dataset:
+            out.append((self.eval_dataset, self.cache))
+        out += [(t.stage, self.folder) for t in self.trains.values()]
+        out += [(e.stage, self.folder) for e in self.evals]
+        return out
+
+
+def _dataset_stage(dataset_cfg: Any) -> Stage:
+    return Stage("datasets", dataset_cfg.source if hasattr(dataset_cfg, "source") else "data", {"dataset": to_dict(dataset_cfg)})
+
+
+def plan_study(cfg: StudyConfig, out: str | Path, cache: str | Path) -> StudyPlan:
+    """Resolve every stage and its id; raises InputError for any bad setting before work starts."""
+    from recon.config import resolve_config
+
+    dataset = _dataset_stage(cfg.dataset)
+    eval_dataset = (_dataset_stage(apply_overrides(cfg.dataset, cfg.eval_dataset, where="eval_dataset"))
+                    if cfg.eval_dataset else dataset)
+    plan = StudyPlan(cfg, Path(out) / cfg.name, Path(cache), dataset, eval_dataset)
+    for model in cfg.models:
+        overrides = {**cfg.train, **cfg.model_overrides.get(model, {}), "data.categories": list(cfg.train_categories)}
+        train_cfg = resolve_config(cfg.preset, model, overrides=overrides)
+        stage = Stage("train", model, {"config": to_dict(train_cfg), "dataset": dataset.id}, [dataset])
+        plan.trains[model] = TrainPlan(model, stage, train_cfg)
+    ev, scope = cfg.evaluation, cfg.scope
+    for model, train in plan.trains.items():
+        for views in ev.views:
+            for viewpoints in ev.viewpoints:
+                eval_cfg = dataclasses.replace(ev, views=(views,), viewpoints=(viewpoints,))
+                cell = f"{views}v-{viewpoints.replace(':', '_')}"
+                stage = Stage("evaluate", f"{model}-{cell}", {
+                    "train": train.stage.id, "dataset": eval_dataset.id,
+                    "evaluation": to_dict(dataclasses.replace(eval_cfg, device="auto", save_meshes=False)),
+                    "categories": list(cfg.test_categories), "seen": scope.seen_categories,
+                    "max_objects": scope.max_objects,
+                }, [train.stage, eval_dataset])
+                plan.evals.append(EvalPlan(model, views, viewpoints, stage, eval_cfg))
+    return plan
+
+
+def describe_plan(plan: StudyPlan) -> str:
+    """The plan as text, one stage a line, with what is cached."""
+    lines = [f"study {plan.cfg.name!r} → {plan.folder}"]
+    for stage, root in plan.stages():
+        status = "cached" if stage.is_done(root) else "to do"
+        lines.append(f"  [{status:>6}] {stage.kind:<9} {stage.name:<28} {stage.folder(root)}")
+    done = sum(stage.is_done(root) for stage, root in plan.stages())
+    lines.append(f"{done} of {len(plan.stages())} stages cached")
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------------------------
+# Running
+# --------------------------------------------------------------------------------------------
+
+
+def _build_dataset(stage: Stage, dataset_cfg: Any, cache: Path, workers: int, progress: bool) -> Path:
+    from pipelines.dataset import make_dataset
+
+    def body(folder: Path) -> dict[str, Any]:
+        summary = make_dataset(dataset_cfg, folder / "data", workers=workers, progress=progress)
+        if summary.get("failed"):
+            raise InputError(f"{summary['failed']} objects failed; see {folder / 'data' / 'failures.json'}", folder)
+        return {"root": str(folder / "data")}
+
+    stage.run(cache, body)
+    return stage.folder(cache) / "data"
+
+
+def _train(plan: TrainPlan, root: Path, data_root: Path, progress: bool) -> Path:
+    from recon import runs
+    from recon.train import train
+
+    cfg = apply_overrides(plan.config, {"data.root": str(data_root)})
+
+    def body(folder: Path) -> dict[str, Any]:
+        run_dir = folder / "run"
+        resume = runs.checkpoint_path(run_dir, "last").is_file()
+        log.info("training %s%s", plan.model, " (resuming)" if resume else "")
+        summary = train(cfg, run_dir, resume=resume, progress=progress)
+        return {"run_dir": str(run_dir), "summary": summary}
+
+    plan.stage.run(root, body)
+    return plan.stage.folder(root) / "run"
+
+
+def _categories(cfg: StudyConfig, data_root: Path) -> tuple[list[str], set[str]]:
+    """(category folders to evaluate, folders seen in training)."""
+    from recon.data import resolve_categories
+
+    seen = set(resolve_categories(data_root, cfg.train_categories))
+    unseen = (resolve_categories(data_root, cfg.test_categories) if cfg.test_categories
+              else [c for c in resolve_categories(data_root, ()) if c not in seen])
+    evaluated = unseen + (sorted(seen) if cfg.scope.seen_categories else [])
+    if not evaluated:
+        raise InputError("no categories to evaluate: every category is a training category", data_root)
+    return evaluated, seen
+
+
+def _evaluate(plan: EvalPlan, root: Path, run_dir: Path, data_root: Path, categories: list[str],
+              max_objects: int, progress: bool) -> Path:
+    from recon.evaluate import evaluate_runs
+
+    cfg = dataclasses.replace(plan.config, categories=tuple(categories), max_objects=max_objects)
+
+    def body(folder: Path) -> dict[str, Any]:
+        summary = evaluate_runs([run_dir], data_root, folder, cfg, progress=progress)
+        return {"objects": sum(cell["objects"] for run in summary["results"].values() for cell in run.values())}
+
+    plan.stage.run(root, body)
+    return plan.stage.folder(root)
+
+
+def _read_rows(folder: Path) -> list[dict[str, Any]]:
+    with open(folder / "objects.csv", newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _number(value: str) -> float:
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return float("nan")
+
+
+def collect_records(plan: StudyPlan, data_root: Path, seen: set[str]) -> list[dict[str, Any]]:
+    """Per-object rows of every evaluation stage, as results.json records."""
+    from recon.evaluate import category_names
+
+    names = category_names(data_root)
+    records = []
+    for ev in plan.evals:
+        for row in _read_rows(ev.stage.folder(plan.folder)):
+            rec: dict[str, Any] = {
+                "model": ev.model, "category": names.get(row["category"], row["category"]),
+                "object": row["model_id"], "seen": row["category"] in seen,
+                "views": int(row["views"]), "viewpoints": row["viewpoints"],
+                "failed": row["status"] != "ok", "status": row["status"],
+            }
+            for key, value in row.items():
+                if key in METRIC_KEYS or key.startswith("fscore"):
+                    rec[key] = _number(value)
+            rec["fscore"] = rec.get("fscore", _first_fscore(rec))
+            records.append(rec)
+    return records
+
+
+def _first_fscore(rec: dict[str, Any]) -> float:
+    keys = sorted(k for k in rec if k.startswith("fscore"))
+    return rec[keys[0]] if keys else float("nan")
+
+
+def run_study(plan: StudyPlan, workers: int = 2, progress: bool = True) -> dict[str, Any]:
+    """Run every stage not yet cached, then write results.json and the report."""
+    from pipelines.figures import qualitative_figures
+    from pipelines.report import build_report
+
+    cfg = plan.cfg
+    data_root = _build_dataset(plan.dataset, cfg.dataset, plan.cache, workers, progress)
+    eval_root = data_root
+    if plan.eval_dataset is not plan.dataset:
+        eval_cfg = apply_overrides(cfg.dataset, cfg.eval_dataset, where="eval_dataset")
+        eval_root = _build_dataset(plan.eval_dataset, eval_cfg, plan.cache, workers, progress)
+    run_dirs = {model: _train(t, plan.folder, data_root, progress) for model, t in plan.trains.items()}
+    categories, seen = _categories(cfg, eval_root)
+    for ev in plan.evals:
+        _evaluate(ev, plan.folder, run_dirs[ev.model], eval_root, categories, cfg.scope.max_objects, progress)
+    records = collect_records(plan, eval_root, seen)
+    qualitative = qualitative_figures(plan, run_dirs, eval_root, categories, seen, progress=progress)
+    results = {
+        "study": cfg.name,
+        "description": cfg.description,
+        "generated": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "config": to_dict(cfg),
+        "dataset": {"id": plan.dataset.id, "root": str(data_root), "eval_root": str(eval_root),
+                    "description": _describe_dataset(cfg)},
+        "runs": {m: {"run_dir": str(d), "stage": plan.trains[m].stage.id} for m, d in run_dirs.items()},
+        "records": records,
+        "qualitative": qualitative,
+    }
+    write_json(plan.folder / "results.json", results)
+    paths = build_report(plan.folder)
+    results["report"] = {k: str(v) for k, v in paths.items()}
+    return results
+
+
+def _describe_dataset(cfg: StudyConfig) -> str:
+    d = to_dict(cfg.dataset)
+    keys = ("source", "per_category", "views", "resolution", "sampler")
+    return ", ".join(f"{k} {d[k]}" for k in keys if k in d)

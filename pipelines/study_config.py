@@ -1,0 +1,107 @@
+"""The typed config of a study (a TOML file in ``studies/``).
+
+A study names a data set, the categories to train on, the models, the training preset and the
+evaluation grid.  Everything else has a default, and every key is checked: an unknown key or
+model fails before any work starts.  Example (``studies/unseen-categories.toml``)::
+
+    name = "unseen-categories"
+    models = ["3d43d", "occnet", "occnet-v"]
+    train_categories = ["car", "chair", "airplane"]
+
+    [dataset]
+    per_category = 40
+
+    [evaluation]
+    views = [1, 5]
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pipelines.dataset import DatasetConfig
+from recon.config import MODEL_NAMES, PRESETS
+from recon.evaluate import EvaluationConfig
+from render.configs import apply_overrides, from_dict, load_toml
+from render.errors import InputError
+
+
+@dataclass(frozen=True)
+class StudyScope:
+    """Which objects a study evaluates and shows, beyond the evaluation grid itself."""
+
+    seen_categories: bool = False
+    """Also evaluate the test objects of the training categories (seen vs unseen)."""
+    max_objects: int = 0
+    """Evaluate at most this many objects per category (0: every object of the split)."""
+    qualitative_per_category: int = 1
+    """Objects per evaluated category shown in the qualitative figure (0: no figure)."""
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """A controlled study: data set → training of each model → evaluation grid → report."""
+
+    name: str = "study"
+    """Name of the study (its folder under --out)."""
+    description: str = ""
+    """One line saying what the study asks."""
+    dataset: DatasetConfig = field(default_factory=DatasetConfig)
+    """The data set the models are trained on (built once, cached by content id)."""
+    eval_dataset: dict[str, Any] = field(default_factory=dict)
+    """Overrides of ``dataset`` for a second rendering of the same objects used for evaluation
+    (e.g. other viewpoints); empty: evaluate on ``dataset``."""
+    train_categories: tuple[str, ...] = ("car", "chair", "airplane")
+    """Categories seen in training; the other categories of the data set are the unseen ones."""
+    test_categories: tuple[str, ...] = ()
+    """Unseen categories to evaluate; empty: every data-set category not in train_categories."""
+    models: tuple[str, ...] = ("3d43d", "occnet", "occnet-v")
+    """Models to train and compare: 3d43d, occnet, occnet-v, p, p+c."""
+    preset: str = "cpu"
+    """Training preset of every model (smoke, cpu, paper)."""
+    train: dict[str, Any] = field(default_factory=dict)
+    """Dotted overrides of the training config for every model (e.g. {"train.max_steps" = 900})."""
+    model_overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """Per-model dotted overrides, e.g. [model_overrides."3d43d"] "model.variance" = "norm"."""
+    evaluation: EvaluationConfig = field(default_factory=lambda: EvaluationConfig(views=(1, 5)))
+    """The evaluation grid (view counts × viewpoint regimes), extraction and metric settings; its
+    ``categories`` are set by the study (unseen, and seen when scope.seen_categories)."""
+    scope: StudyScope = field(default_factory=StudyScope)
+    """Which objects are evaluated and shown."""
+
+
+def check_study(cfg: StudyConfig) -> None:
+    """Checks that need more than types; InputError names the key."""
+    if not cfg.models:
+        raise InputError("models must name at least one model")
+    for model in cfg.models:
+        if model not in MODEL_NAMES:
+            raise InputError(f"unknown model {model!r} in models (choose from {', '.join(MODEL_NAMES)})")
+    if len(set(cfg.models)) != len(cfg.models):
+        raise InputError("models lists a model twice")
+    for model in cfg.model_overrides:
+        if model not in cfg.models:
+            raise InputError(f"model_overrides names {model!r}, which is not in models")
+    if cfg.preset not in PRESETS:
+        raise InputError(f"unknown preset {cfg.preset!r} (choose from {', '.join(PRESETS)})")
+    if not cfg.train_categories:
+        raise InputError("train_categories must name at least one category")
+    if cfg.evaluation.categories:
+        raise InputError("evaluation.categories is set by the study: use test_categories / scope.seen_categories")
+
+
+def load_study(path: str | Path, overrides: dict[str, Any] | None = None) -> StudyConfig:
+    """Read and check a study file; ``overrides`` are dotted keys applied on top."""
+    data = load_toml(path)
+    try:
+        cfg = from_dict(StudyConfig, data)
+        if overrides:
+            cfg = apply_overrides(cfg, overrides)
+        if cfg.eval_dataset:
+            apply_overrides(cfg.dataset, cfg.eval_dataset, where="eval_dataset")
+        check_study(cfg)
+    except InputError as exc:
+        raise InputError(exc.message, path) from None
+    return cfg
