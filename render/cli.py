@@ -12,6 +12,7 @@ import logging
 import multiprocessing as mp
 import os
 import queue
+import sys
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -203,7 +204,7 @@ def run(args: argparse.Namespace) -> int:
         else:
             failures.append({"category": outcome.source.category, "model_id": outcome.source.model_id,
                              "input": str(outcome.source.path), "error": outcome.error})
-            bar.write(f"error: {outcome.error}")
+            bar.write(f"error: {outcome.error}", file=sys.stderr)
             bar.update(views_per_object)  # a bad mesh fails before its first view
         bar.set_description(f"{rendered + len(failures)}/{len(todo)} objects")
 

@@ -1,0 +1,109 @@
+"""``3d43d render`` end to end: layout, failures, resume after a kill, parallel workers, doctor."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import trimesh
+
+from helpers_render import write_meshes, write_nan_obj
+from pipelines.cli import main
+from render import layout
+
+SMALL = ["--width", "32", "--height", "24", "--spp", "2", "--views.count", "4"]
+
+
+def _tree(root: Path) -> dict[str, bytes]:
+    return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def test_render_end_to_end_with_a_bad_mesh(tmp_path, capsys):
+    inputs = tmp_path / "in"
+    write_meshes(inputs)
+    write_nan_obj(inputs / "broken.obj")
+    shapenet = tmp_path / "shapenet" / "02691156" / "plane01"
+    shapenet.mkdir(parents=True)
+    trimesh.creation.box().export(shapenet / "model.obj")
+    out = tmp_path / "out"
+    status = main(["render", str(inputs), str(tmp_path / "shapenet"), "--out", str(out), *SMALL])
+    assert status == 1
+    captured = capsys.readouterr()
+    assert "broken.obj: mesh has 1 vertices with NaN/inf coordinates" in captured.err
+    assert "rendered 4, skipped 0 (already done), failed 1" in captured.out
+    failures = json.loads((out / "failures.json").read_text())
+    assert [(f["category"], f["model_id"]) for f in failures] == [("meshes", "broken")]
+    objects = [(c, m) for c, m, _ in layout.list_objects(out)]
+    assert objects == [("02691156", "plane01"), ("meshes", "ball"), ("meshes", "box"), ("meshes", "lumpy")]
+    assert all(layout.is_complete(path) for _, _, path in layout.list_objects(out))
+    before = _tree(out)
+    assert main(["render", str(inputs), str(tmp_path / "shapenet"), "--out", str(out), *SMALL]) == 1
+    assert "rendered 0, skipped 4 (already done), failed 1" in capsys.readouterr().out
+    assert _tree(out) == before
+    (inputs / "broken.obj").unlink()
+    assert main(["render", str(inputs), "--out", str(out), *SMALL]) == 0
+    assert not (out / "failures.json").exists()
+
+
+def test_config_file_and_bad_flags(tmp_path, capsys):
+    write_meshes(tmp_path / "in")
+    cfg = tmp_path / "render.toml"
+    cfg.write_text('width = 16\nheight = 16\nspp = 1\n[views]\nkind = "ring"\ncount = 2\n')
+    out = tmp_path / "out"
+    assert main(["render", str(tmp_path / "in" / "box.obj"), "--out", str(out), "--config", str(cfg)]) == 0
+    doc = json.loads((out / "meshes" / "box" / "cameras.json").read_text())
+    assert doc["image_size"] == [16, 16] and doc["sampler"]["kind"] == "ring" and len(doc["views"]) == 2
+    cfg.write_text("widht = 16\n")
+    assert main(["render", str(tmp_path / "in"), "--out", str(out), "--config", str(cfg)]) == 2
+    assert "did you mean 'width'" in capsys.readouterr().err
+    assert main(["render", str(tmp_path / "nothing"), "--out", str(out)]) == 2
+
+
+def test_killed_and_resumed_equals_uninterrupted(tmp_path):
+    inputs = tmp_path / "in"
+    inputs.mkdir()
+    for i in range(8):
+        mesh = trimesh.creation.icosphere(subdivisions=2)
+        mesh.apply_scale((1.0 + 0.1 * i, 1.0, 0.7))
+        mesh.export(inputs / f"blob{i}.ply")
+    flags = ["--width", "64", "--height", "64", "--spp", "8", "--views.count", "12"]
+    reference = tmp_path / "reference"
+    assert main(["render", str(inputs), "--out", str(reference), *flags]) == 0
+
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "pipelines.cli", "render", str(inputs), "--out", str(out), *flags],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and proc.poll() is None:
+        if any(layout.is_complete(p) for _, _, p in layout.list_objects(out)):
+            break
+        time.sleep(0.002)
+    still_running = proc.poll() is None
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert still_running, "the render finished before it could be killed"
+    done = layout.list_objects(out)
+    assert 0 < len(done) < 8
+    assert all(layout.is_complete(p) for _, _, p in done)  # a final name is always complete
+    assert main(["render", str(inputs), "--out", str(out), *flags]) == 0
+    assert not any(p.name.startswith(".") for p in (out / "meshes").iterdir())  # temporaries removed
+    assert _tree(out) == _tree(reference)
+
+
+def test_parallel_workers_match_serial(tmp_path):
+    write_meshes(tmp_path / "in")
+    serial, parallel = tmp_path / "serial", tmp_path / "parallel"
+    assert main(["render", str(tmp_path / "in"), "--out", str(serial), *SMALL]) == 0
+    assert main(["render", str(tmp_path / "in"), "--out", str(parallel), "--workers", "2", *SMALL]) == 0
+    assert _tree(parallel) == _tree(serial)
+
+
+def test_doctor(capsys):
+    assert main(["doctor"]) == 0
+    out = capsys.readouterr().out
+    for line in ("variant", "libLLVM", "threads", "torch device"):
+        assert line in out
