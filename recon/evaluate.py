@@ -24,6 +24,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
+import json
 import logging
 import math
 import time
@@ -268,8 +269,7 @@ def _fingerprint(config: EvaluationConfig, run: RunHandle) -> str:
 
 
 def _cached_rows(path: Path, fingerprint: str, config: EvaluationConfig, out: Path) -> list[dict[str, Any]] | None:
-    import json
-
+    """The stored rows of an object evaluated before with the same settings, else None."""
     if not path.is_file():
         return None
     try:

@@ -123,7 +123,8 @@ def sphere_cameras(count: int, size: int, distance: float = 2.0, seed: int = 0):
 
 
 def make_eval_dataset(root: Path, categories=("ball", "orb"), per_category: int = 2, views: int = 6,
-                      size: int = 24, radius: float = 0.3, n_points: int = 4000) -> Path:
+                      size: int = 24, radius: float = 0.3, n_points: int = 4000,
+                      splits: tuple[str, ...] = ("test",)) -> Path:
     """Objects that are all spheres of ``radius``; view k is a flat grey image of brightness
     0.7 + 0.3 k / (views - 1), so :class:`SphereModel` predicts a radius that depends on the views."""
     import json
@@ -138,7 +139,8 @@ def make_eval_dataset(root: Path, categories=("ball", "orb"), per_category: int 
     for category in categories:
         ids = [f"{category}-{i:05d}" for i in range(per_category)]
         (root / category).mkdir(exist_ok=True)
-        (root / category / "test.lst").write_text("\n".join(ids) + "\n")
+        for split in splits:  # every split lists the same objects
+            (root / category / f"{split}.lst").write_text("\n".join(ids) + "\n")
         for i, model_id in enumerate(ids):
             obj = root / category / model_id
             (obj / "img").mkdir(parents=True, exist_ok=True)

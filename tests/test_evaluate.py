@@ -126,34 +126,26 @@ def test_bad_inputs(tmp_path):
         EvaluationConfig(views=(0,))
 
 
-def _smoke_run(run_dir):
-    """An untrained smoke-preset 3D43D run folder written with recon.runs (the real model interface)."""
-    from recon.config import resolve_config
-    from recon.models import build_model
-    from recon.runs import save_checkpoint, save_config
-    from render.configs import to_dict
-
-    cfg = resolve_config("smoke", model="3d43d")
-    model = build_model(cfg.model)
-    save_config(run_dir, cfg)
-    state = {"model": model.state_dict(), "step": 0, "config": json.dumps(to_dict(cfg)), "dataset_id": "tiny"}
-    save_checkpoint(run_dir / "checkpoints" / "best.pt", state)
-
-
-@pytest.mark.skipif(importlib.util.find_spec("recon.runs") is None, reason="recon.runs (model helper) not landed")
+@pytest.mark.skipif(importlib.util.find_spec("recon.cli_train") is None, reason="3d43d train (model helper) not landed")
 def test_evaluate_command_on_a_smoke_run(tmp_path, capsys):
+    """End to end: ``3d43d train --preset smoke`` then ``3d43d evaluate`` on its run folder."""
     from pipelines.cli import main
 
-    root = make_eval_dataset(tmp_path / "data", categories=("ball",), per_category=1, views=3)
+    root = make_eval_dataset(tmp_path / "data", per_category=1, views=4, splits=("train", "val", "test"))
     run_dir = tmp_path / "runs" / "smoke"
-    _smoke_run(run_dir)
+    assert main(["train", "--preset", "smoke", "--data", str(root), "--out", str(run_dir), "--no-progress",
+                 "--train.max_steps", "2", "--train.val_every", "2"]) == 0
     out = tmp_path / "eval"
-    argv = ["evaluate", "--run", str(run_dir), "--data", str(root), "--out", str(out), "--views", "1,2",
-            "--no-progress", "--extraction.resolution_0", "8", "--extraction.upsampling_steps", "1",
-            "--metrics.n_surface_points", "1000"]
+    argv = ["evaluate", "--run", str(run_dir), "--run", str(run_dir), "--data", str(root), "--out", str(out),
+            "--views", "1,2", "--viewpoints", "all,within:120", "--no-progress",
+            "--extraction.resolution_0", "8", "--extraction.upsampling_steps", "1", "--metrics.n_surface_points", "1000"]
     assert main(argv) == 0
-    assert "smoke  2 views" in capsys.readouterr().out
-    assert {p.name for p in out.iterdir()} >= {"objects.csv", "table.md", "summary.json", "objects"}
+    printed = capsys.readouterr().out
+    assert "smoke  2 views" in printed and "smoke-2  1 views" in printed  # two columns, same run twice
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["runs"]["smoke"]["info"]["step"] == 2
+    cells = summary["results"]
+    assert cells["smoke"]["2-views/within:120"]["mean"] == cells["smoke-2"]["2-views/within:120"]["mean"]
     bad = list(argv)
     bad[2] = str(tmp_path / "runs" / "nope")
     assert main(bad) == 2
