@@ -28,7 +28,7 @@ def test_generator_watertight_nondegenerate_in_unit_cube(category):
         assert np.isclose(unit.extents.max(), 1.0), where
         # non-degenerate: real volume, real faces, several coloured parts
         assert unit.volume > 1e-4, where
-        assert (unit.area_faces > 0).mean() > 0.99, where
+        assert (unit.area_faces > 0).all(), where
         coloured += len(np.unique(mesh.visual.face_colors, axis=0)) >= 2
         assert mesh.body_count <= 3, where  # parts touch: at most rare slivers float
         extents.append(unit.extents)

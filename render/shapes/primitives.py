@@ -257,7 +257,8 @@ class Assembly:
         originals = [part.as_original() for part, _ in self.parts]
         colour_of = {solid.original_id(): colour for solid, (_, colour) in zip(originals, self.parts)}
         union = Manifold.batch_boolean(originals, manifold3d.OpType.Add)
-        mesh = union.to_mesh()
+        scale = max(np.ptp(np.asarray(union.bounding_box()).reshape(2, 3), axis=0).max(), 1e-12)
+        mesh = union.simplify(1e-6 * scale).to_mesh()  # drops the zero-area slivers of coplanar cuts
         vertices = np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3]
         faces = np.asarray(mesh.tri_verts, dtype=np.int64)
         colours = np.zeros((len(faces), 4), dtype=np.uint8)
@@ -265,4 +266,16 @@ class Assembly:
         for k, original in enumerate(np.asarray(mesh.run_original_id)):
             colours[run_index[k] // 3: run_index[k + 1] // 3] = colour_of.get(int(original), (128, 128, 128, 255))
         result = trimesh.Trimesh(vertices, faces, face_colors=colours, process=False)
-        return result
+        return _without_slivers(result)
+
+
+def _without_slivers(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """``mesh`` without the zero-area triangles that exactly coplanar cuts can leave, if it stays closed."""
+    keep = mesh.area_faces > 0
+    if keep.all():
+        return mesh
+    cleaned = mesh.copy()
+    cleaned.update_faces(keep)
+    cleaned.merge_vertices()
+    cleaned.remove_unreferenced_vertices()
+    return cleaned if cleaned.is_watertight and cleaned.is_winding_consistent else mesh

@@ -1,0 +1,213 @@
+"""Occupancy and surface ground truth in OccNet's format (``points.npz``, ``pointcloud.npz``).
+
+A mesh is normalized the OccNet way (``loc`` = bounding-box centre, ``scale`` = largest edge,
+``x_normalized = (x - loc) / scale``); every sample lives in that normalized frame.
+
+* ``points.npz``: ``n_uniform`` points uniform in the padded cube ``[-0.55, 0.55]^3``, float16,
+  ``occupancies`` = ``np.packbits`` of the inside/outside booleans, ``loc`` float32 (3,),
+  ``scale`` float32 ().  OccNet's ``PointsField`` reads it with
+  ``np.unpackbits(occupancies)[:len(points)]``.
+* ``points_surface.npz``: same keys; a mix of uniform and near-surface points (surface samples
+  plus Gaussian noise of std ``surface_sigma``) for training, because uniform points alone put
+  few samples where the decision boundary is.
+* ``pointcloud.npz``: ``points`` and ``normals`` float16 (N, 3) on the surface, ``loc``, ``scale``.
+
+Inside/outside is the generalized winding number (libigl's fast winding number) above
+``winding_threshold`` (0.5), so meshes with holes or inconsistent parts still get sane labels.
+Labels are computed on the float16-rounded points that are stored, so file and labels agree.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import igl
+import numpy as np
+import trimesh
+
+from render.atomic import write_npz
+from render.errors import InputError
+
+#: Files written by :func:`write_ground_truth`, in an object folder.
+GROUND_TRUTH_FILES = ("points.npz", "points_surface.npz", "pointcloud.npz")
+
+
+@dataclass(frozen=True)
+class GroundTruthConfig:
+    """How many points of which kind the ground-truth files of one object hold."""
+
+    n_uniform: int = 100_000
+    """Points in points.npz, uniform in the padded cube (OccNet: 100k)."""
+    padding: float = 0.1
+    """Padding of the sampling cube: [-(1 + padding)/2, (1 + padding)/2]^3 (OccNet: 0.1)."""
+    n_training: int = 100_000
+    """Points in points_surface.npz (uniform and near-surface together)."""
+    surface_fraction: float = 0.5
+    """Fraction of the points_surface.npz points drawn near the surface; the rest are uniform."""
+    surface_sigma: float = 0.01
+    """Standard deviation of the Gaussian offset of near-surface points, normalized units."""
+    n_pointcloud: int = 100_000
+    """Surface points (with normals) in pointcloud.npz (OccNet: 100k)."""
+    winding_threshold: float = 0.5
+    """A point is inside when its generalized winding number exceeds this."""
+
+    def __post_init__(self) -> None:
+        for name in ("n_uniform", "n_training", "n_pointcloud"):
+            if getattr(self, name) < 1:
+                raise InputError(f"ground_truth.{name} must be >= 1, got {getattr(self, name)}")
+        if not 0.0 <= self.surface_fraction <= 1.0:
+            raise InputError(f"ground_truth.surface_fraction must be in [0, 1], got {self.surface_fraction}")
+        if self.surface_sigma <= 0 or self.padding < 0:
+            raise InputError("ground_truth.surface_sigma must be > 0 and ground_truth.padding >= 0")
+
+
+@dataclass
+class GroundTruth:
+    """Ground-truth arrays of one object, in the normalized frame (see module docstring)."""
+
+    points: np.ndarray
+    """(N, 3) float16 uniform points."""
+    occupancies: np.ndarray
+    """(N,) bool inside labels of ``points``."""
+    training_points: np.ndarray
+    """(M, 3) float16 mixed uniform / near-surface points."""
+    training_occupancies: np.ndarray
+    """(M,) bool inside labels of ``training_points``."""
+    surface_points: np.ndarray
+    """(K, 3) float16 surface samples."""
+    surface_normals: np.ndarray
+    """(K, 3) float16 unit outward normals of ``surface_points``."""
+    loc: np.ndarray
+    """(3,) float32 bounding-box centre of the original mesh."""
+    scale: np.float32
+    """Largest bounding-box edge of the original mesh."""
+
+
+def _check_mesh(vertices: np.ndarray, faces: np.ndarray) -> None:
+    if vertices.ndim != 2 or vertices.shape[1] != 3:
+        raise InputError(f"vertices must be (V, 3), got {vertices.shape}")
+    if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0:
+        raise InputError(f"faces must be (F>0, 3), got {faces.shape}")
+    if not np.isfinite(vertices).all():
+        raise InputError("mesh has NaN or infinite vertices")
+
+
+def normalization(mesh: trimesh.Trimesh) -> tuple[np.ndarray, float]:
+    """OccNet's ``(loc (3,), scale)``: bounding-box centre and largest bounding-box edge."""
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    _check_mesh(vertices, np.asarray(mesh.faces))
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    scale = float((hi - lo).max())
+    if scale <= 0:
+        raise InputError("mesh is a single point (zero bounding box)")
+    return (lo + hi) / 2, scale
+
+
+def normalize_mesh(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, np.ndarray, float]:
+    """A copy of ``mesh`` in the unit cube ``[-0.5, 0.5]^3``, with its ``loc`` and ``scale``."""
+    loc, scale = normalization(mesh)
+    out = mesh.copy()
+    out.vertices = (np.asarray(mesh.vertices, dtype=np.float64) - loc) / scale
+    return out, loc, scale
+
+
+def winding_numbers(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Generalized winding number (N,) of ``points`` (N, 3) w.r.t. a mesh (V, 3), (F, 3)."""
+    vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+    faces = np.ascontiguousarray(faces, dtype=np.int64)
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    _check_mesh(vertices, faces)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise InputError(f"points must be (N, 3), got {points.shape}")
+    if len(points) == 0:
+        return np.zeros(0)
+    return igl.fast_winding_number(vertices, faces, points)
+
+
+def occupancy(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, threshold: float = 0.5) -> np.ndarray:
+    """Inside labels (N,) bool: winding number of ``points`` (N, 3) above ``threshold``."""
+    return winding_numbers(vertices, faces, points) > threshold
+
+
+def sample_uniform(n: int, padding: float, rng: np.random.Generator) -> np.ndarray:
+    """``n`` points (n, 3) float32 uniform in ``[-(1 + padding)/2, (1 + padding)/2]^3``."""
+    return ((rng.random((n, 3)) - 0.5) * (1.0 + padding)).astype(np.float32)
+
+
+def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int,
+                   rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` area-uniform points (n, 3) on a mesh (V, 3), (F, 3) and their face normals (n, 3)."""
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    _check_mesh(vertices, faces)
+    tri = vertices[faces]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area = np.linalg.norm(cross, axis=1)
+    if not area.sum() > 0:
+        raise InputError("mesh has zero surface area")
+    face = rng.choice(len(faces), size=n, p=area / area.sum())
+    u, v = rng.random(n), rng.random(n)
+    flip = u + v > 1  # fold the unit square onto the triangle
+    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+    t = tri[face]
+    points = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+    normals = cross[face] / area[face][:, None]
+    return points, normals
+
+
+def sample_near_surface(vertices: np.ndarray, faces: np.ndarray, n: int, sigma: float,
+                        rng: np.random.Generator) -> np.ndarray:
+    """``n`` points (n, 3): surface samples moved by isotropic Gaussian noise of std ``sigma``."""
+    points, _ = sample_surface(vertices, faces, n, rng)
+    return points + rng.normal(0.0, sigma, points.shape)
+
+
+def ground_truth_normalized(vertices: np.ndarray, faces: np.ndarray, loc: np.ndarray, scale: float,
+                            config: GroundTruthConfig, rng: np.random.Generator) -> GroundTruth:
+    """Ground truth of a mesh already in the normalized frame ((V, 3), (F, 3)); ``loc``/``scale`` recorded."""
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    _check_mesh(v, f)
+    t = config.winding_threshold
+    uniform = sample_uniform(config.n_uniform, config.padding, rng).astype(np.float16)
+    n_near = int(round(config.surface_fraction * config.n_training))
+    near = sample_near_surface(v, f, n_near, config.surface_sigma, rng)
+    far = sample_uniform(config.n_training - n_near, config.padding, rng)
+    training = np.concatenate([near, far]).astype(np.float16)
+    training = training[rng.permutation(len(training))]
+    surface, normals = sample_surface(v, f, config.n_pointcloud, rng)
+    return GroundTruth(
+        points=uniform, occupancies=occupancy(v, f, uniform.astype(np.float64), t),
+        training_points=training, training_occupancies=occupancy(v, f, training.astype(np.float64), t),
+        surface_points=surface.astype(np.float16), surface_normals=normals.astype(np.float16),
+        loc=np.asarray(loc, dtype=np.float32).reshape(3), scale=np.float32(scale),
+    )
+
+
+def compute_ground_truth(mesh: trimesh.Trimesh, config: GroundTruthConfig, rng: np.random.Generator) -> GroundTruth:
+    """All ground truth of ``mesh`` (original coordinates), normalized the OccNet way first."""
+    unit, loc, scale = normalize_mesh(mesh)
+    return ground_truth_normalized(unit.vertices, unit.faces, loc, scale, config, rng)
+
+
+def write_ground_truth(folder: str | Path, gt: GroundTruth) -> None:
+    """Write ``points.npz``, ``points_surface.npz`` and ``pointcloud.npz`` into ``folder`` atomically."""
+    folder = Path(folder)
+    common = {"loc": gt.loc, "scale": gt.scale}
+    write_npz(folder / "points.npz", points=gt.points, occupancies=np.packbits(gt.occupancies), **common)
+    write_npz(folder / "points_surface.npz", points=gt.training_points,
+              occupancies=np.packbits(gt.training_occupancies), **common)
+    write_npz(folder / "pointcloud.npz", points=gt.surface_points, normals=gt.surface_normals, **common)
+
+
+def load_points(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """Read a ``points.npz``-style file as OccNet does: points (N, 3) float32, occupancies (N,) bool."""
+    path = Path(path)
+    try:
+        with np.load(path) as data:
+            points = data["points"].astype(np.float32)
+            occupancies = np.unpackbits(data["occupancies"])[: len(points)].astype(bool)
+    except (OSError, KeyError, ValueError) as exc:
+        raise InputError(f"not a readable points file: {exc}", path) from None
+    return points, occupancies
