@@ -140,18 +140,14 @@ def unit_vectors(vectors: np.ndarray) -> np.ndarray:
 
 
 def mesh_occupancy(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
-    """Inside test (N,) bool of points (N, 3): generalized winding number > 0.5 (libigl)."""
-    import igl
+    """Inside test (N,) bool of points (N, 3): the ground truth's own rule
+    (:func:`render.groundtruth.occupancy`, generalized winding number > 0.5)."""
+    from render.groundtruth import occupancy
 
     points = _check_points("points", points)
     if len(mesh.faces) == 0:
         return np.zeros(len(points), dtype=bool)
-    winding = igl.fast_winding_number(
-        np.ascontiguousarray(mesh.vertices, dtype=np.float64),
-        np.ascontiguousarray(mesh.faces, dtype=np.int64),
-        np.ascontiguousarray(points, dtype=np.float64),
-    )
-    return winding > 0.5
+    return occupancy(mesh.vertices, mesh.faces, points)
 
 
 def iou(occupancy_pred: np.ndarray, occupancy_gt: np.ndarray) -> float:
@@ -166,9 +162,12 @@ def iou(occupancy_pred: np.ndarray, occupancy_gt: np.ndarray) -> float:
 
 
 def sample_surface(mesh: trimesh.Trimesh, count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """Area-uniform surface samples of ``mesh`` -> points (count, 3), unit face normals (count, 3)."""
-    points, face_index = trimesh.sample.sample_surface(mesh, count, seed=seed)
-    return np.asarray(points), unit_vectors(np.asarray(mesh.face_normals)[face_index])
+    """Area-uniform surface samples of ``mesh`` -> points (count, 3), unit face normals (count, 3),
+    drawn as the ground truth's ``pointcloud.npz`` (:func:`render.groundtruth.sample_surface`)."""
+    from render.groundtruth import sample_surface as sample_mesh_surface
+
+    points, normals = sample_mesh_surface(mesh.vertices, mesh.faces, count, np.random.default_rng(seed))
+    return points, unit_vectors(normals)
 
 
 # ---------------------------------------------------------------------------------------------
