@@ -6,7 +6,7 @@ import numpy as np
 
 from render.shapes.primitives import (
     Assembly, CrossSection, Manifold, bevelled_box, box, cone, cylinder, extrusion, hull,
-    pick_colour, sphere,
+    pick_colour,
 )
 
 

@@ -1,0 +1,88 @@
+"""``3d43d dataset make|check|info``: build, verify and summarize data sets (OccNet layout).
+
+    3d43d dataset make --out ROOT --categories all --per-category 40 --views 24 --res 64 --sampler r2n2 --workers 2
+    3d43d dataset make --out ROOT --shapenet /data/ShapeNetCore.v2 --per-category 0
+    3d43d dataset make --out ROOT --meshes my_meshes/
+    3d43d dataset check ROOT
+    3d43d dataset info ROOT
+
+Every DatasetConfig field is also a flag (``--ground_truth.surface_sigma 0.02``); ``--config``
+reads a TOML file of them first.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from render import configs
+
+HELP = "build (make), verify (check) and summarize (info) data sets of renders + occupancy ground truth"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from pipelines.dataset import DatasetConfig
+
+    sub = parser.add_subparsers(dest="dataset_command", metavar="make|check|info", required=True)
+    make = sub.add_parser("make", help="build or resume a data set", description=__doc__,
+                          formatter_class=argparse.RawDescriptionHelpFormatter)
+    make.add_argument("--out", required=True, type=Path, help="data set root")
+    make.add_argument("--config", type=Path, help="TOML file of DatasetConfig settings (flags override it)")
+    make.add_argument("--workers", type=int, default=1, help="parallel processes (default: 1)")
+    make.add_argument("--shapenet", metavar="PATH", help="ShapeNetCore v1/v2 root (sets source=shapenet, path=PATH)")
+    make.add_argument("--meshes", metavar="DIR", help="a folder of meshes as one category (sets source=meshes, path=DIR)")
+    configs.add_arguments(make, DatasetConfig)
+    for alias, dest in (("--res", "resolution"), ("--per-category", "per_category"), ("--first-seed", "first_seed")):
+        make.add_argument(alias, dest=f"cfg:{dest}", type=int, default=argparse.SUPPRESS, help=f"same as --{dest}")
+    check = sub.add_parser("check", help="verify every object of a data set; exit 1 on problems")
+    check.add_argument("root", type=Path)
+    check.add_argument("--json", type=Path, help="also write the problems per object to this JSON file")
+    info = sub.add_parser("info", help="counts per category and split, image size, views, disk size")
+    info.add_argument("root", type=Path)
+
+
+def resolve_config(args: argparse.Namespace):
+    """Defaults, then ``--config`` TOML, then flags, then ``--shapenet`` / ``--meshes``."""
+    from pipelines.dataset import DatasetConfig, with_source
+
+    cfg = DatasetConfig()
+    if args.config:
+        cfg = configs.from_dict(DatasetConfig, configs.load_toml(args.config), where=str(args.config))
+    cfg = configs.apply_overrides(cfg, configs.overrides_from_args(args))
+    return with_source(cfg, args.shapenet, args.meshes)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.dataset_command == "make":
+        from pipelines.dataset import make_dataset
+
+        summary = make_dataset(resolve_config(args), args.out, workers=args.workers)
+        s = summary["seconds"]
+        print(f"built {summary['built']}, skipped {summary['skipped']} (already done), failed {summary['failed']}; "
+              f"{summary['objects']} objects in {args.out} (id {summary['id']})")
+        if summary["built"]:
+            per = {k: v / summary["built"] for k, v in s.items()}
+            print("seconds per object: " + ", ".join(f"{k} {v:.2f}" for k, v in per.items()))
+        if summary["failed"]:
+            print(f"see {Path(args.out) / 'failures.json'}")
+        return 1 if summary["failed"] else 0
+    if args.dataset_command == "check":
+        from pipelines.dataset_check import check_dataset
+
+        report = check_dataset(args.root)
+        for name, problems in report.items():
+            for problem in problems:
+                print(f"{name}: {problem}")
+        if args.json:
+            from render.atomic import write_json
+
+            write_json(args.json, report)
+        bad = sum(1 for k in report if k != "ROOT")
+        print(f"{'FAILED' if report else 'ok'}: {bad} objects with problems"
+              + (", data-set files with problems" if "ROOT" in report else ""))
+        return 1 if report else 0
+    from pipelines.dataset_check import dataset_info, format_info
+
+    info = dataset_info(args.root)
+    print(format_info(info))
+    return 0

@@ -1,0 +1,380 @@
+"""Data sets in OccNet's layout: objects → posed renders + occupancy ground truth + splits.
+
+``make_dataset(cfg, root)`` builds ``ROOT/<category>/<model_id>/`` for every object of the
+config (procedural generators, ShapeNetCore v1/v2, or a folder of meshes), each written
+atomically (renders, ``points.npz``, ``points_surface.npz``, ``pointcloud.npz``), so a killed run
+resumes object by object.  It then writes ``<category>/{train,val,test}.lst``, ``metadata.yaml``
+and ``dataset.json`` (the config and its content id).  A bad object is named, skipped and listed
+in ``ROOT/failures.json``.  ``check_dataset`` verifies a built data set; ``dataset_info``
+summarizes one.  See docs/conventions.md, "Object folders and data sets".
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import multiprocessing as mp
+import os
+import queue
+import time
+import zlib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import yaml
+
+from render import layout
+from render.atomic import atomic_dir, remove_stale_temporaries, write_json, write_text
+from render.configs import config_id, to_dict
+from render.errors import InputError
+from render.groundtruth import GROUND_TRUTH_FILES, GroundTruthConfig, ground_truth_normalized, write_ground_truth
+from render.meshes import MESH_SUFFIXES
+from render.renderer import RenderConfig, object_seed
+from render.shapes import CATEGORIES, SYNSETS, generate
+from render.viewpoints import ViewpointConfig
+
+log = logging.getLogger(__name__)
+
+SPLITS = ("train", "val", "test")
+DATASET_FILE = "dataset.json"
+METADATA_FILE = "metadata.yaml"
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """Which objects a data set holds and how each is rendered and sampled."""
+
+    source: Literal["procedural", "shapenet", "meshes"] = "procedural"
+    """Objects: the procedural generators, a ShapeNetCore v1/v2 folder, or a folder of meshes (one category)."""
+    path: str = ""
+    """ShapeNetCore root (source=shapenet) or mesh folder (source=meshes); unused for procedural."""
+    categories: tuple[str, ...] = ("all",)
+    """Category names or ShapeNet synset ids; 'all' = the 13 categories (ignored for source=meshes)."""
+    per_category: int = 40
+    """Objects per category: procedural seeds first_seed.., else the first N model ids (0 = all found)."""
+    first_seed: int = 0
+    """Seed of the first procedural object of each category."""
+    views: int = 24
+    """Rendered views per object."""
+    resolution: int = 64
+    """Image width and height in pixels."""
+    sampler: Literal["sphere", "ring", "r2n2", "band"] = "r2n2"
+    """Viewpoint sampler (see render.viewpoints); r2n2 = 3D-R2N2's azimuth/elevation/distance ranges."""
+    distance: float = 2.0
+    """Camera distance for the sphere, ring and band samplers (r2n2 draws its own)."""
+    elevation_deg: float = 30.0
+    """Elevation of the ring sampler, degrees."""
+    elevation_range: tuple[float, float] = (-10.0, 40.0)
+    """Elevation band (lo, hi) of the band sampler, degrees."""
+    spp: int = 16
+    """Samples per pixel of the colour pass."""
+    fov_deg: float = 49.13
+    """Horizontal field of view, degrees (3D-R2N2's 35 mm)."""
+    scene: str = "studio"
+    """Lighting template (scenes/ name or JSON path)."""
+    seed: int = 0
+    """Base seed of viewpoints, render noise, ground-truth sampling and splits."""
+    splits: tuple[float, float, float] = (0.7, 0.1, 0.2)
+    """Fractions of each category's objects in train, val, test."""
+    ground_truth: GroundTruthConfig = field(default_factory=GroundTruthConfig)
+    """Point counts and near-surface sampling of the ground-truth files."""
+
+
+@dataclass(frozen=True)
+class ObjectTask:
+    """One object to build."""
+
+    category: str
+    """Category folder: category name (procedural, meshes) or synset id (ShapeNet)."""
+    model_id: str
+    """Model folder name."""
+    name: str
+    """Readable category name (metadata.yaml)."""
+    seed: int | None = None
+    """Procedural seed, or None for a mesh file."""
+    path: str | None = None
+    """Mesh file, or None for a procedural object."""
+
+    @property
+    def source(self) -> str:
+        return self.path if self.path is not None else f"procedural:{self.name}:{self.seed}"
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What happened to one object: ``error`` None when built; seconds per stage."""
+
+    task: ObjectTask
+    error: str | None
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+def dataset_id(cfg: DatasetConfig) -> str:
+    """Content id of a data set config: equal configs build equal data sets."""
+    return config_id(cfg)
+
+
+def render_config(cfg: DatasetConfig, threads: int = 0) -> RenderConfig:
+    """The renderer settings of ``cfg``."""
+    views = ViewpointConfig(kind=cfg.sampler, count=cfg.views, distance=cfg.distance,
+                            elevation_deg=cfg.elevation_deg, elevation_range=cfg.elevation_range)
+    return RenderConfig(width=cfg.resolution, height=cfg.resolution, spp=cfg.spp, fov_deg=cfg.fov_deg,
+                        scene=cfg.scene, seed=cfg.seed, threads=threads, views=views)
+
+
+def check_config(cfg: DatasetConfig) -> None:
+    """Raise InputError naming the setting when ``cfg`` cannot build a data set."""
+    if cfg.per_category < 0 or (cfg.per_category == 0 and cfg.source == "procedural"):
+        raise InputError(f"per_category must be >= 1 for procedural data (0 = all found only for files), got {cfg.per_category}")
+    if cfg.views < 1 or cfg.resolution < 8 or cfg.spp < 1:
+        raise InputError(f"need views >= 1, resolution >= 8, spp >= 1; got {cfg.views}, {cfg.resolution}, {cfg.spp}")
+    if min(cfg.splits) < 0 or abs(sum(cfg.splits) - 1.0) > 1e-6:
+        raise InputError(f"splits must be three fractions >= 0 summing to 1, got {cfg.splits}")
+    if cfg.source != "procedural" and not Path(cfg.path).is_dir():
+        raise InputError(f"source={cfg.source} needs path to be a folder", cfg.path or "<empty path>")
+
+
+def _category_names(cfg: DatasetConfig) -> list[str]:
+    if tuple(c.lower() for c in cfg.categories) == ("all",):
+        return list(CATEGORIES)
+    by_synset = {v: k for k, v in SYNSETS.items()}
+    names = []
+    for c in cfg.categories:
+        name = by_synset.get(c, c)
+        if name not in CATEGORIES:
+            raise InputError(f"unknown category {c!r}; choose from all, {', '.join(CATEGORIES)} (or their synset ids)")
+        names.append(name)
+    return names
+
+
+def _shapenet_models(synset_dir: Path) -> list[tuple[str, Path]]:
+    models = []
+    for model in sorted(p for p in synset_dir.iterdir() if p.is_dir() and not p.name.startswith(".")):
+        for candidate in (model / "model.obj", model / "models" / "model_normalized.obj"):  # v1, v2
+            if candidate.is_file():
+                models.append((model.name, candidate))
+                break
+    return models
+
+
+def list_tasks(cfg: DatasetConfig) -> list[ObjectTask]:
+    """Every object of ``cfg``, in category then model order."""
+    check_config(cfg)
+    n = cfg.per_category
+    if cfg.source == "procedural":
+        return [ObjectTask(name, f"{name}-{seed:05d}", name, seed=seed)
+                for name in _category_names(cfg) for seed in range(cfg.first_seed, cfg.first_seed + n)]
+    root = Path(cfg.path)
+    if cfg.source == "meshes":
+        category = root.resolve().name or "meshes"
+        files = sorted(p for p in root.rglob("*") if p.suffix.lower() in MESH_SUFFIXES and p.is_file())
+        seen: dict[str, Path] = {}
+        for p in files:
+            if p.stem in seen:
+                raise InputError(f"two meshes share the model id {p.stem!r}: {seen[p.stem]}", p)
+            seen[p.stem] = p
+        tasks = [ObjectTask(category, p.stem, category, path=str(p)) for p in files]
+        return tasks[:n] if n else tasks
+    tasks = []
+    explicit = tuple(c.lower() for c in cfg.categories) != ("all",)
+    for name in _category_names(cfg):
+        synset_dir = root / SYNSETS[name]
+        if not synset_dir.is_dir():
+            if explicit:
+                raise InputError(f"no folder for {name} (synset {SYNSETS[name]})", synset_dir)
+            log.warning("ShapeNet folder %s (%s) not found; skipped", synset_dir, name)
+            continue
+        models = _shapenet_models(synset_dir)
+        tasks += [ObjectTask(SYNSETS[name], mid, name, path=str(p)) for mid, p in (models[:n] if n else models)]
+    if not tasks:
+        raise InputError("no ShapeNet models found (<synset>/<id>/model.obj or models/model_normalized.obj)", root)
+    return tasks
+
+
+def split_of(tasks: list[ObjectTask], cfg: DatasetConfig) -> dict[tuple[str, str], str]:
+    """Split name of every (category, model_id): a seeded shuffle of each category, cut by ``cfg.splits``."""
+    out = {}
+    for category in sorted({t.category for t in tasks}):
+        ids = sorted(t.model_id for t in tasks if t.category == category)
+        order = np.random.default_rng([cfg.seed, zlib.crc32(category.encode())]).permutation(len(ids))
+        n = len(ids)
+        counts = [int(round(f * n)) for f in cfg.splits[1:]]
+        counts = [max(c, 1) if f > 0 and n >= 3 else c for c, f in zip(counts, cfg.splits[1:])]
+        n_val, n_test = counts
+        n_train = max(n - n_val - n_test, 0)
+        names = ["train"] * n_train + ["val"] * n_val + ["test"] * (n - n_train - n_val)
+        for rank, index in enumerate(order):
+            out[(category, ids[index])] = names[rank]
+    return out
+
+
+def object_complete(folder: Path) -> bool:
+    """An object folder with every render output and ground-truth file."""
+    return layout.is_complete(folder, required=GROUND_TRUTH_FILES)
+
+
+def build_object(task: ObjectTask, cfg: DatasetConfig, root: Path, renderer: Any) -> Outcome:
+    """Build one object folder atomically; bad input becomes an Outcome with an error."""
+    timings: dict[str, float] = {}
+    seed = object_seed(cfg.seed, task.category, task.model_id)
+    try:
+        t0 = time.perf_counter()
+        mesh = generate(task.name, task.seed) if task.seed is not None else task.path
+        prepared = renderer.prepare(mesh)
+        t1 = time.perf_counter()
+        gt = ground_truth_normalized(prepared.vertices, prepared.faces, prepared.loc, prepared.scale,
+                                     cfg.ground_truth, np.random.default_rng([seed, 1]))
+        t2 = time.perf_counter()
+        result = renderer.render(prepared, seed=seed)
+        t3 = time.perf_counter()
+        timings = {"shape": t1 - t0, "ground_truth": t2 - t1, "render": t3 - t2}
+        with atomic_dir(layout.object_dir(root, task.category, task.model_id)) as tmp:
+            tmp.chmod(0o755)
+            from render.writer import write_render_outputs
+
+            write_render_outputs(result, tmp)
+            write_ground_truth(tmp, gt)
+        timings["write"] = time.perf_counter() - t3
+    except InputError as exc:
+        return Outcome(task, str(exc) if exc.path else f"{task.source}: {exc}")
+    except Exception as exc:  # a broken object must not end a run over thousands
+        return Outcome(task, f"{task.source}: {type(exc).__name__}: {exc}".splitlines()[0])
+    return Outcome(task, None, timings)
+
+
+def _worker_main(cfg: DatasetConfig, root: Path, threads: int, tasks: Any, results: Any) -> None:
+    from render.renderer import Renderer
+
+    renderer = Renderer(render_config(cfg, threads))
+    while (item := tasks.get()) is not None:
+        index, task = item
+        results.put(("start", os.getpid(), index))
+        results.put(("done", os.getpid(), build_object(task, cfg, root, renderer)))
+
+
+def _build_parallel(cfg: DatasetConfig, todo: list[ObjectTask], root: Path, workers: int, report) -> None:
+    """Build in ``workers`` spawned processes; an object whose process dies fails, the process is replaced."""
+    ctx = mp.get_context("spawn")
+    tasks, results = ctx.Queue(), ctx.Queue()
+    for item in enumerate(todo):
+        tasks.put(item)
+    for _ in range(workers):
+        tasks.put(None)
+    threads = max(1, (os.cpu_count() or 1) // workers)
+
+    def spawn():
+        p = ctx.Process(target=_worker_main, args=(cfg, root, threads, tasks, results), daemon=True)
+        p.start()
+        return p
+
+    procs = {p.pid: p for p in (spawn() for _ in range(workers))}
+    current: dict[int, int] = {}
+    finished = 0
+    while finished < len(todo):
+        try:
+            kind, pid, payload = results.get(timeout=1.0)
+        except queue.Empty:
+            for pid, p in list(procs.items()):
+                if not p.is_alive() and pid in current:
+                    del procs[pid]
+                    task = todo[current.pop(pid)]
+                    report(Outcome(task, f"{task.source}: worker process died (exit code {p.exitcode})"))
+                    finished += 1
+                    tasks.put(None)
+                    new = spawn()
+                    procs[new.pid] = new
+            continue
+        if kind == "start":
+            current[pid] = payload
+        else:
+            current.pop(pid, None)
+            report(payload)
+            finished += 1
+    for p in procs.values():
+        p.join(timeout=10)
+        if p.is_alive():
+            p.terminate()
+
+
+def make_dataset(cfg: DatasetConfig, root: str | Path, workers: int = 1, progress: bool = True) -> dict[str, Any]:
+    """Build (or resume) the data set of ``cfg`` at ``root``; returns a summary with counts and seconds per stage."""
+    from tqdm import tqdm
+
+    root = Path(root)
+    if workers < 1:
+        raise InputError(f"workers must be >= 1, got {workers}")
+    tasks = list_tasks(cfg)
+    ident = dataset_id(cfg)
+    meta_path = root / DATASET_FILE
+    if meta_path.is_file():
+        old = json.loads(meta_path.read_text()).get("id")
+        if old != ident:
+            raise InputError(f"folder holds another data set (id {old}, this config {ident}); choose another --out", root)
+    write_json(meta_path, {"id": ident, "config": to_dict(cfg)})
+    for category in sorted({t.category for t in tasks}):
+        remove_stale_temporaries(root / category)
+    todo = [t for t in tasks if not object_complete(layout.object_dir(root, t.category, t.model_id))]
+    failures: list[dict[str, str]] = []
+    totals = {"shape": 0.0, "ground_truth": 0.0, "render": 0.0, "write": 0.0}
+    built = 0
+    bar = tqdm(total=len(todo), unit="object", desc="dataset", disable=not progress, dynamic_ncols=True)
+
+    def report(outcome: Outcome) -> None:
+        nonlocal built
+        if outcome.error is None:
+            built += 1
+            for k, v in outcome.timings.items():
+                totals[k] += v
+        else:
+            failures.append({"category": outcome.task.category, "model_id": outcome.task.model_id,
+                             "input": outcome.task.source, "error": outcome.error})
+            bar.write(f"error: {outcome.error}")
+        bar.update(1)
+
+    try:
+        if todo and workers == 1:
+            from render.renderer import Renderer
+
+            renderer = Renderer(render_config(cfg))
+            for task in todo:
+                report(build_object(task, cfg, root, renderer))
+        elif todo:
+            _build_parallel(cfg, todo, root, min(workers, len(todo)), report)
+    finally:
+        bar.close()
+        failures_path = root / layout.FAILURES_FILE
+        if failures:
+            write_json(failures_path, sorted(failures, key=lambda f: (f["category"], f["model_id"])))
+        elif built == len(todo):
+            failures_path.unlink(missing_ok=True)
+    _write_splits(root, tasks, cfg)
+    done = sum(object_complete(layout.object_dir(root, t.category, t.model_id)) for t in tasks)
+    return {"root": str(root), "id": ident, "objects": done, "built": built, "skipped": len(tasks) - len(todo),
+            "failed": len(failures), "seconds": totals}
+
+
+def _write_splits(root: Path, tasks: list[ObjectTask], cfg: DatasetConfig) -> None:
+    """``<category>/{train,val,test}.lst`` of the complete objects and ``metadata.yaml``."""
+    splits = split_of(tasks, cfg)
+    names: dict[str, str] = {}
+    for category in sorted({t.category for t in tasks}):
+        ids = [t.model_id for t in tasks if t.category == category
+               and object_complete(layout.object_dir(root, category, t.model_id))]
+        names[category] = next(t.name for t in tasks if t.category == category)
+        for split in SPLITS:
+            lines = [m for m in ids if splits[(category, m)] == split]
+            write_text(root / category / f"{split}.lst", "".join(f"{m}\n" for m in lines))
+    write_text(root / METADATA_FILE, yaml.safe_dump({c: {"id": c, "name": n} for c, n in names.items()}, sort_keys=True))
+
+
+def with_source(cfg: DatasetConfig, shapenet: str | None, meshes: str | None) -> DatasetConfig:
+    """``cfg`` with ``--shapenet PATH`` or ``--meshes DIR`` applied."""
+    if shapenet and meshes:
+        raise InputError("give --shapenet or --meshes, not both")
+    if shapenet:
+        return replace(cfg, source="shapenet", path=str(shapenet))
+    if meshes:
+        return replace(cfg, source="meshes", path=str(meshes))
+    return cfg

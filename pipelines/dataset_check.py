@@ -1,0 +1,210 @@
+"""``3d43d dataset check`` and ``info``: verify a built data set and summarize it.
+
+:func:`check_dataset` reports problems per object (missing files, wrong keys/dtypes/shapes, NaN,
+implausible occupancy, invalid cameras: rotation not orthonormal, object behind a camera or
+projecting outside the image) and per data-set file; :func:`dataset_info` counts objects per
+category and split and reports image size, views and disk size.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from pipelines.dataset import DATASET_FILE, METADATA_FILE, SPLITS
+from render import layout
+from render.errors import InputError
+from render.groundtruth import GROUND_TRUTH_FILES
+
+#: Plausible fraction of inside points among the uniform points of points.npz.
+OCCUPANCY_RANGE = (1e-4, 0.8)
+
+
+
+
+def _load_npz(path: Path, spec: dict[str, tuple[Any, tuple]]) -> tuple[dict[str, np.ndarray], list[str]]:
+    """Arrays of ``path`` checked against ``spec``: key -> (dtype, shape with -1 for any)."""
+    try:
+        with np.load(path) as f:
+            arrays = {k: np.asarray(f[k]) for k in f.files}
+    except Exception as exc:  # noqa: BLE001 - any unreadable archive is a problem to report
+        return {}, [f"{path.name}: unreadable ({type(exc).__name__}: {exc})".splitlines()[0]]
+    problems = []
+    for key, (dtype, shape) in spec.items():
+        if key not in arrays:
+            problems.append(f"{path.name}: missing key {key!r}")
+            continue
+        a = arrays[key]
+        if a.dtype != dtype or len(a.shape) != len(shape) or any(s not in (-1, t) for s, t in zip(shape, a.shape)):
+            problems.append(f"{path.name}: {key} is {a.dtype}{list(a.shape)}, expected {np.dtype(dtype)}{list(shape)}")
+        elif a.dtype.kind == "f" and not np.isfinite(a).all():
+            problems.append(f"{path.name}: {key} has NaN/inf")
+    return arrays, problems
+
+
+def check_object(folder: Path, views: int | None = None, image_size: int | None = None) -> list[str]:
+    """Problems of one object folder (empty when it is valid)."""
+    folder = Path(folder)
+    n_views = layout.num_views(folder)
+    if n_views is None:
+        return ["cameras.json missing or unreadable"]
+    problems = [f"missing {p.relative_to(folder)}" for p in layout.render_files(folder, n_views) if not p.is_file()]
+    problems += [f"missing {name}" for name in GROUND_TRUTH_FILES if not (folder / name).is_file()]
+    if views is not None and n_views != views:
+        problems.append(f"{n_views} views, expected {views}")
+    if problems:
+        return problems
+    xyz = ("float16", (-1, 3))
+    scalars = {"loc": ("float32", (3,)), "scale": ("float32", ())}
+    points, p1 = _load_npz(folder / "points.npz", {"points": xyz, "occupancies": ("uint8", (-1,)), **scalars})
+    surface, p2 = _load_npz(folder / "points_surface.npz", {"points": xyz, "occupancies": ("uint8", (-1,)), **scalars})
+    cloud, p3 = _load_npz(folder / "pointcloud.npz", {"points": xyz, "normals": xyz, **scalars})
+    problems += p1 + p2 + p3
+    if problems:
+        return problems
+    for name, arrays in (("points.npz", points), ("points_surface.npz", surface)):
+        n = len(arrays["points"])
+        if arrays["occupancies"].shape != ((n + 7) // 8,):
+            problems.append(f"{name}: {arrays['occupancies'].size} packed bytes for {n} points")
+        if np.abs(arrays["points"]).max() > 0.55 + 1e-3 and name == "points.npz":
+            problems.append(f"{name}: points outside [-0.55, 0.55]^3")
+    frac = np.unpackbits(points["occupancies"])[: len(points["points"])].mean()
+    if not OCCUPANCY_RANGE[0] <= frac <= OCCUPANCY_RANGE[1]:
+        problems.append(f"points.npz: occupancy fraction {frac:.4g} outside the plausible {OCCUPANCY_RANGE}")
+    if np.abs(cloud["points"].astype(np.float32)).max() > 0.5 + 1e-3:
+        problems.append("pointcloud.npz: surface points outside the unit cube")
+    if np.abs(np.linalg.norm(cloud["normals"].astype(np.float32), axis=1) - 1).max() > 1e-2:
+        problems.append("pointcloud.npz: normals are not unit length")
+    meta = json.loads((folder / "cameras.json").read_text())
+    if not np.allclose(meta["loc"], points["loc"], atol=1e-4 * max(1.0, float(points["scale"]))) or \
+            not np.isclose(meta["scale"], points["scale"], rtol=1e-5):
+        problems.append("loc/scale of cameras.json and points.npz differ")
+    width, height = meta["image_size"]
+    if image_size is not None and (width, height) != (image_size, image_size):
+        problems.append(f"image size {width}x{height}, expected {image_size}x{image_size}")
+    problems += _check_cameras(meta["views"], cloud["points"].astype(np.float64)[::50], width, height)
+    problems += _check_view_files(folder, n_views, width, height)
+    return problems
+
+
+def _check_cameras(views: list[dict], probe: np.ndarray, width: int, height: int) -> list[str]:
+    problems = []
+    for k, view in enumerate(views):
+        K, T = np.asarray(view["K"], float), np.asarray(view["T"], float)
+        if K.shape != (3, 3) or T.shape != (3, 4) or not (np.isfinite(K).all() and np.isfinite(T).all()):
+            problems.append(f"view {k}: K or T malformed")
+            continue
+        R = T[:, :3]
+        if not np.allclose(R @ R.T, np.eye(3), atol=1e-4) or np.linalg.det(R) < 0:
+            problems.append(f"view {k}: rotation is not orthonormal (det {np.linalg.det(R):.4f})")
+            continue
+        cam = probe @ R.T + T[:, 3]
+        if (cam[:, 2] <= 0).any():
+            problems.append(f"view {k}: object behind the camera")
+            continue
+        uv = cam @ K.T
+        uv = uv[:, :2] / uv[:, 2:]
+        if (uv < 0).any() or (uv[:, 0] > width).any() or (uv[:, 1] > height).any():
+            problems.append(f"view {k}: object projects outside the image")
+    return problems
+
+
+def _check_view_files(folder: Path, n_views: int, width: int, height: int) -> list[str]:
+    from PIL import Image
+
+    problems = []
+    for k in range(n_views):
+        paths = layout.view_paths(folder, k)
+        try:
+            for kind in ("img", "mask"):
+                with Image.open(paths[kind]) as im:
+                    if im.size != (width, height):
+                        problems.append(f"{paths[kind].relative_to(folder)}: size {im.size}, expected {(width, height)}")
+                    if kind == "mask" and not np.asarray(im).any():
+                        problems.append(f"{paths[kind].relative_to(folder)}: empty mask")
+        except Exception as exc:  # noqa: BLE001
+            problems.append(f"view {k}: unreadable image ({type(exc).__name__})")
+        problems += [p for _, p in (_load_npz(paths["depth"], {"depth": ("float32", (height, width))}),
+                                    _load_npz(paths["normal"], {"normal": ("float16", (height, width, 3))}))
+                     for p in p]
+    return problems
+
+
+def _dataset_meta(root: Path) -> dict[str, Any]:
+    path = root / DATASET_FILE
+    if not path.is_file():
+        return {}
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError:
+        raise InputError("not valid JSON", path) from None
+
+
+def check_dataset(root: str | Path, progress: bool = True) -> dict[str, list[str]]:
+    """Problems per object (``category/model_id``) and per data-set file (key ``ROOT``); empty lists omitted."""
+    from tqdm import tqdm
+
+    root = Path(root)
+    if not root.is_dir():
+        raise InputError("no such data set folder", root)
+    config = _dataset_meta(root).get("config", {})
+    views, size = config.get("views"), config.get("resolution")
+    report: dict[str, list[str]] = {}
+    top = [f"missing {name}" for name in (DATASET_FILE, METADATA_FILE) if not (root / name).is_file()]
+    objects = layout.list_objects(root)
+    for category in sorted({c for c, _, _ in objects}):
+        for split in SPLITS:
+            lst = root / category / f"{split}.lst"
+            if not lst.is_file():
+                top.append(f"missing {category}/{split}.lst")
+                continue
+            for model_id in lst.read_text().split():
+                if not (root / category / model_id).is_dir():
+                    top.append(f"{category}/{split}.lst lists {model_id}, which has no folder")
+    if top:
+        report["ROOT"] = top
+    for category, model_id, folder in tqdm(objects, unit="object", desc="check", disable=not progress):
+        problems = check_object(folder, views, size)
+        if problems:
+            report[f"{category}/{model_id}"] = problems
+    return report
+
+
+def dataset_info(root: str | Path) -> dict[str, Any]:
+    """Counts per category and split, image size, views, disk size and id of a data set."""
+    root = Path(root)
+    if not root.is_dir():
+        raise InputError("no such data set folder", root)
+    meta = _dataset_meta(root)
+    names = {}
+    if (root / METADATA_FILE).is_file():
+        names = {k: v.get("name", k) for k, v in (yaml.safe_load((root / METADATA_FILE).read_text()) or {}).items()}
+    objects = layout.list_objects(root)
+    categories = {}
+    for category in sorted({c for c, _, _ in objects} | set(names)):
+        row = {"name": names.get(category, category), "objects": sum(c == category for c, _, _ in objects)}
+        for split in SPLITS:
+            lst = root / category / f"{split}.lst"
+            row[split] = len(lst.read_text().split()) if lst.is_file() else 0
+        categories[category] = row
+    first = next((f for _, _, f in objects if (f / "cameras.json").is_file()), None)
+    cams = json.loads((first / "cameras.json").read_text()) if first else {}
+    size = sum(p.stat().st_size for p in root.rglob("*") if p.is_file())
+    return {"id": meta.get("id"), "categories": categories, "objects": len(objects),
+            "image_size": cams.get("image_size"), "views": len(cams.get("views", [])) or None, "disk_bytes": size}
+
+
+def format_info(info: dict[str, Any]) -> str:
+    """:func:`dataset_info` as a table."""
+    lines = [f"{'category':<12} {'name':<12} {'objects':>7} {'train':>6} {'val':>5} {'test':>5}"]
+    for category, row in info["categories"].items():
+        lines.append(f"{category:<12} {row['name']:<12} {row['objects']:>7} {row['train']:>6} {row['val']:>5} {row['test']:>5}")
+    size = info["image_size"]
+    lines.append(f"{info['objects']} objects, {info['views']} views at {size[0]}x{size[1]}" if size else
+                 f"{info['objects']} objects")
+    lines.append(f"disk {info['disk_bytes'] / 2**20:.1f} MiB, id {info['id']}")
+    return "\n".join(lines)
