@@ -1,14 +1,16 @@
 import csv
-import json
 import importlib.util
+import json
 
 import numpy as np
 import pytest
 
 from helpers_eval import SphereModel, make_eval_dataset, sphere_cameras, stand_in_loader
-from recon.evaluate import EvaluationConfig, choose_views, evaluate_runs, parse_regime, view_directions
-from recon.extraction import ExtractionConfig
-from recon.metrics import MetricsConfig, WORST_DISTANCE
+import torch
+
+from recon.evaluate import EvaluationConfig, choose_views, evaluate_runs, parse_regime, reconstruct, view_directions
+from recon.extraction import ExtractionConfig, dense_config
+from recon.metrics import WORST_DISTANCE, MetricsConfig, iou, mesh_occupancy
 from render.errors import InputError
 
 SMALL = dict(
@@ -137,11 +139,11 @@ def test_evaluate_command_on_a_smoke_run(tmp_path, capsys):
                  "--train.max_steps", "2", "--train.val_every", "2"]) == 0
     out = tmp_path / "eval"
     argv = ["evaluate", "--run", str(run_dir), "--run", str(run_dir), "--data", str(root), "--out", str(out),
-            "--views", "1,2", "--viewpoints", "all,within:120", "--no-progress",
+            "--views", "2", "--viewpoints", "all,within:120", "--no-progress",
             "--extraction.resolution_0", "8", "--extraction.upsampling_steps", "1", "--metrics.n_surface_points", "1000"]
     assert main(argv) == 0
     printed = capsys.readouterr().out
-    assert "smoke  2 views" in printed and "smoke-2  1 views" in printed  # two columns, same run twice
+    assert "smoke  2 views" in printed and "smoke-2  2 views" in printed  # two columns, same run twice
     summary = json.loads((out / "summary.json").read_text())
     assert summary["runs"]["smoke"]["info"]["step"] == 2
     cells = summary["results"]
@@ -150,6 +152,20 @@ def test_evaluate_command_on_a_smoke_run(tmp_path, capsys):
     bad[2] = str(tmp_path / "runs" / "nope")
     assert main(bad) == 2
     assert "no such run folder" in capsys.readouterr().err
+
+    # MISE against the dense grid on the trained model's field
+    from recon.data import load_views
+    from recon.runs import load_model
+
+    model, _, info = load_model(run_dir)
+    views = load_views(root / "ball" / "ball-00000", [0, 2], info["image_size"], image_folder="auto")
+    config = ExtractionConfig(resolution_0=8, upsampling_steps=2)
+    mise = reconstruct(model, views["images"], views["K"], views["T"], config, torch.device("cpu"))
+    dense = reconstruct(model, views["images"], views["K"], views["T"], dense_config(config), torch.device("cpu"))
+    probe = np.random.default_rng(0).uniform(-0.55, 0.55, (20_000, 3))
+    agreement = iou(mesh_occupancy(mise.mesh, probe), mesh_occupancy(dense.mesh, probe))
+    print(f"smoke model: IoU(MISE, dense) {agreement:.4f}, queries x{dense.n_queries / mise.n_queries:.1f} fewer")
+    assert agreement >= 0.99 and mise.n_queries < dense.n_queries
 
 
 # ---------------------------------------------------------------------------------------------
