@@ -72,7 +72,7 @@ def render_object(renderer, source: MeshSource, out: Path, on_view: Callable[[in
     return Outcome(source, None)
 
 
-def _render_serial(cfg: RenderConfig, todo: list[MeshSource], out: Path, bar, report: Callable[[Outcome], None]) -> None:
+def render_serial(cfg: RenderConfig, todo: list[MeshSource], out: Path, bar, report: Callable[[Outcome], None]) -> None:
     """Render in this process; each object's files are written by a thread while the next renders."""
     from render.renderer import Renderer
 
@@ -119,7 +119,7 @@ def _worker_main(cfg: RenderConfig, out: Path, tasks, results, max_objects: int)
     results.put(("recycle", os.getpid(), None))
 
 
-def _render_parallel(cfg: RenderConfig, todo: list[MeshSource], out: Path, workers: int, recycle: int, bar,
+def render_parallel(cfg: RenderConfig, todo: list[MeshSource], out: Path, workers: int, recycle: int, bar,
                      report: Callable[[Outcome], None]) -> None:
     """Render in ``workers`` spawned processes; a crashed worker fails its object and is replaced."""
     ctx = mp.get_context("spawn")
@@ -210,9 +210,9 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         if todo and args.workers == 1:
-            _render_serial(cfg, todo, out, bar, report)
+            render_serial(cfg, todo, out, bar, report)
         elif todo:
-            _render_parallel(cfg, todo, out, min(args.workers, len(todo)), args.recycle_every, bar, report)
+            render_parallel(cfg, todo, out, min(args.workers, len(todo)), args.recycle_every, bar, report)
     finally:
         bar.close()
         failures_path = out / layout.FAILURES_FILE

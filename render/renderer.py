@@ -116,9 +116,12 @@ def linear_to_srgb8(linear: np.ndarray) -> np.ndarray:
     return np.round(srgb * 255.0).astype(np.uint8)
 
 
-def depth_from_ray_distance(t: np.ndarray, K: np.ndarray, near_clip: float) -> np.ndarray:
-    """z-depth (H, W) from Mitsuba's depth AOV ``t`` (H, W) (distance from the near-clip plane along the ray)."""
-    rays = cameras.pixel_rays(K, t.shape[1], t.shape[0])
+def depth_from_ray_distance(t: np.ndarray, K: np.ndarray, near_clip: float, rays: np.ndarray | None = None) -> np.ndarray:
+    """z-depth (H, W) from Mitsuba's depth AOV ``t`` (H, W) (distance from the near-clip plane along the ray).
+
+    ``rays`` (H, W, 3): the pixel rays of ``K`` (:func:`render.cameras.pixel_rays`) when already computed.
+    """
+    rays = cameras.pixel_rays(K, t.shape[1], t.shape[0]) if rays is None else rays
     dz = 1.0 / np.linalg.norm(rays, axis=-1)
     return np.where(t > 0, t * dz + near_clip, 0.0).astype(np.float32)
 
@@ -181,32 +184,40 @@ class Renderer:
         params["principal_point_offset_y"] = cam.principal_point_offset_y
         params.update()
 
-    def render_view(self, K: np.ndarray, T: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """One view of the current object: (rgb uint8 (H, W, 3|4), mask (H, W), depth (H, W), normal (H, W, 3))."""
-        mi = self._mi
+    def colour_pass(self, K: np.ndarray, T: np.ndarray, seed: int) -> np.ndarray:
+        """Linear premultiplied RGBA (H, W, 4) float32 of the current object: ``spp`` samples, Gaussian filter."""
         self._set_camera("rgb", K, T)
-        rgba = np.asarray(mi.render(self._scene, sensor=self._sensors["rgb"], integrator=self._rgb_integrator,
-                                    seed=seed), dtype=np.float32)
+        return np.asarray(self._mi.render(self._scene, sensor=self._sensors["rgb"],
+                                          integrator=self._rgb_integrator, seed=seed), dtype=np.float32)
+
+    def aov_pass(self, K: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(mask (H, W) bool, z-depth (H, W) float32, world normals (H, W, 3) float32) at pixel centres."""
         self._set_camera("aov", K, T)
-        aov = np.asarray(mi.render(self._scene, sensor=self._sensors["aov"], integrator=self._aov_integrator,
-                                   seed=seed, spp=1), dtype=np.float32)
+        aov = np.asarray(self._mi.render(self._scene, sensor=self._sensors["aov"],
+                                         integrator=self._aov_integrator, seed=0, spp=1), dtype=np.float32)
         if aov.shape[-1] != 4:
             raise RuntimeError(f"AOV pass returned {aov.shape[-1]} channels, expected 4 (depth, normal)")
-        depth = depth_from_ray_distance(aov[..., 0], K, NEAR_CLIP)
+        rays = cameras.pixel_rays(K, aov.shape[1], aov.shape[0])
+        depth = depth_from_ray_distance(aov[..., 0], K, NEAR_CLIP, rays=rays)
         mask = depth > 0
-        normal = aov[..., 1:4]
-        normal = normal / np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True), 1e-12)
-        rays_world = cameras.pixel_rays(K, depth.shape[1], depth.shape[0]) @ np.asarray(T)[:, :3]
-        facing_away = np.einsum("hwc,hwc->hw", normal, rays_world) > 0
+        normal = aov[..., 1:4] / np.maximum(np.linalg.norm(aov[..., 1:4], axis=-1, keepdims=True), 1e-12)
+        facing_away = np.einsum("hwc,hwc->hw", normal, rays @ np.asarray(T)[:, :3]) > 0
         normal = np.where(facing_away[..., None], -normal, normal)
-        normal = np.where(mask[..., None], normal, 0.0).astype(np.float32)
+        return mask, depth, np.where(mask[..., None], normal, 0.0).astype(np.float32)
+
+    def to_image(self, rgba: np.ndarray) -> np.ndarray:
+        """8-bit sRGB (H, W, 3) over the background, or straight-alpha RGBA (H, W, 4) when transparent."""
         alpha = rgba[..., 3:4]
         if self._background is None:
             straight = rgba[..., :3] / np.maximum(alpha, 1e-6)
             alpha8 = np.round(np.clip(alpha, 0.0, 1.0) * 255.0).astype(np.uint8)  # coverage is linear
-            rgb = np.concatenate([linear_to_srgb8(straight), alpha8], axis=-1)
-        else:
-            rgb = linear_to_srgb8(rgba[..., :3] + (1.0 - alpha) * self._background)
+            return np.concatenate([linear_to_srgb8(straight), alpha8], axis=-1)
+        return linear_to_srgb8(rgba[..., :3] + (1.0 - alpha) * self._background)
+
+    def render_view(self, K: np.ndarray, T: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """One view of the current object: (rgb uint8 (H, W, 3|4), mask (H, W), depth (H, W), normal (H, W, 3))."""
+        rgb = self.to_image(self.colour_pass(K, T, seed))
+        mask, depth, normal = self.aov_pass(K, T)
         return rgb, mask, depth, normal
 
     def render(
