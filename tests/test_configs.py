@@ -118,3 +118,15 @@ def test_atomic_dir_replaces_whole_and_stale_cleanup(tmp_path):
     assert sorted(p.name for p in target.iterdir()) == ["a.txt"]
     (tmp_path / ".obj.123.tmp").mkdir()
     assert remove_stale_temporaries(tmp_path) == 1
+
+
+@dataclass
+class Ranged:
+    band: tuple[float, float] = (0.0, 1.0)
+    """A fixed-length pair."""
+
+
+def test_fixed_length_tuple_is_coerced_elementwise():
+    assert configs.from_dict(Ranged, {"band": [15, 40]}).band == (15.0, 40.0)
+    with pytest.raises(InputError, match="must have 2 entries"):
+        configs.from_dict(Ranged, {"band": [1, 2, 3]})

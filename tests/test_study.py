@@ -1,0 +1,158 @@
+"""A tiny study end to end: every stage, caching, selective retraining, resume, bad study files."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from pipelines import study as study_mod
+from pipelines.cli import main
+from pipelines.study import describe_plan, plan_study, run_study
+from pipelines.study_config import load_study
+from render.errors import InputError
+
+TINY = """
+name = "tiny"
+models = ["3d43d", "occnet"]
+train_categories = ["chair"]
+test_categories = ["lamp"]
+preset = "smoke"
+
+[dataset]
+categories = ["chair", "lamp"]
+per_category = 3
+views = 3
+resolution = 32
+spp = 4
+splits = [0.34, 0.33, 0.33]
+
+[dataset.ground_truth]
+n_uniform = 3000
+n_training = 3000
+n_pointcloud = 3000
+
+[evaluation]
+views = [1, 2]
+
+[evaluation.extraction]
+resolution_0 = 16
+upsampling_steps = 0
+
+[evaluation.metrics]
+n_surface_points = 2000
+
+[scope]
+max_objects = 1
+qualitative_per_category = 1
+"""
+
+
+def _write(tmp_path, text=TINY, name="tiny.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def _markers(folder):
+    return {p.parent.name: p.stat().st_mtime_ns for p in folder.rglob("stage.json")}
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("study")
+    cfg = load_study(_write(tmp))
+    plan = plan_study(cfg, tmp / "out", tmp / "cache")
+    results = run_study(plan, workers=1, progress=False)
+    return tmp, plan, results
+
+
+def test_every_stage_runs_and_report_holds_results(finished):
+    tmp, plan, results = finished
+    assert all(stage.is_done(root) for stage, root in plan.stages())
+    records = results["records"]
+    # 2 models x 2 view counts x 1 unseen object
+    assert len(records) == 4 and {r["model"] for r in records} == {"3d43d", "occnet"}
+    assert all(not r["seen"] and r["category"] == "lamp" for r in records)
+    folder = plan.folder
+    stored = json.loads((folder / "results.json").read_text())
+    assert stored["records"] == records
+    md = (folder / "report.md").read_text()
+    for r in records:
+        if not r["failed"]:
+            assert f"{r['iou']:.3f}" in md or r["views"] not in (1, 2)
+    assert (folder / "report.html").read_text().count("<table>") >= 2
+    assert results["qualitative"] and (folder / results["qualitative"][0]["figure"]).is_file()
+
+
+def test_second_run_recomputes_nothing(finished):
+    tmp, plan, _ = finished
+    before = _markers(tmp)
+    again = plan_study(load_study(_write(tmp)), tmp / "out", tmp / "cache")
+    assert "0 of" not in describe_plan(again) and all(s.is_done(r) for s, r in again.stages())
+    run_study(again, workers=1, progress=False)
+    assert _markers(tmp) == before
+
+
+def test_changing_one_model_retrains_only_that_model(finished):
+    tmp, plan, _ = finished
+    text = TINY + '\n[model_overrides."3d43d"]\n"model.variance" = "norm"\n'
+    changed = plan_study(load_study(_write(tmp, text, "changed.toml")), tmp / "out", tmp / "cache")
+    todo = {(s.kind, s.name) for s, root in changed.stages() if not s.is_done(root)}
+    assert todo == {("train", "3d43d"), ("evaluate", "3d43d-1v-all"), ("evaluate", "3d43d-2v-all")}
+
+
+def test_interrupted_study_resumes(tmp_path, monkeypatch):
+    cfg = load_study(_write(tmp_path))
+    plan = plan_study(cfg, tmp_path / "out", tmp_path / "cache")
+    real_train = study_mod._train
+    calls = []
+
+    def flaky_train(train_plan, *args, **kwargs):
+        calls.append(train_plan.model)
+        if len(calls) == 2:
+            raise KeyboardInterrupt  # killed while training the second model
+        return real_train(train_plan, *args, **kwargs)
+
+    monkeypatch.setattr(study_mod, "_train", flaky_train)
+    with pytest.raises(KeyboardInterrupt):
+        run_study(plan, workers=1, progress=False)
+    assert plan.dataset.is_done(plan.cache) and plan.trains["3d43d"].stage.is_done(plan.folder)
+    assert not plan.trains["occnet"].stage.is_done(plan.folder)
+    first = _markers(tmp_path)
+    monkeypatch.setattr(study_mod, "_train", real_train)
+    run_study(plan, workers=1, progress=False)
+    after = _markers(tmp_path)
+    assert all(after[k] == v for k, v in first.items())  # finished stages were not redone
+    assert all(s.is_done(r) for s, r in plan.stages())
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        ("\nbogus = 1\n", "unknown config key 'bogus'"),
+        ('\n[scope]\nmax_objetcs = 1\n', "unknown config key 'scope.max_objetcs'"),
+    ],
+)
+def test_unknown_keys_fail_before_work(tmp_path, extra, message):
+    text = TINY.replace("[scope]\nmax_objects = 1\nqualitative_per_category = 1\n", "") + extra
+    with pytest.raises(InputError, match=message.replace("(", r"\(")):
+        load_study(_write(tmp_path, text))
+    assert not (tmp_path / "out").exists()
+
+
+def test_unknown_model_or_train_key_fails_before_work(tmp_path, capsys):
+    bad_model = TINY.replace('models = ["3d43d", "occnet"]', 'models = ["3d43d", "pixelnerf"]')
+    assert main(["study", str(_write(tmp_path, bad_model)), "--out", str(tmp_path / "out")]) == 2
+    assert "unknown model 'pixelnerf'" in capsys.readouterr().err
+    bad_key = TINY + '\n[train]\n"train.lr_typo" = 1\n'
+    assert main(["study", str(_write(tmp_path, bad_key)), "--out", str(tmp_path / "out"), "--dry-run"]) == 2
+    assert "train.lr_typo" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists() and not (tmp_path / "runs").exists()
+
+
+def test_dry_run_prints_plan(tmp_path, capsys):
+    assert main(["study", str(_write(tmp_path)), "--out", str(tmp_path / "o"), "--cache", str(tmp_path / "c"), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "0 of 7 stages cached" in out and "train     3d43d" in out
+    assert not (tmp_path / "o").exists()
