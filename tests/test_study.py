@@ -89,7 +89,8 @@ def test_second_run_recomputes_nothing(finished):
     tmp, plan, _ = finished
     before = _markers(tmp)
     again = plan_study(load_study(_write(tmp)), tmp / "out", tmp / "cache")
-    assert "0 of" not in describe_plan(again) and all(s.is_done(r) for s, r in again.stages())
+    n = len(again.stages())
+    assert describe_plan(again).endswith(f"{n} of {n} stages cached")
     run_study(again, workers=1, progress=False)
     assert _markers(tmp) == before
 
