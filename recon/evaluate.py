@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import hashlib
 import io
 import json
 import logging
@@ -247,7 +248,7 @@ def evaluate_object(run: RunHandle, record, config: EvaluationConfig, out: Path,
             except (InputError, RuntimeError, ValueError) as exc:
                 logger.warning("%s %s, %d views, %s: prediction failed: %s", run.label, key, count, regime, exc)
                 mesh, n_queries, row["status"], row["reason"] = None, 0, "failed", str(exc).splitlines()[0]
-            extraction_s = time.perf_counter() - start
+            predict_s = time.perf_counter() - start
             metrics: MeshMetrics = evaluate_mesh(mesh, truth, config.metrics)
             if metrics.empty and row["status"] == "ok":
                 row["status"] = "empty"
@@ -258,14 +259,28 @@ def evaluate_object(run: RunHandle, record, config: EvaluationConfig, out: Path,
             metric_row.pop("empty")
             row.update(metric_row)
             row.update(faces=0 if mesh is None else len(mesh.faces), queries=n_queries,
-                       extraction_s=round(extraction_s, 4), metrics_s=round(time.perf_counter() - start - extraction_s, 4))
+                       predict_s=round(predict_s, 4), metrics_s=round(time.perf_counter() - start - predict_s, 4))
             rows.append(row)
     return rows
 
 
+def _file_digest(path: str | None) -> str | None:
+    """SHA-256 of a file's content (None when there is no such file)."""
+    if path is None or not Path(path).is_file():
+        return None
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
 def _fingerprint(config: EvaluationConfig, run: RunHandle) -> str:
+    """Id of what an object's rows depend on: the settings and the checkpoint's content."""
     settings = to_dict(dataclasses.replace(config, save_meshes=False, device="auto", categories=()))
-    return config_id({"evaluation": settings, "checkpoint": run.info.get("checkpoint"), "step": run.info.get("step")})
+    checkpoint = run.info.get("checkpoint")
+    return config_id({"evaluation": settings, "checkpoint": checkpoint, "step": run.info.get("step"),
+                      "weights": _file_digest(checkpoint)})
 
 
 def _cached_rows(path: Path, fingerprint: str, config: EvaluationConfig, out: Path) -> list[dict[str, Any]] | None:

@@ -163,7 +163,7 @@ def stand_in_loader(models: dict[str, torch.nn.Module], image_size: int = 16):
 
     def load_model(run_dir, which="best", device="cpu"):
         name = Path(run_dir).name
-        info = {"dataset_id": "tiny-spheres:train", "step": 1, "image_size": image_size, "checkpoint": f"{name}/{which}"}
+        info = {"dataset_id": "tiny-spheres:train", "step": 1, "image_size": image_size, "checkpoint": str(Path(run_dir) / f"{which}.pt")}
         return models[name].to(device).eval(), ExperimentConfig(), info
 
     return load_model

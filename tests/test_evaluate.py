@@ -54,6 +54,7 @@ def test_evaluate_two_runs_end_to_end_and_resume(tmp_path):
     runs = [tmp_path / "runs" / "good", tmp_path / "runs" / "empty"]
     for r in runs:
         r.mkdir(parents=True)
+        (r / "best.pt").write_bytes(b"weights v1")  # what the stand-in loader names as checkpoint
     loader = stand_in_loader({"good": SphereModel(), "empty": SphereModel(empty=True)})
     config = EvaluationConfig(views=(1, 2), viewpoints=("all", "elevation:20:60"), save_meshes=True, **SMALL)
     out = tmp_path / "eval"
@@ -99,6 +100,9 @@ def test_evaluate_two_runs_end_to_end_and_resume(tmp_path):
     assert again["reused_objects"] == 7
     with open(out / "objects.csv") as f:
         assert float(next(csv.DictReader(f))["iou"]) == 0.125
+    # new weights in a checkpoint: recomputed
+    (runs[0] / "best.pt").write_bytes(b"weights v2")
+    assert evaluate_runs(runs, root, out, config, load_model=loader, progress=False)["reused_objects"] == 4
     # other settings: recomputed
     other = evaluate_runs(runs, root, out, EvaluationConfig(views=(1, 2), viewpoints=("all", "elevation:20:60"),
                           seed=5, **SMALL), load_model=loader, progress=False)
