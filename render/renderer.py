@@ -173,12 +173,12 @@ class Renderer:
         if self._scene is None:
             self._scene, self._scene_params = scene_lib.build_scene(self._mi, self._template, mesh)
         else:
-            scene_lib.set_mesh(self._mi, self._scene_params, mesh)
+            scene_lib.set_mesh(self._scene_params, mesh)
 
     def _set_camera(self, name: str, K: np.ndarray, T: np.ndarray) -> None:
-        mi, params = self._mi, self._sensor_params[name]
+        params = self._sensor_params[name]
         cam = cameras.opencv_to_mitsuba(K, T, self.config.width, self.config.height)
-        params["to_world"] = mi.Transform4f(cam.to_world.tolist())
+        params["to_world"] = type(params["to_world"])(cam.to_world.tolist())
         params["x_fov"] = cam.fov_deg
         params["principal_point_offset_x"] = cam.principal_point_offset_x
         params["principal_point_offset_y"] = cam.principal_point_offset_y

@@ -108,7 +108,8 @@ def create_mesh(mi: ModuleType, mesh: PreparedMesh) -> Any:
         "bsdf": {"type": "diffuse", "reflectance": {"type": "mesh_attribute", "name": "vertex_color"}},
     })
     shape = mi.Mesh(MESH_KEY, len(mesh.vertices), len(mesh.faces), props=props)
-    shape.add_attribute("vertex_color", 3, mi.Float(np.zeros(3 * len(mesh.vertices), np.float32)))
+    float_buffer = type(mi.traverse(shape)["vertex_positions"])  # mi.Float, or an ArrayXf in scalar variants
+    shape.add_attribute("vertex_color", 3, float_buffer(np.zeros(3 * len(mesh.vertices), np.float32)))
     return shape
 
 
@@ -119,15 +120,20 @@ def build_scene(mi: ModuleType, template: SceneTemplate | None, mesh: PreparedMe
         scene_dict["environment"] = emitter_dict(mi, template)
     scene = mi.load_dict(scene_dict)
     params = mi.traverse(scene)
-    set_mesh(mi, params, mesh)
+    set_mesh(params, mesh)
     return scene, params
 
 
-def set_mesh(mi: ModuleType, params: Any, mesh: PreparedMesh) -> None:
+def set_mesh(params: Any, mesh: PreparedMesh) -> None:
     """Replace the object's buffers in a scene's ``params`` (from ``mi.traverse``) and update it."""
-    params[f"{MESH_KEY}.vertex_positions"] = mi.Float(np.ascontiguousarray(mesh.vertices, np.float32).ravel())
-    params[f"{MESH_KEY}.faces"] = mi.UInt32(np.ascontiguousarray(mesh.faces, np.uint32).ravel())
-    params[f"{MESH_KEY}.vertex_color"] = mi.Float(np.ascontiguousarray(mesh.colors, np.float32).ravel())
+    buffers = {
+        "vertex_positions": np.ascontiguousarray(mesh.vertices, np.float32),
+        "faces": np.ascontiguousarray(mesh.faces, np.uint32),
+        "vertex_color": np.ascontiguousarray(mesh.colors, np.float32),
+    }
+    for name, array in buffers.items():
+        key = f"{MESH_KEY}.{name}"
+        params[key] = type(params[key])(array.ravel())  # the variant's own buffer type
     params.update()
 
 

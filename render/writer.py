@@ -12,6 +12,7 @@ that also receives ground truth).
 
 from __future__ import annotations
 
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -80,6 +81,14 @@ def occnet_cameras(result: RenderResult) -> dict[str, np.ndarray]:
     return arrays
 
 
+def save_npz_fast(path: Path, **arrays: np.ndarray) -> None:
+    """``np.savez_compressed`` with zlib level 1 (same .npz format, ~5x faster, similar size)."""
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as archive:
+        for name, array in arrays.items():
+            with archive.open(f"{name}.npy", "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.asanyarray(array), allow_pickle=False)
+
+
 def write_view(folder: Path, result: RenderResult, k: int) -> None:
     """Write the image, mask, depth and normal files of view ``k`` into ``folder``."""
     from PIL import Image
@@ -87,8 +96,8 @@ def write_view(folder: Path, result: RenderResult, k: int) -> None:
     paths = layout.view_paths(folder, k)
     Image.fromarray(result.rgb[k]).save(paths["img"], compress_level=1)
     Image.fromarray((result.mask[k] * 255).astype(np.uint8)).save(paths["mask"], compress_level=1)
-    np.savez_compressed(paths["depth"], depth=result.depth[k].astype(np.float32))
-    np.savez_compressed(paths["normal"], normal=result.normal[k].astype(np.float16))
+    save_npz_fast(paths["depth"], depth=result.depth[k].astype(np.float32))
+    save_npz_fast(paths["normal"], normal=result.normal[k].astype(np.float16))
 
 
 def write_render_outputs(result: RenderResult, folder: str | Path) -> None:

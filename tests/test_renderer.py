@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -228,3 +229,39 @@ def test_user_llvm_14_is_refused(tmp_path):
     good = tmp_path / "libLLVM-19.so"
     good.write_bytes(b"")
     assert variant.choose_llvm({"DRJIT_LIBLLVM_PATH": str(good)})[0] == str(good)
+
+
+def test_fast_npz_matches_numpy(tmp_path):
+    from render.writer import save_npz_fast
+
+    arrays = {"depth": np.random.default_rng(0).random((5, 7), np.float32), "normal": np.ones((2, 3, 3), np.float16)}
+    save_npz_fast(tmp_path / "fast.npz", **arrays)
+    np.savez_compressed(tmp_path / "numpy.npz", **arrays)
+    fast, ref = np.load(tmp_path / "fast.npz"), np.load(tmp_path / "numpy.npz")
+    assert sorted(fast.files) == sorted(ref.files)
+    for key in arrays:
+        assert fast[key].dtype == ref[key].dtype
+        np.testing.assert_array_equal(fast[key], ref[key])
+
+
+def test_scalar_fallback_variant_matches_llvm(renderer, tmp_path):
+    """The scalar_rgb fallback (own process: one variant per process) gives the same geometry."""
+    if renderer.variant.variant == "scalar_rgb":
+        pytest.skip("already running the scalar variant")
+    import subprocess
+    import sys
+
+    mesh_path = tmp_path / "ball.ply"
+    trimesh.creation.icosphere(subdivisions=2).export(mesh_path)
+    script = (
+        "import sys, numpy as np; from helpers_render import small_config; from render.renderer import Renderer;"
+        "r = Renderer(small_config(variant='scalar_rgb')).render(sys.argv[1], seed=2);"
+        "np.savez(sys.argv[2], depth=r.depth, mask=r.mask)"
+    )
+    env = {**__import__("os").environ, "PYTHONPATH": str(Path(__file__).parent)}
+    subprocess.run([sys.executable, "-c", script, str(mesh_path), str(tmp_path / "scalar.npz")], check=True, env=env)
+    scalar = np.load(tmp_path / "scalar.npz")
+    llvm = renderer.render(mesh_path, seed=2)
+    assert (scalar["mask"] != llvm.mask).mean() < 0.002
+    both = scalar["mask"] & llvm.mask
+    np.testing.assert_allclose(scalar["depth"][both], llvm.depth[both], atol=1e-4)
