@@ -1,0 +1,163 @@
+"""Configs, the training loop, checkpoints/resume, load_model, and `3d43d train` errors."""
+
+import json
+import shutil
+
+import pytest
+import torch
+
+from helpers_recon import make_recon_dataset
+from pipelines.cli import main
+from recon import runs
+from recon.config import MODEL_NAMES, PRESETS, ExperimentConfig, resolve_config
+from recon.train import Trainer, iou, occupancy_loss
+from render.configs import apply_overrides
+from render.errors import InputError
+
+#: overfitting one object: tiny networks, 32² images, a few hundred points, one object per step.
+OVERFIT = {
+    "data.num_points": 512, "data.surface_fraction": 0.5, "data.num_views": 2, "data.color_jitter": (0, 0, 0, 0),
+    "train.batch_size": 1, "train.lr": 1e-3, "train.max_steps": 150, "train.val_every": 50,
+    "train.checkpoint_every": 1000, "train.log_every": 1000,
+}
+
+
+@pytest.fixture(scope="module")
+def data_root(tmp_path_factory):
+    return make_recon_dataset(tmp_path_factory.mktemp("recon") / "data")
+
+
+@pytest.fixture(scope="module")
+def one_object(tmp_path_factory):
+    root = make_recon_dataset(tmp_path_factory.mktemp("one") / "data", categories=("egg",))
+    for split in ("train", "val"):
+        (root / "egg" / f"{split}.lst").write_text("egg-00000\n")
+    return root
+
+
+@pytest.fixture(scope="module")
+def cli_run(data_root, tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs") / "smoke"
+    rc = main(["train", "--preset", "smoke", "--model", "3d43d", "--data", str(data_root),
+               "--categories", "ball,egg", "--out", str(out), "--no-progress", "--train.max_steps", "2"])
+    assert rc == 0
+    return out
+
+
+# -- configs ---------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("preset", list(PRESETS))
+def test_presets_resolve(preset):
+    cfg = resolve_config(preset, "p+c")
+    assert isinstance(cfg, ExperimentConfig) and cfg.model.name == "p+c"
+
+
+def test_paper_preset_has_the_papers_settings():
+    cfg = resolve_config("paper")
+    assert (cfg.data.image_size, cfg.model.backbone, cfg.model.feature_channels) == (224, "resnet50", 256)
+    assert (cfg.train.batch_size, cfg.train.epochs, cfg.train.lr) == (128, 2000, 1e-4)
+    assert (cfg.data.num_points, cfg.data.num_views, cfg.model.point_blocks, cfg.model.decoder_blocks) == (2048, 4, 3, 5)
+    assert resolve_config("cpu", "occnet").data.num_views == 1  # OccNet trains single-view
+
+
+def test_unknown_keys_and_bad_values_fail(tmp_path):
+    with pytest.raises(InputError, match="lrr"):
+        resolve_config("cpu", overrides={"train.lrr": 1.0})
+    toml = tmp_path / "c.toml"
+    toml.write_text("[model]\nhiden_dim = 3\n")
+    with pytest.raises(InputError, match="hidden_dim"):
+        resolve_config("cpu", config_file=toml)
+    with pytest.raises(InputError, match="multiple of 32"):
+        resolve_config("cpu", overrides={"data.image_size": 50})
+    with pytest.raises(InputError, match="preset"):
+        resolve_config("gpu")
+    with pytest.raises(InputError, match="model.name"):
+        apply_overrides(ExperimentConfig(), {"model.name": "pifu"})
+
+
+def test_loss_and_iou_known_answers():
+    logits = torch.zeros(2, 10)
+    torch.testing.assert_close(occupancy_loss(logits, torch.ones(2, 10)), torch.tensor(10 * 0.6931472))
+    a = torch.tensor([[1, 1, 0, 0], [0, 0, 0, 0]], dtype=torch.bool)
+    b = torch.tensor([[1, 0, 1, 0], [0, 0, 0, 0]], dtype=torch.bool)
+    torch.testing.assert_close(iou(a, b), torch.tensor([1 / 3, 1.0]))
+
+
+# -- training --------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", MODEL_NAMES)
+def test_each_model_overfits_one_object(name, one_object, tmp_path):
+    cfg = resolve_config("smoke", name, overrides={**OVERFIT, "data.root": str(one_object)})
+    summary = Trainer(cfg, tmp_path / name, progress=False).run()
+    assert summary["best_iou"] >= 0.9, summary
+
+
+def test_resume_gives_the_same_parameters_as_an_uninterrupted_run(data_root, tmp_path):
+    cfg = resolve_config("smoke", "3d43d", overrides={"data.root": str(data_root), "train.max_steps": 4})
+    Trainer(cfg, tmp_path / "straight", progress=False).run()
+    half = apply_overrides(cfg, {"train.max_steps": 2})
+    Trainer(half, tmp_path / "resumed", progress=False).run()
+    Trainer(cfg, tmp_path / "resumed", resume=True, progress=False).run()
+    a = runs.read_checkpoint(runs.checkpoint_path(tmp_path / "straight", "last"))
+    b = runs.read_checkpoint(runs.checkpoint_path(tmp_path / "resumed", "last"))
+    assert a["step"] == b["step"] == 4
+    for key, value in a["model"].items():
+        assert torch.equal(value, b["model"][key]), key
+    lines = [json.loads(x) for x in (tmp_path / "resumed" / "metrics.jsonl").read_text().splitlines()]
+    assert [m["step"] for m in lines if m["split"] == "train"] == [1, 2, 3, 4]
+
+
+def test_cli_run_folder_and_load_model(cli_run):
+    assert {p.name for p in cli_run.iterdir()} >= {"config.toml", "metrics.jsonl", "checkpoints", "summary.json"}
+    model, cfg, info = runs.load_model(cli_run, "best")
+    assert not model.training and cfg.model.name == "3d43d"
+    assert info["image_size"] == 32 and info["dataset_id"].startswith("tiny-ellipsoids:")
+    assert info["categories"] == ["ball", "egg"] and 1 <= info["step"] <= 2
+    _, _, last = runs.load_model(cli_run, "last")
+    assert last["step"] == 2
+    with pytest.raises(InputError, match="checkpoint must be"):
+        runs.load_model(cli_run, "first")
+
+
+# -- errors before work ----------------------------------------------------------------------
+
+
+def _error(capsys, argv):
+    rc = main(["train", "--no-progress", *argv])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and err.startswith("error:") and "\n" not in err, err
+    return err
+
+
+def test_cli_bad_input_is_a_one_line_error(data_root, cli_run, tmp_path, capsys):
+    base = ["--preset", "smoke", "--out", str(tmp_path / "r")]
+    assert "no such data set folder" in _error(capsys, [*base, "--data", str(tmp_path / "missing")])
+    assert "category 'car' not in the data set" in _error(capsys, [*base, "--data", str(data_root), "--categories", "car"])
+    toml = tmp_path / "bad.toml"
+    toml.write_text("[train]\nlearning_rate = 1\n")
+    assert "unknown config key" in _error(capsys, [*base, "--data", str(data_root), "--config", str(toml)])
+    assert "already holds a checkpoint" in _error(capsys, ["--preset", "smoke", "--data", str(data_root), "--out", str(cli_run)])
+    assert "incompatible checkpoint" in _error(capsys, ["--out", str(cli_run), "--resume", "--model.hidden_dim", "64"])
+    assert "nothing to resume" in _error(capsys, ["--out", str(tmp_path / "none"), "--resume"])
+    assert not (tmp_path / "r").exists()
+
+
+def test_corrupted_object_is_named(data_root, tmp_path, capsys):
+    root = tmp_path / "data"
+    shutil.copytree(data_root, root)
+    (root / "egg" / "egg-00001" / "points.npz").write_bytes(b"not a zip")
+    err = _error(capsys, ["--preset", "smoke", "--data", str(root), "--out", str(tmp_path / "r")])
+    assert "egg-00001/points.npz" in err and "corrupted point file" in err
+
+
+def test_checkpoint_of_another_model_is_rejected(cli_run, tmp_path):
+    state = runs.read_checkpoint(runs.checkpoint_path(cli_run, "best"))
+    config = json.loads(state["config"])
+    config["model"]["name"] = "occnet"
+    state["config"] = json.dumps(config)
+    bad = tmp_path / "run"
+    runs.save_checkpoint(runs.checkpoint_path(bad, "best"), state)
+    with pytest.raises(InputError, match="does not fit model 'occnet'"):
+        runs.load_model(bad)
