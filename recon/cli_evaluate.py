@@ -54,6 +54,7 @@ def config_from_args(args: argparse.Namespace):
 
 def run(args: argparse.Namespace) -> int:
     from recon.evaluate import cell_key, evaluate_runs
+    from recon.metrics import CHAMFER_L1_TABLE_SCALE
 
     config = config_from_args(args)
     summary = evaluate_runs(args.run, args.data, args.out, config, progress=not args.no_progress)
@@ -65,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
                 failed += cell["failed"]
                 mean = cell["mean"]
                 print(f"{label}  {count} views  {regime:>12}:  IoU {mean['iou']:.3f}  "
-                      f"Chamfer-L1 {10 * mean['chamfer_l1']:.3f} (x0.1 max edge)  NC {mean['normal_consistency']:.3f}  "
+                      f"Chamfer-L1 {CHAMFER_L1_TABLE_SCALE * mean['chamfer_l1']:.3f} (1 = max edge/10)  NC {mean['normal_consistency']:.3f}  "
                       f"empty {cell['empty']}  failed {cell['failed']}  of {cell['objects']}")
     print(f"wrote {Path(args.out) / 'table.md'}, objects.csv, summary.json "
           f"({summary['reused_objects']} objects reused from an earlier call)")
