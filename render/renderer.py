@@ -23,6 +23,7 @@ import numpy as np
 
 from render import cameras, scene as scene_lib, variant
 from render.configs import to_dict
+from render.errors import InputError
 from render.meshes import PreparedMesh, prepare_mesh, srgb_to_linear
 from render.viewpoints import ViewpointConfig, Viewpoints, sample_viewpoints
 
@@ -98,6 +99,20 @@ class RenderResult:
         return int(self.depth.shape[2]), int(self.depth.shape[1])
 
 
+def check_config(config: RenderConfig) -> None:
+    """Raise InputError for settings no render can use (sizes, spp, fov, colours)."""
+    if config.width < 1 or config.height < 1:
+        raise InputError(f"width and height must be >= 1, got {config.width}x{config.height}")
+    if config.spp < 1:
+        raise InputError(f"spp must be >= 1, got {config.spp}")
+    if not 0.0 < config.fov_deg < 180.0:
+        raise InputError(f"fov_deg must be in (0, 180), got {config.fov_deg}")
+    for name in ("background", "default_color"):
+        value = getattr(config, name)
+        if len(value) != 3 or not all(0.0 <= c <= 1.0 for c in value):
+            raise InputError(f"{name} must be three numbers in [0, 1], got {list(value)}")
+
+
 def object_seed(base_seed: int, category: str, model_id: str) -> int:
     """The seed of object ``category/model_id`` in a run with ``base_seed`` (independent of order and workers)."""
     key = zlib.crc32(f"{category}/{model_id}".encode())
@@ -138,6 +153,7 @@ class Renderer:
 
     def __init__(self, config: RenderConfig | None = None):
         self.config = config = config or RenderConfig()
+        check_config(config)
         self.variant = variant.configure(config.variant or None)
         self._mi = mi = variant.mitsuba_module(config.variant or None)
         variant.set_thread_count(config.threads)

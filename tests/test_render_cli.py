@@ -107,3 +107,9 @@ def test_doctor(capsys):
     out = capsys.readouterr().out
     for line in ("variant", "libLLVM", "threads", "torch device"):
         assert line in out
+
+
+def test_import_render_stays_light():
+    code = ("import sys, render, render.cli, render.layout; import render.viewpoints;"
+            "heavy = [m for m in ('mitsuba', 'drjit', 'torch') if m in sys.modules]; assert not heavy, heavy")
+    subprocess.run([sys.executable, "-c", code], check=True)

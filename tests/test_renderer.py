@@ -265,3 +265,12 @@ def test_scalar_fallback_variant_matches_llvm(renderer, tmp_path):
     assert (scalar["mask"] != llvm.mask).mean() < 0.002
     both = scalar["mask"] & llvm.mask
     np.testing.assert_allclose(scalar["depth"][both], llvm.depth[both], atol=1e-4)
+
+
+@pytest.mark.parametrize("change,message", [({"width": 0}, "width and height"), ({"spp": 0}, "spp"),
+                                            ({"fov_deg": 190.0}, "fov_deg"), ({"background": (2.0, 0.0, 0.0)}, "background")])
+def test_bad_render_settings(change, message):
+    from render.errors import InputError
+
+    with pytest.raises(InputError, match=message):
+        Renderer(small_config(**change))
