@@ -132,7 +132,7 @@ def check_config(cfg: DatasetConfig) -> None:
         raise InputError(f"need views >= 1, resolution >= 8, spp >= 1; got {cfg.views}, {cfg.resolution}, {cfg.spp}")
     if min(cfg.splits) < 0 or abs(sum(cfg.splits) - 1.0) > 1e-6:
         raise InputError(f"splits must be three fractions >= 0 summing to 1, got {cfg.splits}")
-    if cfg.source != "procedural" and not Path(cfg.path).is_dir():
+    if cfg.source != "procedural" and not (cfg.path and Path(cfg.path).is_dir()):
         raise InputError(f"source={cfg.source} needs path to be a folder", cfg.path or "<empty path>")
 
 
@@ -244,10 +244,25 @@ def build_object(task: ObjectTask, cfg: DatasetConfig, root: Path, renderer: Any
     return Outcome(task, None, timings)
 
 
-def _worker_main(cfg: DatasetConfig, root: Path, threads: int, tasks: Any, results: Any) -> None:
+def new_renderer(cfg: DatasetConfig, threads: int = 0) -> Any:
+    """A Renderer for ``cfg`` whose every object goes through the same scene-update path.
+
+    The first object of a fresh Renderer builds the Mitsuba scene and renders slightly
+    differently (up to ~26/255 on edges) from the same object rendered after another one; a
+    placeholder object makes every real object a buffer swap, so a resumed build equals an
+    uninterrupted one, whatever the order of objects over workers.
+    """
+    import trimesh
+
     from render.renderer import Renderer
 
     renderer = Renderer(render_config(cfg, threads))
+    renderer.set_object(renderer.prepare(trimesh.creation.box()))
+    return renderer
+
+
+def _worker_main(cfg: DatasetConfig, root: Path, threads: int, tasks: Any, results: Any) -> None:
+    renderer = new_renderer(cfg, threads)
     while (item := tasks.get()) is not None:
         index, task = item
         results.put(("start", os.getpid(), index))
@@ -335,9 +350,7 @@ def make_dataset(cfg: DatasetConfig, root: str | Path, workers: int = 1, progres
 
     try:
         if todo and workers == 1:
-            from render.renderer import Renderer
-
-            renderer = Renderer(render_config(cfg))
+            renderer = new_renderer(cfg)
             for task in todo:
                 report(build_object(task, cfg, root, renderer))
         elif todo:

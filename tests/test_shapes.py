@@ -124,3 +124,24 @@ def test_assembly_colours_follow_parts():
     assert centres[red, 0].max() <= 0.5 + 1e-9 and centres[~red, 0].min() >= 0.3 - 1e-9
     with pytest.raises(ValueError, match="no parts"):
         P.Assembly().to_trimesh()
+
+
+def test_cli_export_and_gallery(tmp_path):
+    import trimesh
+    from PIL import Image
+
+    from pipelines.cli import main
+
+    out = tmp_path / "chair.ply"
+    assert main(["shapes", "export", "chair", "--seed", "2", "-o", str(out), "--normalize"]) == 0
+    mesh = trimesh.load(out, process=False)
+    assert mesh.is_watertight and np.isclose(mesh.extents.max(), 1.0)
+    np.testing.assert_array_equal(mesh.visual.face_colors, generate("chair", 2).visual.face_colors)
+    png = tmp_path / "gallery.png"
+    assert main(["shapes", "gallery", "--out", str(png), "--categories", "chair,lamp", "--seeds", "2",
+                 "--tile", "24", "--spp", "1", "--label_width", "0"]) == 0
+    image = np.asarray(Image.open(png))
+    assert image.shape == (48, 48, 3)
+    tiles = image.reshape(2, 24, 2, 24, 3).transpose(0, 2, 1, 3, 4)
+    assert all((tile < 250).any() for row in tiles for tile in row)  # an object in every tile
+    assert main(["shapes", "gallery", "--out", str(png), "--categories", "giraffe"]) == 2  # InputError

@@ -1,0 +1,211 @@
+"""Data sets: make (resumable, parallel, failure policy), splits, sources, check and info."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from PIL import Image
+
+from helpers_dataset import make_tiny_dataset, tiny_config
+from pipelines.cli import main
+from pipelines.dataset import dataset_id, list_tasks, make_dataset, split_of
+from pipelines.dataset_check import check_dataset, dataset_info, format_info
+from render import layout
+from render.errors import InputError
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    root = tmp_path_factory.mktemp("tiny") / "data"
+    cfg, summary = make_tiny_dataset(root, per_category=3)
+    return root, cfg, summary
+
+
+def _snapshot(root: Path) -> dict[str, object]:
+    """Every file of a data set as comparable content (arrays for npz and png, text otherwise)."""
+    out = {}
+    for path in sorted(p for p in root.rglob("*") if p.is_file()):
+        key = str(path.relative_to(root))
+        if path.suffix == ".npz":
+            with np.load(path) as f:
+                out[key] = {k: f[k] for k in f.files}
+        elif path.suffix == ".png":
+            out[key] = np.asarray(Image.open(path))
+        else:
+            out[key] = path.read_text()
+    return out
+
+
+def _assert_same(a: dict, b: dict) -> None:
+    assert sorted(a) == sorted(b)
+    for key in a:
+        if isinstance(a[key], dict):
+            assert a[key].keys() == b[key].keys(), key
+            for k in a[key]:
+                np.testing.assert_array_equal(a[key][k], b[key][k], err_msg=f"{key}:{k}")
+        elif isinstance(a[key], np.ndarray):
+            np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+        else:
+            assert a[key] == b[key], key
+
+
+def test_make_builds_complete_valid_dataset(tiny):
+    root, cfg, summary = tiny
+    assert summary["built"] == summary["objects"] == 6 and summary["failed"] == 0
+    assert set(summary["seconds"]) == {"shape", "ground_truth", "render", "write"}
+    assert check_dataset(root, progress=False) == {}
+    meta = json.loads((root / "dataset.json").read_text())
+    assert meta["id"] == dataset_id(cfg) and meta["config"]["per_category"] == 3
+    assert yaml.safe_load((root / "metadata.yaml").read_text()) == {
+        "chair": {"id": "chair", "name": "chair"}, "lamp": {"id": "lamp", "name": "lamp"}}
+    for category in ("chair", "lamp"):
+        listed = [m for s in ("train", "val", "test") for m in (root / category / f"{s}.lst").read_text().split()]
+        assert sorted(listed) == [f"{category}-{i:05d}" for i in range(3)]
+        assert all((root / category / f"{s}.lst").read_text().split() for s in ("train", "val", "test"))
+    folder = root / "chair" / "chair-00000"
+    with np.load(folder / "points.npz") as f:
+        assert f["points"].shape == (4096, 3) and f["occupancies"].shape == (512,)
+    cams = json.loads((folder / "cameras.json").read_text())
+    assert cams["image_size"] == [32, 32] and len(cams["views"]) == 3
+    info = dataset_info(root)
+    assert info["objects"] == 6 and info["views"] == 3 and info["image_size"] == [32, 32]
+    assert info["categories"]["lamp"] == {"name": "lamp", "objects": 3, "train": 1, "val": 1, "test": 1}
+    assert "6 objects, 3 views at 32x32" in format_info(info)
+
+
+def test_make_again_skips_everything_and_refuses_other_config(tiny, tmp_path):
+    root, cfg, _ = tiny
+    copy = tmp_path / "copy"
+    shutil.copytree(root, copy)
+    before = _snapshot(copy)
+    summary = make_dataset(cfg, copy, progress=False)
+    assert summary["built"] == 0 and summary["skipped"] == 6
+    _assert_same(before, _snapshot(copy))
+    with pytest.raises(InputError, match="another data set"):
+        make_dataset(tiny_config(per_category=3, views=4), copy, progress=False)
+
+
+def test_check_catches_corrupted_objects(tiny, tmp_path, capsys):
+    root, _, _ = tiny
+    bad = tmp_path / "bad"
+    shutil.copytree(root, bad)
+    (bad / "chair" / "chair-00000" / "points.npz").write_bytes(b"not an archive")
+    (bad / "chair" / "chair-00001" / "depth" / "001.npz").unlink()
+    cloud = bad / "lamp" / "lamp-00000" / "pointcloud.npz"
+    with np.load(cloud) as f:
+        arrays = {k: f[k].copy() for k in f.files}
+    arrays["normals"][5] = np.nan
+    np.savez(cloud, **arrays)
+    cams_path = bad / "lamp" / "lamp-00001" / "cameras.json"
+    cams = json.loads(cams_path.read_text())
+    cams["views"][2]["T"][0][0] *= 2.0  # not a rotation any more
+    cams_path.write_text(json.dumps(cams))
+    cams_path = bad / "lamp" / "lamp-00002" / "cameras.json"
+    cams = json.loads(cams_path.read_text())
+    cams["views"][0]["T"][2][3] = -cams["views"][0]["T"][2][3]  # camera moved through the object
+    cams_path.write_text(json.dumps(cams))
+    report = check_dataset(bad, progress=False)
+    assert set(report) == {"chair/chair-00000", "chair/chair-00001", "lamp/lamp-00000", "lamp/lamp-00001", "lamp/lamp-00002"}
+    assert "unreadable" in report["chair/chair-00000"][0]
+    assert report["chair/chair-00001"] == ["missing depth/001.npz"]
+    assert any("NaN" in p for p in report["lamp/lamp-00000"])
+    assert any("orthonormal" in p for p in report["lamp/lamp-00001"])
+    assert any("behind the camera" in p or "outside the image" in p for p in report["lamp/lamp-00002"])
+    assert main(["dataset", "check", str(bad)]) == 1
+    assert "chair/chair-00001: missing depth/001.npz" in capsys.readouterr().out
+    assert main(["dataset", "check", str(root)]) == 0
+
+
+def test_killed_and_resumed_make_equals_uninterrupted(tmp_path):
+    args = ["--categories", "chair,lamp", "--per-category", "3", "--views", "3", "--res", "32", "--spp", "2",
+            "--sampler", "sphere", "--distance", "2.2", "--ground_truth.n_uniform", "4096",
+            "--ground_truth.n_training", "4096", "--ground_truth.n_pointcloud", "4096"]
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "pipelines.cli", "dataset", "make", "--out", str(killed),
+                             "--workers", "2", *args], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None:
+        if any(layout.list_objects(killed)):
+            break
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)  # the workers too
+    proc.wait()
+    done = layout.list_objects(killed)
+    assert 0 < len(done) < 6, "the kill should land mid-run"
+    assert not (killed / "chair" / "train.lst").exists()
+    assert main(["dataset", "make", "--out", str(killed), *args]) == 0
+    assert not [p for p in killed.rglob(".*") if ".tmp" in p.name]
+    whole = tmp_path / "whole"
+    assert main(["dataset", "make", "--out", str(whole), *args]) == 0
+    _assert_same(_snapshot(whole), _snapshot(killed))
+
+
+def test_bad_mesh_is_named_skipped_listed(tmp_path, capsys):
+    import trimesh
+
+    meshes = tmp_path / "things"
+    meshes.mkdir()
+    trimesh.creation.icosphere(subdivisions=2).export(meshes / "ball.ply")
+    (meshes / "broken.obj").write_text("v 0 0 0\nv 1 0 0\nv nan 1 0\nf 1 2 3\n")
+    root = tmp_path / "data"
+    rc = main(["dataset", "make", "--out", str(root), "--meshes", str(meshes), "--views", "2", "--res", "16",
+               "--spp", "1", "--sampler", "sphere", "--ground_truth.n_uniform", "512", "--ground_truth.n_training", "512",
+               "--ground_truth.n_pointcloud", "512", "--splits", "1,0,0"])
+    assert rc == 1
+    failures = json.loads((root / "failures.json").read_text())
+    assert [(f["category"], f["model_id"]) for f in failures] == [("things", "broken")]
+    assert "NaN" in failures[0]["error"] and "broken.obj" in failures[0]["error"]
+    assert (root / "things" / "train.lst").read_text().split() == ["ball"]
+    captured = capsys.readouterr()
+    assert "broken.obj" in captured.out + captured.err  # named on the console too
+
+
+def test_shapenet_layouts_and_category_names(tmp_path):
+    import trimesh
+
+    box = trimesh.creation.box()
+    for synset, model, rel in (("03001627", "aaa", "model.obj"), ("03001627", "bbb", "model.obj"),
+                               ("02691156", "ccc", "models/model_normalized.obj"), ("02691156", "ddd", "notes.txt")):
+        path = tmp_path / synset / model / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        box.export(path) if path.suffix == ".obj" else path.write_text("x")
+    cfg = tiny_config(source="shapenet", path=str(tmp_path), categories=("all",), per_category=0)
+    tasks = list_tasks(cfg)
+    assert [(t.category, t.model_id, t.name) for t in tasks] == [
+        ("02691156", "ccc", "airplane"), ("03001627", "aaa", "chair"), ("03001627", "bbb", "chair")]
+    assert len(list_tasks(tiny_config(source="shapenet", path=str(tmp_path), categories=("chair",), per_category=1))) == 1
+    assert list_tasks(tiny_config(source="shapenet", path=str(tmp_path), categories=("03001627",), per_category=0))[0].name == "chair"
+    with pytest.raises(InputError, match="no folder for lamp"):
+        list_tasks(tiny_config(source="shapenet", path=str(tmp_path), categories=("lamp",)))
+
+
+def test_splits_ids_and_config_checks():
+    cfg = tiny_config(categories=("car",), per_category=20)
+    tasks = list_tasks(cfg)
+    splits = split_of(tasks, cfg)
+    assert splits == split_of(tasks, cfg) and len(splits) == 20
+    counts = {s: sum(v == s for v in splits.values()) for s in ("train", "val", "test")}
+    assert counts == {"train": 14, "val": 2, "test": 4}
+    assert dataset_id(cfg) == dataset_id(tiny_config(categories=("car",), per_category=20))
+    assert dataset_id(cfg) != dataset_id(tiny_config(categories=("car",), per_category=21))
+    with pytest.raises(InputError, match="splits"):
+        list_tasks(tiny_config(splits=(0.5, 0.2, 0.2)))
+    with pytest.raises(InputError, match="per_category"):
+        list_tasks(tiny_config(per_category=0))
+    with pytest.raises(InputError, match="unknown category"):
+        list_tasks(tiny_config(categories=("giraffe",)))
+    with pytest.raises(InputError, match="needs path"):
+        list_tasks(tiny_config(source="meshes", path=""))
