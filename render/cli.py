@@ -18,7 +18,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
 
-from render import configs, layout
+from render import configs, layout, variant
 from render.atomic import remove_stale_temporaries, write_json
 from render.errors import InputError
 from render.meshes import MeshSource, find_meshes
@@ -138,6 +138,7 @@ def render_parallel(cfg: RenderConfig, todo: list[MeshSource], out: Path, worker
     procs = {p.pid: p for p in (spawn() for _ in range(workers))}
     current: dict[int, int] = {}
     finished = 0
+    idle_deaths = 0  # workers that died without an object: a broken set-up, not a broken mesh
     while finished < len(todo):
         try:
             kind, pid, payload = results.get(timeout=1.0)
@@ -149,6 +150,10 @@ def render_parallel(cfg: RenderConfig, todo: list[MeshSource], out: Path, worker
                         source = todo[current.pop(pid)]
                         report(Outcome(source, f"{source.path}: render process died (exit code {p.exitcode})"))
                         finished += 1
+                    else:
+                        idle_deaths += 1
+                        if idle_deaths > 2 * workers:
+                            raise RuntimeError(f"render worker processes keep dying at start (exit code {p.exitcode})")
                     new = spawn()
                     procs[new.pid] = new
             continue
@@ -181,7 +186,13 @@ def _views_per_object(cfg: RenderConfig) -> int:
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from render.renderer import check_config
+    from render.scene import load_template
+
     cfg = resolve_config(args)
+    check_config(cfg)
+    load_template(cfg.scene)  # a bad template, setting or variant fails here, before any work starts
+    variant.configure(cfg.variant or None)
     if args.workers < 1:
         raise InputError(f"--workers must be >= 1, got {args.workers}")
     out: Path = args.out

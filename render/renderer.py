@@ -84,7 +84,7 @@ class RenderResult:
     seed: int
     """Seed of this object's viewpoints and render noise."""
     sampler: dict[str, Any]
-    """The viewpoint sampler config (plain dict), recorded with the output."""
+    """The viewpoint sampler config (plain dict), or ``{"kind": "explicit"}`` for given views."""
     source: str
     """Where the mesh came from."""
 
@@ -250,6 +250,7 @@ class Renderer:
         """
         seed = self.config.seed if seed is None else int(seed)
         prepared = self.prepare(mesh)
+        sampler = to_dict(self.config.views) if views is None else {"kind": "explicit"}
         views = sample_viewpoints(self.config.views, seed) if views is None else views
         n = len(views)
         K_all = np.broadcast_to(self.default_K if K is None else np.asarray(K, float), (n, 3, 3)).copy()
@@ -262,7 +263,7 @@ class Renderer:
         rgb, mask, depth, normal = (np.stack([o[i] for o in outputs]) for i in range(4))
         return RenderResult(
             rgb=rgb, mask=mask, depth=depth, normal=normal, K=K_all, viewpoints=views,
-            loc=prepared.loc, scale=prepared.scale, seed=seed, sampler=to_dict(self.config.views),
+            loc=prepared.loc, scale=prepared.scale, seed=seed, sampler=sampler,
             source=prepared.source,
         )
 

@@ -25,6 +25,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
 
+from render.errors import InputError
+
 log = logging.getLogger(__name__)
 
 #: The variant used when libLLVM >= 16 is available.
@@ -116,17 +118,19 @@ def configure(variant: str | None = None) -> VariantInfo:
     os.environ[_ENV] = llvm_path or NO_LLVM
     import mitsuba as mi
 
-    if variant is None:
-        variant = FAST_VARIANT if llvm_path else FALLBACK_VARIANT
-        if llvm_path is None:
-            log.warning("Mitsuba: %s; using the slow %s variant", reason, FALLBACK_VARIANT)
-    elif variant.startswith("llvm_") and llvm_path is None:
-        raise RuntimeError(f"variant {variant} needs libLLVM >= {MIN_LLVM_MAJOR}: {reason}")
-    else:
-        reason = "chosen explicitly"
+    if variant is not None:  # the user's explicit choice: refuse what cannot work
+        if variant not in mi.variants():
+            raise InputError(f"unknown Mitsuba variant {variant!r} (available: {', '.join(mi.variants())})")
+        if variant.startswith("llvm_") and llvm_path is None:
+            raise InputError(f"variant {variant} needs libLLVM >= {MIN_LLVM_MAJOR}: {reason}")
+        mi.set_variant(variant)
+        return VariantInfo(variant=variant, llvm_path=llvm_path, reason="chosen explicitly")
+    variant = FAST_VARIANT if llvm_path else FALLBACK_VARIANT
+    if llvm_path is None:
+        log.warning("Mitsuba: %s; using the slow %s variant", reason, FALLBACK_VARIANT)
     try:
         mi.set_variant(variant)
-    except (ImportError, AttributeError, ValueError) as exc:
+    except (ImportError, AttributeError, ValueError, RuntimeError) as exc:
         if variant == FALLBACK_VARIANT:
             raise
         log.warning("Mitsuba variant %s unavailable (%s); using %s", variant, exc, FALLBACK_VARIANT)

@@ -61,6 +61,8 @@ def test_config_file_and_bad_flags(tmp_path, capsys):
     assert main(["render", str(tmp_path / "in"), "--out", str(out), "--config", str(cfg)]) == 2
     assert "did you mean 'width'" in capsys.readouterr().err
     assert main(["render", str(tmp_path / "nothing"), "--out", str(out)]) == 2
+    assert main(["render", str(tmp_path / "in"), "--out", str(out), "--variant", "nope"]) == 2
+    assert "unknown Mitsuba variant 'nope'" in capsys.readouterr().err
 
 
 def test_killed_and_resumed_equals_uninterrupted(tmp_path):
