@@ -21,7 +21,7 @@ def add_study_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=int, default=2, help="processes for data-set building (default: %(default)s)")
     parser.add_argument("--dry-run", action="store_true", help="print the plan and what is cached, do nothing")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                        help="override a study setting, e.g. --set scope.max_objects=3 (value parsed as JSON when it can be)")
+                        help="override a study setting, e.g. --set evaluation.max_objects=3 (value parsed as JSON when it can be)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
 

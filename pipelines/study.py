@@ -93,7 +93,6 @@ def plan_study(cfg: StudyConfig, out: str | Path, cache: str | Path) -> StudyPla
                     "train": train.stage.id, "dataset": eval_dataset.id,
                     "evaluation": to_dict(dataclasses.replace(eval_cfg, device="auto", save_meshes=False)),
                     "categories": list(cfg.test_categories), "seen": scope.seen_categories,
-                    "max_objects": scope.max_objects,
                 }, [train.stage, eval_dataset])
                 plan.evals.append(EvalPlan(model, views, viewpoints, stage, eval_cfg))
     return plan
@@ -159,10 +158,10 @@ def _categories(cfg: StudyConfig, data_root: Path) -> tuple[list[str], set[str]]
 
 
 def _evaluate(plan: EvalPlan, root: Path, run_dir: Path, data_root: Path, categories: list[str],
-              max_objects: int, progress: bool) -> Path:
+              progress: bool) -> Path:
     from recon.evaluate import evaluate_runs
 
-    cfg = dataclasses.replace(plan.config, categories=tuple(categories), max_objects=max_objects)
+    cfg = dataclasses.replace(plan.config, categories=tuple(categories))
 
     def body(folder: Path) -> dict[str, Any]:
         summary = evaluate_runs([run_dir], data_root, folder, cfg, progress=progress)
@@ -225,7 +224,7 @@ def run_study(plan: StudyPlan, workers: int = 2, progress: bool = True) -> dict[
     run_dirs = {model: _train(t, plan.folder, data_root, progress) for model, t in plan.trains.items()}
     categories, seen = _categories(cfg, eval_root)
     for ev in plan.evals:
-        _evaluate(ev, plan.folder, run_dirs[ev.model], eval_root, categories, cfg.scope.max_objects, progress)
+        _evaluate(ev, plan.folder, run_dirs[ev.model], eval_root, categories, progress)
     records = collect_records(plan, eval_root, seen)
     qualitative = qualitative_figures(plan, run_dirs, eval_root, categories, seen, progress=progress)
     results = {

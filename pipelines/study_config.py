@@ -34,8 +34,6 @@ class StudyScope:
 
     seen_categories: bool = False
     """Also evaluate the test objects of the training categories (seen vs unseen)."""
-    max_objects: int = 0
-    """Evaluate at most this many objects per category (0: every object of the split)."""
     qualitative_per_category: int = 1
     """Objects per evaluated category shown in the qualitative figure (0: no figure)."""
 
@@ -67,7 +65,8 @@ class StudyConfig:
     """Per-model dotted overrides, e.g. [model_overrides."3d43d"] "model.variance" = "norm"."""
     evaluation: EvaluationConfig = field(default_factory=lambda: EvaluationConfig(views=(1, 5)))
     """The evaluation grid (view counts × viewpoint regimes), extraction and metric settings; its
-    ``categories`` are set by the study (unseen, and seen when scope.seen_categories)."""
+    ``categories`` are set by the study (unseen, and seen when scope.seen_categories);
+    ``max_objects`` limits the objects per category."""
     scope: StudyScope = field(default_factory=StudyScope)
     """Which objects are evaluated and shown."""
 

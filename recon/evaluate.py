@@ -57,6 +57,8 @@ class EvaluationConfig:
     """Split file (<category>/<split>.lst) of the objects to evaluate."""
     categories: tuple[str, ...] = ()
     """Category folders or metadata.yaml names; empty: all."""
+    max_objects: int = 0
+    """Evaluate at most this many objects per category, the first of the split (0: all)."""
     views: tuple[int, ...] = (1, 2, 3, 5)
     """Numbers of input views."""
     viewpoints: tuple[str, ...] = ("all",)
@@ -277,7 +279,7 @@ def _file_digest(path: str | None) -> str | None:
 
 def _fingerprint(config: EvaluationConfig, run: RunHandle) -> str:
     """Id of what an object's rows depend on: the settings and the checkpoint's content."""
-    settings = to_dict(dataclasses.replace(config, save_meshes=False, device="auto", categories=()))
+    settings = to_dict(dataclasses.replace(config, save_meshes=False, device="auto", categories=(), max_objects=0))
     checkpoint = run.info.get("checkpoint")
     return config_id({"evaluation": settings, "checkpoint": checkpoint, "step": run.info.get("step"),
                       "weights": _file_digest(checkpoint)})
@@ -329,6 +331,14 @@ def evaluate_runs(
     if not run_dirs:
         raise InputError("give at least one run folder (--run runs/NAME)")
     records = list_objects(data_root, config.categories, config.split)
+    if config.max_objects > 0:
+        per_category: dict[str, int] = {}
+        kept = []
+        for record in records:
+            per_category[record.category] = per_category.get(record.category, 0) + 1
+            if per_category[record.category] <= config.max_objects:
+                kept.append(record)
+        records = kept
     if not records:
         raise InputError(f"no objects in split {config.split!r}", data_root)
     device = resolve_device(config.device)

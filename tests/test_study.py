@@ -21,11 +21,11 @@ preset = "smoke"
 
 [dataset]
 categories = ["chair", "lamp"]
-per_category = 3
+per_category = 4
 views = 3
 resolution = 32
 spp = 4
-splits = [0.34, 0.33, 0.33]
+splits = [0.5, 0.25, 0.25]
 
 [dataset.ground_truth]
 n_uniform = 3000
@@ -34,6 +34,7 @@ n_pointcloud = 3000
 
 [evaluation]
 views = [1, 2]
+max_objects = 1
 
 [evaluation.extraction]
 resolution_0 = 16
@@ -43,7 +44,6 @@ upsampling_steps = 0
 n_surface_points = 2000
 
 [scope]
-max_objects = 1
 qualitative_per_category = 1
 """
 
@@ -103,9 +103,10 @@ def test_changing_one_model_retrains_only_that_model(finished):
     assert todo == {("train", "3d43d"), ("evaluate", "3d43d-1v-all"), ("evaluate", "3d43d-2v-all")}
 
 
-def test_interrupted_study_resumes(tmp_path, monkeypatch):
-    cfg = load_study(_write(tmp_path))
-    plan = plan_study(cfg, tmp_path / "out", tmp_path / "cache")
+def test_interrupted_study_resumes(finished, tmp_path, monkeypatch):
+    cache = finished[1].cache  # the data set stage is shared; this test is about the later stages
+    cfg = load_study(_write(tmp_path), {"scope.qualitative_per_category": 0})
+    plan = plan_study(cfg, tmp_path / "out", cache)
     real_train = study_mod._train
     calls = []
 
@@ -129,14 +130,13 @@ def test_interrupted_study_resumes(tmp_path, monkeypatch):
 
 
 @pytest.mark.parametrize(
-    "extra, message",
+    "text, message",
     [
-        ("\nbogus = 1\n", "unknown config key 'bogus'"),
-        ('\n[scope]\nmax_objetcs = 1\n', "unknown config key 'scope.max_objetcs'"),
+        ("bogus = 1\n" + TINY, "unknown config key 'bogus'"),
+        (TINY + "max_objetcs = 1\n", "unknown config key 'scope.max_objetcs'"),
     ],
 )
-def test_unknown_keys_fail_before_work(tmp_path, extra, message):
-    text = TINY.replace("[scope]\nmax_objects = 1\nqualitative_per_category = 1\n", "") + extra
+def test_unknown_keys_fail_before_work(tmp_path, text, message):
     with pytest.raises(InputError, match=message.replace("(", r"\(")):
         load_study(_write(tmp_path, text))
     assert not (tmp_path / "out").exists()
