@@ -29,6 +29,8 @@ import trimesh
 from render.atomic import write_npz
 from render.errors import InputError
 
+#: Longest triangle edge (normalized units) of the copy of a mesh that the winding number is taken on.
+WINDING_MAX_EDGE = 0.1
 #: Files written by :func:`write_ground_truth`, in an object folder.
 GROUND_TRUTH_FILES = ("points.npz", "points_surface.npz", "pointcloud.npz")
 
@@ -170,6 +172,9 @@ def ground_truth_normalized(vertices: np.ndarray, faces: np.ndarray, loc: np.nda
     f = np.asarray(faces, dtype=np.int64)
     _check_mesh(v, f)
     t = config.winding_threshold
+    # Midpoint subdivision leaves the surface (and so every winding number) unchanged, but the fast
+    # winding number's far-field expansion is several times faster on small triangles.
+    wv, wf = trimesh.remesh.subdivide_to_size(v, f, max_edge=WINDING_MAX_EDGE)
     uniform = sample_uniform(config.n_uniform, config.padding, rng).astype(np.float16)
     n_near = int(round(config.surface_fraction * config.n_training))
     near = sample_near_surface(v, f, n_near, config.surface_sigma, rng)
@@ -178,8 +183,8 @@ def ground_truth_normalized(vertices: np.ndarray, faces: np.ndarray, loc: np.nda
     training = training[rng.permutation(len(training))]
     surface, normals = sample_surface(v, f, config.n_pointcloud, rng)
     return GroundTruth(
-        points=uniform, occupancies=occupancy(v, f, uniform.astype(np.float64), t),
-        training_points=training, training_occupancies=occupancy(v, f, training.astype(np.float64), t),
+        points=uniform, occupancies=occupancy(wv, wf, uniform.astype(np.float64), t),
+        training_points=training, training_occupancies=occupancy(wv, wf, training.astype(np.float64), t),
         surface_points=surface.astype(np.float16), surface_normals=normals.astype(np.float16),
         loc=np.asarray(loc, dtype=np.float32).reshape(3), scale=np.float32(scale),
     )
