@@ -20,7 +20,7 @@ from pathlib import Path
 
 import trimesh
 
-from render.cli import render_serial
+from render.cli import render_parallel, render_serial
 from render.meshes import MeshSource
 from render.renderer import Renderer, RenderConfig, object_seed
 from render.viewpoints import ViewpointConfig, sample_viewpoints
@@ -45,6 +45,8 @@ def main() -> None:
     parser.add_argument("--spp", type=int, default=16)
     parser.add_argument("--scene", default="studio")
     parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--workers2", action=argparse.BooleanOptionalAction, default=True,
+                        help="also time the full path with 2 worker processes (1 thread each)")
     args = parser.parse_args()
 
     cfg = RenderConfig(width=args.size, height=args.size, spp=args.spp, scene=args.scene,
@@ -78,8 +80,16 @@ def main() -> None:
         render_serial(cfg, sources, out, _NoBar(), lambda o: o.error and failures.append(o.error))
         assert not failures, failures
 
+    def full_2_workers() -> None:
+        out = Path(tempfile.mkdtemp(prefix="out.", dir=tmp))
+        failures: list = []
+        render_parallel(cfg, sources, out, 2, 500, _NoBar(), lambda o: o.error and failures.append(o.error))
+        assert not failures, failures
+
     full()  # warm-up of the full path (its own Renderer)
     runs = {"bare": bare, "arrays": arrays, "full": full}
+    if args.workers2:
+        runs["full-2w"] = full_2_workers
     wall = {name: float("inf") for name in runs}
     cpu = dict(wall)
     for _ in range(args.rounds):  # interleaved rounds, best of each: robust to other load on the machine
@@ -93,7 +103,12 @@ def main() -> None:
           f"{args.size}x{args.size} px, {args.spp} spp, {len(mesh.faces)} triangles, scene {args.scene}, {n_views} views")
     print("  pass       wall views/s   CPU s/view   views/s if the cores were ours (cores / CPU s per view)")
     for name in runs:
+        if name == "full-2w":  # the work runs in child processes: no CPU time here
+            print(f"  {name:8s} {n_views / wall[name]:10.2f}          n/a        n/a")
+            continue
         print(f"  {name:8s} {n_views / wall[name]:10.2f} {cpu[name] / n_views:12.4f} {cores * n_views / cpu[name]:10.2f}")
+    if "full-2w" in runs:
+        print(f"  overhead full with 2 workers vs bare: wall {wall['full-2w'] / wall['bare'] - 1:+.1%}")
     print(f"  overhead full vs bare: wall {wall['full'] / wall['bare'] - 1:+.1%}, CPU {cpu['full'] / cpu['bare'] - 1:+.1%}")
     print(f"  overhead arrays (AOV pass + post-processing) vs bare: wall {wall['arrays'] / wall['bare'] - 1:+.1%}, "
           f"CPU {cpu['arrays'] / cpu['bare'] - 1:+.1%}")

@@ -113,8 +113,11 @@ def _worker_main(cfg: RenderConfig, out: Path, tasks, results, max_objects: int)
             return
         index, source = item
         results.put(("start", os.getpid(), index))
-        outcome = render_object(renderer, source, out, lambda k: results.put(("view", os.getpid(), 1)),
-                                lambda job: job())
+        try:
+            outcome = render_object(renderer, source, out, lambda k: results.put(("view", os.getpid(), 1)),
+                                    lambda job: job())
+        except OSError as exc:
+            outcome = Outcome(source, f"{source.path}: cannot write: {exc}")
         results.put(("done", os.getpid(), outcome))
     results.put(("recycle", os.getpid(), None))
 
