@@ -90,19 +90,24 @@ def find_libllvm(patterns: tuple[str, ...] = LLVM_GLOBS) -> str | None:
 
 
 def choose_llvm(environ: dict[str, str] | os._Environ = os.environ) -> tuple[str | None, str]:
-    """(libLLVM path or None, one-line reason), honouring a user-set ``DRJIT_LIBLLVM_PATH``."""
+    """(libLLVM path or None, one-line reason), honouring a usable user-set ``DRJIT_LIBLLVM_PATH``.
+
+    A user path that is LLVM 14/15 or missing is ignored (with the reason) and the system searched.
+    """
     user = environ.get(_ENV)
+    rejected = ""
     if user and user != NO_LLVM:
         major = llvm_major_version(user)
         if major is not None and major < MIN_LLVM_MAJOR:
-            return None, f"{_ENV}={user} is LLVM {major} (< {MIN_LLVM_MAJOR}), which crashes Dr.Jit"
-        if not os.path.isfile(user):
-            return None, f"{_ENV}={user} does not exist"
-        return user, f"{_ENV} set by the user"
+            rejected = f"{_ENV}={user} is LLVM {major} (< {MIN_LLVM_MAJOR}, crashes Dr.Jit), ignored; "
+        elif not os.path.isfile(user):
+            rejected = f"{_ENV}={user} does not exist, ignored; "
+        else:
+            return user, f"{_ENV} set by the user"
     path = find_libllvm()
     if path is None:
-        return None, f"no libLLVM >= {MIN_LLVM_MAJOR} found (install libllvm19)"
-    return path, "found on the system"
+        return None, f"{rejected}no libLLVM >= {MIN_LLVM_MAJOR} found (install libllvm19)"
+    return path, f"{rejected}found on the system"
 
 
 @functools.cache

@@ -225,7 +225,8 @@ def test_user_llvm_14_is_refused(tmp_path):
     old = tmp_path / "libLLVM-14.so"
     old.write_bytes(b"")
     path, reason = variant.choose_llvm({"DRJIT_LIBLLVM_PATH": str(old)})
-    assert path is None and "LLVM 14" in reason
+    assert path != str(old) and "LLVM 14" in reason and "ignored" in reason
+    assert path is None or variant.llvm_major_version(path) >= 16  # the system's, if any
     good = tmp_path / "libLLVM-19.so"
     good.write_bytes(b"")
     assert variant.choose_llvm({"DRJIT_LIBLLVM_PATH": str(good)})[0] == str(good)
