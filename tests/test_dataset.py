@@ -129,7 +129,7 @@ def test_check_catches_corrupted_objects(tiny, tmp_path, capsys):
 
 
 def test_killed_and_resumed_make_equals_uninterrupted(tmp_path):
-    args = ["--categories", "chair,lamp", "--per-category", "3", "--views", "3", "--res", "32", "--spp", "2",
+    args = ["--categories", "chair,lamp", "--per-category", "4", "--views", "3", "--res", "32", "--spp", "2",
             "--sampler", "sphere", "--distance", "2.2", "--ground_truth.n_uniform", "4096",
             "--ground_truth.n_training", "4096", "--ground_truth.n_pointcloud", "4096"]
     killed = tmp_path / "killed"
@@ -140,11 +140,11 @@ def test_killed_and_resumed_make_equals_uninterrupted(tmp_path):
     while time.time() < deadline and proc.poll() is None:
         if any(layout.list_objects(killed)):
             break
-        time.sleep(0.05)
+        time.sleep(0.02)
     os.killpg(proc.pid, signal.SIGKILL)  # the workers too
     proc.wait()
     done = layout.list_objects(killed)
-    assert 0 < len(done) < 6, "the kill should land mid-run"
+    assert 0 < len(done) < 8, "the kill should land mid-run"
     assert not (killed / "chair" / "train.lst").exists()
     assert main(["dataset", "make", "--out", str(killed), *args]) == 0
     assert not [p for p in killed.rglob(".*") if ".tmp" in p.name]

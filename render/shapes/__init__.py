@@ -1,9 +1,12 @@
 """Procedural stand-ins for the 13 ShapeNet categories used by OccNet and 3D-R2N2.
 
 ``generate(category, seed)`` returns a watertight, manifold :class:`trimesh.Trimesh` with
-per-face colours (``mesh.visual.face_colors``), up = +y and the front facing +z, in metres
-(not normalized; :mod:`render.groundtruth` normalizes the OccNet way).  The same
-``(category, seed)`` always gives the same mesh.
+per-face colours (``mesh.visual.face_colors``), up = +y and the front facing +z, in metre-like
+units (airplanes: fuselage length 1).  It is not normalized: :mod:`render.groundtruth`
+normalizes the OccNet way.  The same ``(category, seed)`` always gives the same mesh.
+
+Each generator composes primitives (:mod:`render.shapes.primitives`) whose number, proportions
+and arrangement are drawn from the seed, then unites them with manifold3d's boolean union.
 """
 
 from __future__ import annotations
