@@ -18,6 +18,7 @@ _LAZY = {
     "RenderResult": "render.renderer",
     "Renderer": "render.renderer",
     "render_views": "render.renderer",
+    "object_seed": "render.renderer",
     "ViewpointConfig": "render.viewpoints",
     "Viewpoints": "render.viewpoints",
     "sample_viewpoints": "render.viewpoints",
@@ -26,6 +27,7 @@ _LAZY = {
     "find_meshes": "render.meshes",
     "write_object_folder": "render.writer",
     "write_render_outputs": "render.writer",
+    "is_complete": "render.layout",
     "InputError": "render.errors",
 }
 
