@@ -130,8 +130,8 @@ def lamp(rng: np.random.Generator) -> Assembly:
     if kind == "arm":  # articulated desk lamp
         r = rng.uniform(0.008, 0.014)
         a1, a2 = rng.uniform(0.25, 0.4), rng.uniform(0.25, 0.4)
-        q1 = np.radians(rng.uniform(55, 80))
-        q2 = np.radians(rng.uniform(-40, 10))
+        q1 = np.radians(rng.uniform(60, 85))
+        q2 = np.radians(rng.uniform(-25, 15))
         turn = np.radians(rng.uniform(-40, 40))
         fwd = np.array([np.sin(turn), 0, np.cos(turn)])
         p0 = np.array([0, 0.04, 0])

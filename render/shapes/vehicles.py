@@ -101,7 +101,7 @@ def vessel(rng: np.random.Generator) -> Assembly:
     white = pick_colour(rng, "plastic" if rng.random() < 0.7 else "metal")
     kind = rng.choice(["sail", "yacht", "cargo", "warship", "open"])
     length = {"sail": 10.0, "yacht": 14.0, "cargo": 40.0, "warship": 40.0, "open": 5.0}[kind] * rng.uniform(0.85, 1.15)
-    beam = length * {"cargo": rng.uniform(0.13, 0.17), "warship": rng.uniform(0.1, 0.13)}.get(kind, rng.uniform(0.22, 0.32))
+    beam = length * {"cargo": rng.uniform(0.15, 0.2), "warship": rng.uniform(0.13, 0.17)}.get(kind, rng.uniform(0.22, 0.32))
     depth = beam * rng.uniform(0.35, 0.55)
     deck = extrusion(_hull_outline(length, beam, rng.uniform(0.25, 0.45)), depth * 0.05, "xz").translate((0, depth, 0))
     keel = extrusion(_hull_outline(length * 0.85, beam * rng.uniform(0.25, 0.5), 0.5), depth * 0.05, "xz")
