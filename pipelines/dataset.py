@@ -297,8 +297,7 @@ def _build_parallel(cfg: DatasetConfig, todo: list[ObjectTask], root: Path, work
                     task = todo[current.pop(pid)]
                     report(Outcome(task, f"{task.source}: worker process died (exit code {p.exitcode})"))
                     finished += 1
-                    tasks.put(None)
-                    new = spawn()
+                    new = spawn()  # takes the sentinel the dead worker never reached
                     procs[new.pid] = new
             continue
         if kind == "start":

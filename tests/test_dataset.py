@@ -83,6 +83,7 @@ def test_make_builds_complete_valid_dataset(tiny):
     assert info["objects"] == 6 and info["views"] == 3 and info["image_size"] == [32, 32]
     assert info["categories"]["lamp"] == {"name": "lamp", "objects": 3, "train": 1, "val": 1, "test": 1}
     assert "6 objects, 3 views at 32x32" in format_info(info)
+    assert main(["dataset", "info", str(root)]) == 0
 
 
 def test_make_again_skips_everything_and_refuses_other_config(tiny, tmp_path):

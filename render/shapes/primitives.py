@@ -245,11 +245,6 @@ class Assembly:
         self.add(solid, colour)
         self.add(mirror_x(solid), colour)
 
-    def subtract(self, solid: Manifold) -> None:
-        """Carve ``solid`` out of every part added so far (drawers, cavities, hollows)."""
-        self.parts = [(part - solid, colour) for part, colour in self.parts]
-        self.parts = [(p, c) for p, c in self.parts if not p.is_empty()]
-
     def to_trimesh(self) -> trimesh.Trimesh:
         """Boolean union of all parts as a watertight mesh with per-face colours."""
         if not self.parts:
