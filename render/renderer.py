@@ -131,14 +131,14 @@ def linear_to_srgb8(linear: np.ndarray) -> np.ndarray:
     return np.round(srgb * 255.0).astype(np.uint8)
 
 
-def depth_from_ray_distance(t: np.ndarray, K: np.ndarray, near_clip: float, rays: np.ndarray | None = None) -> np.ndarray:
-    """z-depth (H, W) from Mitsuba's depth AOV ``t`` (H, W) (distance from the near-clip plane along the ray).
+def depth_from_ray_distance(t: np.ndarray, dz: np.ndarray, near_clip: float) -> np.ndarray:
+    """z-depth (H, W) float32 from Mitsuba's depth AOV ``t`` (H, W); 0 where ``t`` is 0 (background).
 
-    ``rays`` (H, W, 3): the pixel rays of ``K`` (:func:`render.cameras.pixel_rays`) when already computed.
+    Mitsuba's rays start on the near-clip plane, so ``t`` is the distance from there along the ray:
+    ``z = (t + near_clip / dz) * dz = t * dz + near_clip``, with ``dz`` (H, W) the z component of
+    each pixel's unit ray direction in the camera frame.
     """
-    rays = cameras.pixel_rays(K, t.shape[1], t.shape[0]) if rays is None else rays
-    dz = 1.0 / np.linalg.norm(rays, axis=-1)
-    return np.where(t > 0, t * dz + near_clip, 0.0).astype(np.float32)
+    return np.where(t > 0, t * dz + np.float32(near_clip), np.float32(0.0)).astype(np.float32)
 
 
 class Renderer:
@@ -162,6 +162,7 @@ class Renderer:
         self._scene_params: Any = None
         self._sensors = {}
         self._sensor_params = {}
+        self._ray_cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
         for name, centres in (("rgb", False), ("aov", True)):
             sensor = mi.load_dict(scene_lib.sensor_dict(
                 config.width, config.height, config.fov_deg, config.spp, centres, NEAR_CLIP, FAR_CLIP))
@@ -213,13 +214,23 @@ class Renderer:
                                          integrator=self._aov_integrator, seed=0, spp=1), dtype=np.float32)
         if aov.shape[-1] != 4:
             raise RuntimeError(f"AOV pass returned {aov.shape[-1]} channels, expected 4 (depth, normal)")
-        rays = cameras.pixel_rays(K, aov.shape[1], aov.shape[0])
-        depth = depth_from_ray_distance(aov[..., 0], K, NEAR_CLIP, rays=rays)
+        rays, dz = self._rays(K)
+        depth = depth_from_ray_distance(aov[..., 0], dz, NEAR_CLIP)
         mask = depth > 0
-        normal = aov[..., 1:4] / np.maximum(np.linalg.norm(aov[..., 1:4], axis=-1, keepdims=True), 1e-12)
-        facing_away = np.einsum("hwc,hwc->hw", normal, rays @ np.asarray(T)[:, :3]) > 0
-        normal = np.where(facing_away[..., None], -normal, normal)
-        return mask, depth, np.where(mask[..., None], normal, 0.0).astype(np.float32)
+        normal = aov[..., 1:4]  # unit geometric normals, world frame
+        R = np.asarray(T, np.float32)[:, :3]
+        towards_camera = np.einsum("hwc,hwc->hw", normal @ R.T, rays) < 0  # n . ray_world < 0
+        sign = np.where(mask, np.where(towards_camera, 1.0, -1.0), 0.0).astype(np.float32)
+        return mask, depth, normal * sign[..., None]
+
+    def _rays(self, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Camera-frame pixel-centre rays (H, W, 3) (z = 1) and the z of their unit vectors (H, W), cached per K."""
+        key = np.asarray(K, np.float64).tobytes()
+        if key not in self._ray_cache:
+            rays = cameras.pixel_rays(K, self.config.width, self.config.height)
+            self._ray_cache.clear()  # K rarely changes: keep one entry
+            self._ray_cache[key] = (rays.astype(np.float32), (1.0 / np.linalg.norm(rays, axis=-1)).astype(np.float32))
+        return self._ray_cache[key]
 
     def to_image(self, rgba: np.ndarray) -> np.ndarray:
         """8-bit sRGB (H, W, 3) over the background, or straight-alpha RGBA (H, W, 4) when transparent."""

@@ -110,13 +110,14 @@ def test_depth_from_ray_distance_matches_naive():
     K = np.array([[30.0, 0, 10.0], [0, 30.0, 7.0], [0, 0, 1]])
     t = np.random.default_rng(0).uniform(0.5, 2.0, (6, 9))
     t[0, 0] = 0.0
-    fast = depth_from_ray_distance(t, K, near_clip=0.01)
+    rays = cameras.pixel_rays(K, 9, 6)
+    fast = depth_from_ray_distance(t, 1.0 / np.linalg.norm(rays, axis=-1), near_clip=0.01)
     for j in range(6):
         for i in range(9):
             d = np.linalg.solve(K, [i + 0.5, j + 0.5, 1.0])
             d /= np.linalg.norm(d)
-            expected = 0.0 if t[j, i] == 0 else (t[j, i] + 0.01 / d[2]) * d[2]
-            assert fast[j, i] == pytest.approx(expected, abs=1e-6)
+            hit = (0.01 / d[2] + t[j, i]) * d  # the ray starts where it crosses the near plane z = 0.01
+            assert fast[j, i] == pytest.approx(0.0 if t[j, i] == 0 else hit[2], abs=1e-6)
 
 
 def test_seed_reproducibility(renderer):
