@@ -276,3 +276,19 @@ def test_bad_render_settings(change, message):
 
     with pytest.raises(InputError, match=message):
         Renderer(small_config(**change))
+
+
+def test_is_complete_needs_every_file(folder, tmp_path):
+    import shutil
+
+    copy = tmp_path / "meshes" / "copy"
+    shutil.copytree(folder, copy)
+    assert layout.is_complete(copy)
+    assert not layout.is_complete(copy, required=("points.npz",))
+    (copy / "points.npz").write_bytes(b"")
+    assert layout.is_complete(copy, required=("points.npz",))
+    (copy / "normal" / "002.npz").unlink()
+    assert not layout.is_complete(copy)
+    (copy / "cameras.json").write_text("{")
+    assert layout.num_views(copy) is None and not layout.is_complete(copy)
+    assert [(c, m) for c, m, _ in layout.list_objects(tmp_path)] == [("meshes", "copy")]
