@@ -141,6 +141,15 @@ def depth_from_ray_distance(t: np.ndarray, dz: np.ndarray, near_clip: float) -> 
     return np.where(t > 0, t * dz + np.float32(near_clip), np.float32(0.0)).astype(np.float32)
 
 
+def placeholder_mesh() -> PreparedMesh:
+    """A unit cube, the object a Renderer's scene is built around before the first real object."""
+    corners = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)], np.float32)
+    quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    faces = np.array([[a, b, c] for a, b, c, d in quads] + [[a, c, d] for a, b, c, d in quads], np.uint32)
+    return PreparedMesh(vertices=corners, faces=faces, colors=np.full_like(corners, 0.5),
+                        loc=np.zeros(3), scale=1.0, source="<placeholder>")
+
+
 class Renderer:
     """Renders objects with one reusable Mitsuba scene.
 
@@ -158,8 +167,11 @@ class Renderer:
         self._mi = mi = variant.mitsuba_module(config.variant or None)
         variant.set_thread_count(config.threads)
         self._template = scene_lib.load_template(config.scene)
-        self._scene: Any = None
-        self._scene_params: Any = None
+        # The scene is built once, around a placeholder, so that every real object goes through the
+        # same buffer swap (the object a scene is built with renders slightly differently, up to a
+        # few levels on edges, from the same object swapped in later): renders do not depend on
+        # object order, workers or resuming.
+        self._scene, self._scene_params = scene_lib.build_scene(mi, self._template, placeholder_mesh())
         self._sensors = {}
         self._sensor_params = {}
         self._ray_cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
@@ -186,11 +198,13 @@ class Renderer:
         return prepare_mesh(mesh, default_color=self.config.default_color)
 
     def set_object(self, mesh: PreparedMesh) -> None:
-        """Put ``mesh`` into the scene (buffers swapped in place after the first object)."""
-        if self._scene is None:
-            self._scene, self._scene_params = scene_lib.build_scene(self._mi, self._template, mesh)
-        else:
+        """Put ``mesh`` into the scene: its buffers are swapped in place (JIT variants), or the
+        scene is rebuilt (the scalar fallback, which cannot resize buffers; memory then grows a
+        little per object)."""
+        if scene_lib.can_resize(self._mi):
             scene_lib.set_mesh(self._scene_params, mesh)
+        else:
+            self._scene, self._scene_params = scene_lib.build_scene(self._mi, self._template, mesh)
 
     def _set_camera(self, name: str, K: np.ndarray, T: np.ndarray) -> None:
         params = self._sensor_params[name]
@@ -204,8 +218,9 @@ class Renderer:
     def colour_pass(self, K: np.ndarray, T: np.ndarray, seed: int) -> np.ndarray:
         """Linear premultiplied RGBA (H, W, 4) float32 of the current object: ``spp`` samples, Gaussian filter."""
         self._set_camera("rgb", K, T)
-        return np.asarray(self._mi.render(self._scene, sensor=self._sensors["rgb"],
+        rgba = np.asarray(self._mi.render(self._scene, sensor=self._sensors["rgb"],
                                           integrator=self._rgb_integrator, seed=seed), dtype=np.float32)
+        return np.nan_to_num(rgba, nan=0.0, posinf=0.0, neginf=0.0)  # degenerate triangles can give NaN
 
     def aov_pass(self, K: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(mask (H, W) bool, z-depth (H, W) float32, world normals (H, W, 3) float32) at pixel centres."""
@@ -215,6 +230,7 @@ class Renderer:
         if aov.shape[-1] != 4:
             raise RuntimeError(f"AOV pass returned {aov.shape[-1]} channels, expected 4 (depth, normal)")
         rays, dz = self._rays(K)
+        aov = np.nan_to_num(aov, nan=0.0, posinf=0.0, neginf=0.0)  # degenerate triangles: no hit, no normal
         depth = depth_from_ray_distance(aov[..., 0], dz, NEAR_CLIP)
         mask = depth > 0
         normal = aov[..., 1:4]  # unit geometric normals, world frame

@@ -125,7 +125,11 @@ def build_scene(mi: ModuleType, template: SceneTemplate | None, mesh: PreparedMe
 
 
 def set_mesh(params: Any, mesh: PreparedMesh) -> None:
-    """Replace the object's buffers in a scene's ``params`` (from ``mi.traverse``) and update it."""
+    """Replace the object's buffers in a scene's ``params`` (from ``mi.traverse``) and update it.
+
+    JIT variants accept buffers of any size; scalar variants only of the current size (their
+    ``SceneParameters`` cannot compare arrays of different sizes), see :func:`can_resize`.
+    """
     buffers = {
         "vertex_positions": np.ascontiguousarray(mesh.vertices, np.float32),
         "faces": np.ascontiguousarray(mesh.faces, np.uint32),
@@ -135,6 +139,11 @@ def set_mesh(params: Any, mesh: PreparedMesh) -> None:
         key = f"{MESH_KEY}.{name}"
         params[key] = type(params[key])(array.ravel())  # the variant's own buffer type
     params.update()
+
+
+def can_resize(mi: ModuleType) -> bool:
+    """Whether :func:`set_mesh` can swap in a mesh of another size (JIT variants) or not (scalar)."""
+    return not mi.variant().startswith("scalar")
 
 
 def sensor_dict(

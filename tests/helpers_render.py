@@ -31,6 +31,18 @@ def lumpy_mesh() -> trimesh.Trimesh:
     return mesh
 
 
+def coloured_boxes() -> trimesh.Trimesh:
+    """A table-like union of four boxes, one face colour per box (like procedural parts)."""
+    parts = []
+    layout = [((1, .1, 1), (0, 0, 0)), ((.1, 1, .1), (.4, -.5, .4)), ((.1, 1, .1), (-.4, -.5, .4)), ((1, 1, .1), (0, .5, -.45))]
+    for i, (extents, offset) in enumerate(layout):
+        box = trimesh.creation.box(extents=extents)
+        box.apply_translation(offset)
+        box.visual.face_colors = [50 * i, 200, 100, 255]
+        parts.append(box)
+    return trimesh.util.concatenate(parts)
+
+
 def write_meshes(folder: Path) -> dict[str, Path]:
     """Write a few valid meshes in different formats into ``folder``; returns name -> path."""
     folder.mkdir(parents=True, exist_ok=True)

@@ -11,7 +11,7 @@ import trimesh
 from PIL import Image
 from scipy.ndimage import binary_dilation
 
-from helpers_render import distance_to_surface, lumpy_mesh, mask_hits, small_config
+from helpers_render import coloured_boxes, distance_to_surface, lumpy_mesh, mask_hits, small_config
 from render import cameras, layout, variant
 from render.meshes import prepare_mesh
 from render.renderer import Renderer, depth_from_ray_distance
@@ -128,6 +128,21 @@ def test_seed_reproducibility(renderer):
     assert not np.allclose(a.T, c.T)
     same_views = renderer.render(mesh, views=a.viewpoints, seed=4)  # same poses, other noise seed
     assert not np.array_equal(same_views.rgb, a.rgb)
+
+
+def test_render_does_not_depend_on_the_previous_object():
+    """The first object of a fresh Renderer renders exactly as the same object after another one.
+
+    (A Mitsuba scene built around an object renders it a few levels differently on edges than a
+    buffer swap does; the Renderer therefore always swaps.)
+    """
+    cfg = small_config()
+    first = Renderer(cfg).render(coloured_boxes(), seed=3)
+    other = Renderer(cfg)
+    other.render(lumpy_mesh(), seed=1)
+    later = other.render(coloured_boxes(), seed=3)
+    np.testing.assert_array_equal(first.rgb, later.rgb)
+    np.testing.assert_array_equal(first.depth, later.depth)
 
 
 def test_background_transparency_and_colours():
