@@ -86,3 +86,31 @@ def distance_to_surface(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray
     """(N,) distance of ``points`` (N, 3) to the surface of ``mesh``."""
     _, dist, _ = trimesh.proximity.closest_point(mesh, points)
     return dist
+
+
+def assert_images_close(a: np.ndarray, b: np.ndarray, name: str = "") -> None:
+    """8-bit images equal up to 1/255 in under 1% of the pixels (Mitsuba's film adds samples with
+    atomic float additions whose order varies between runs)."""
+    a, b = np.asarray(a).astype(int), np.asarray(b).astype(int)
+    assert a.shape == b.shape, name
+    assert np.abs(a - b).max() <= 1, name
+    assert (a != b).any(axis=-1).mean() < 0.01, name
+
+
+def assert_same_renders(root_a: Path, root_b: Path) -> None:
+    """Two output trees hold the same files with the same content.
+
+    Colour images are compared with :func:`assert_images_close`; everything else (masks, depth,
+    normals, cameras) must be byte-identical.
+    """
+    from PIL import Image
+
+    files_a = sorted(p.relative_to(root_a).as_posix() for p in root_a.rglob("*") if p.is_file())
+    files_b = sorted(p.relative_to(root_b).as_posix() for p in root_b.rglob("*") if p.is_file())
+    assert files_a == files_b
+    for name in files_a:
+        a, b = (root / name for root in (root_a, root_b))
+        if "/img/" in f"/{name}" and name.endswith(".png"):
+            assert_images_close(np.asarray(Image.open(a)), np.asarray(Image.open(b)), name)
+        else:
+            assert a.read_bytes() == b.read_bytes(), name

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import trimesh
 
-from helpers_render import write_meshes, write_nan_obj
+from helpers_render import assert_same_renders, write_meshes, write_nan_obj
 from pipelines.cli import main
 from render import layout
 
@@ -93,7 +93,7 @@ def test_killed_and_resumed_equals_uninterrupted(tmp_path):
     assert all(layout.is_complete(p) for _, _, p in done)  # a final name is always complete
     assert main(["render", str(inputs), "--out", str(out), *flags]) == 0
     assert not any(p.name.startswith(".") for p in (out / "meshes").iterdir())  # temporaries removed
-    assert _tree(out) == _tree(reference)
+    assert_same_renders(out, reference)
 
 
 def test_parallel_workers_match_serial(tmp_path):
@@ -101,7 +101,7 @@ def test_parallel_workers_match_serial(tmp_path):
     serial, parallel = tmp_path / "serial", tmp_path / "parallel"
     assert main(["render", str(tmp_path / "in"), "--out", str(serial), *SMALL]) == 0
     assert main(["render", str(tmp_path / "in"), "--out", str(parallel), "--workers", "2", *SMALL]) == 0
-    assert _tree(parallel) == _tree(serial)
+    assert_same_renders(parallel, serial)
 
 
 def test_doctor(capsys):
