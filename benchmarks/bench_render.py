@@ -5,7 +5,8 @@ normals written to disk, on this machine's cores.  Printed side by side in one r
 
 * bare: ``mi.render`` of the colour pass only, same scene, sensor, integrator and poses;
 * arrays: ``Renderer.render`` (colour + AOV pass, depth/normal post-processing), no disk;
-* full: the ``3d43d render`` serial path (mesh loading, both passes, files written by a thread).
+* full: the ``3d43d render`` serial path (mesh loading, both passes, files written by a thread),
+  with the same Renderer (scene, sensors, integrators) as the two rows above.
 
 Usage: ``python benchmarks/bench_render.py [--objects 4] [--views 24] [--scene studio]``
 """
@@ -77,7 +78,7 @@ def main() -> None:
     def full() -> None:
         out = Path(tempfile.mkdtemp(prefix="out.", dir=tmp))
         failures: list = []
-        render_serial(cfg, sources, out, _NoBar(), lambda o: o.error and failures.append(o.error))
+        render_serial(cfg, sources, out, _NoBar(), lambda o: o.error and failures.append(o.error), renderer=renderer)
         assert not failures, failures
 
     def full_2_workers() -> None:
@@ -86,7 +87,7 @@ def main() -> None:
         render_parallel(cfg, sources, out, 2, 500, _NoBar(), lambda o: o.error and failures.append(o.error))
         assert not failures, failures
 
-    full()  # warm-up of the full path (its own Renderer)
+    full()  # warm-up of the full path
     runs = {"bare": bare, "arrays": arrays, "full": full}
     if args.workers2:
         runs["full-2w"] = full_2_workers

@@ -72,11 +72,15 @@ def render_object(renderer, source: MeshSource, out: Path, on_view: Callable[[in
     return Outcome(source, None)
 
 
-def render_serial(cfg: RenderConfig, todo: list[MeshSource], out: Path, bar, report: Callable[[Outcome], None]) -> None:
-    """Render in this process; each object's files are written by a thread while the next renders."""
+def render_serial(cfg: RenderConfig, todo: list[MeshSource], out: Path, bar, report: Callable[[Outcome], None],
+                  renderer=None) -> None:
+    """Render in this process; each object's files are written by a thread while the next renders.
+
+    ``renderer``: a :class:`~render.renderer.Renderer` of ``cfg`` to reuse (default: a new one).
+    """
     from render.renderer import Renderer
 
-    renderer = Renderer(cfg)
+    renderer = renderer or Renderer(cfg)
     with ThreadPoolExecutor(max_workers=1) as pool:
         pending: list[tuple[Outcome, Future]] = []
 

@@ -126,9 +126,9 @@ def view_seed(seed: int, view: int) -> int:
 
 def linear_to_srgb8(linear: np.ndarray) -> np.ndarray:
     """Linear values (any shape) to 8-bit sRGB."""
-    c = np.clip(linear, 0.0, 1.0)
-    srgb = np.where(c <= 0.0031308, 12.92 * c, 1.055 * np.power(c, 1 / 2.4) - 0.055)
-    return np.round(srgb * 255.0).astype(np.uint8)
+    c = np.clip(np.asarray(linear, np.float32), 0.0, 1.0)
+    srgb = np.where(c <= 0.0031308, c * np.float32(12.92), np.float32(1.055) * np.power(c, np.float32(1 / 2.4)) - np.float32(0.055))
+    return (srgb * np.float32(255.0) + np.float32(0.5)).astype(np.uint8)
 
 
 def depth_from_ray_distance(t: np.ndarray, dz: np.ndarray, near_clip: float) -> np.ndarray:
