@@ -211,6 +211,9 @@ def check_config(cfg: ExperimentConfig) -> None:
         (m.feature_channels >= 1 and m.hidden_dim >= 1, "model widths must be >= 1"),
         (m.point_blocks >= 0 and m.decoder_blocks >= 0, "model block counts must be >= 0"),
         (t.batch_size >= 1, f"train.batch_size must be >= 1, got {t.batch_size}"),
+        (t.batch_size * d.num_views >= 2 or d.image_size >= 64,
+         "train.batch_size x data.num_views must be >= 2 below 64² images (the ResNet's batch norms "
+         "see a 1x1 map)"),
         (t.lr > 0, f"train.lr must be > 0, got {t.lr}"),
         (min(t.val_every, t.checkpoint_every, t.log_every) >= 1, "train.*_every must be >= 1"),
         (0.0 < t.iou_threshold < 1.0, f"train.iou_threshold must be in (0, 1), got {t.iou_threshold}"),
