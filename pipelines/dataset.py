@@ -111,9 +111,15 @@ class Outcome:
     timings: dict[str, float] = field(default_factory=dict)
 
 
+#: bumped whenever the code changes what a config builds (shapes, renderer, samplers, ground
+#: truth), so cached data sets of an older generator are not mistaken for current ones.
+#: 2: r2n2 distances relative to the sqrt(3) diagonal; NaN-free renders.
+GENERATOR_VERSION = 2
+
+
 def dataset_id(cfg: DatasetConfig) -> str:
-    """Content id of a data set config: equal configs build equal data sets."""
-    return config_id(cfg)
+    """Content id of a data set: the config plus :data:`GENERATOR_VERSION`; equal ids, equal data."""
+    return config_id({"config": cfg, "generator": GENERATOR_VERSION})
 
 
 def render_config(cfg: DatasetConfig, threads: int = 0) -> RenderConfig:

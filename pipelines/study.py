@@ -67,7 +67,9 @@ class StudyPlan:
 
 
 def _dataset_stage(dataset_cfg: Any) -> Stage:
-    return Stage("datasets", dataset_cfg.source if hasattr(dataset_cfg, "source") else "data", {"dataset": to_dict(dataset_cfg)})
+    from pipelines.dataset import dataset_id
+
+    return Stage("datasets", dataset_cfg.source, {"dataset_id": dataset_id(dataset_cfg)})
 
 
 def plan_study(cfg: StudyConfig, out: str | Path, cache: str | Path) -> StudyPlan:

@@ -235,7 +235,7 @@ def _flag_type(tp: Any) -> dict[str, Any]:
     if tp is bool:
         return {"action": argparse.BooleanOptionalAction}
     if origin in (tuple, list):
-        return {"type": str, "metavar": "A,B,..."}
+        return {"type": str, "metavar": "A,B,…"}
     if tp in (int, float, str):
         return {"type": tp}
     return {"type": str}
@@ -266,9 +266,12 @@ def add_arguments(
         )
         help_text = docs.get(f.name, "")
         help_text = f"{help_text} (default: {to_dict(default)!r})" if help_text else f"default: {default!r}"
+        kwargs = _flag_type(tp)
+        if "action" not in kwargs and "choices" not in kwargs:
+            kwargs.setdefault("metavar", f.name.upper())
         parser.add_argument(
             f"--{name}", dest=f"cfg:{name}", default=argparse.SUPPRESS,
-            help=help_text.replace("%", "%%"), **_flag_type(tp),
+            help=help_text.replace("%", "%%"), **kwargs,
         )
 
 

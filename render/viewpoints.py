@@ -6,7 +6,9 @@ One typed config (:class:`ViewpointConfig`) with a ``kind``:
 * ``ring``: ``count`` azimuths evenly spaced (from a seeded random start when ``random_start``)
   at the fixed elevation ``elevation_deg``;
 * ``r2n2``: the 3D-R2N2 scheme (Choy et al. 2016): azimuth U[0, 360), elevation U[25, 30] deg,
-  distance U[0.65, 0.95] x 1.75;
+  distance U[0.65, 0.95] x 1.75 x ``r2n2_diagonal``. Choy et al.'s distances are relative to
+  ShapeNet's normalization (bounding-box diagonal 1); ours makes the largest *edge* 1, so the
+  diagonal is up to sqrt(3) and the distances are scaled by that (default) so no object is cropped;
 * ``band``: directions uniform on the sphere between elevations ``elevation_range`` (lo, hi)
   (held-out-viewpoint studies);
 * ``poses``: an explicit list read from the JSON file ``poses_file``: a list of objects, each
@@ -49,6 +51,9 @@ class ViewpointConfig:
     """Start the ring at a seeded random azimuth instead of 0 (kind=ring)."""
     elevation_range: tuple[float, float] = (-10.0, 40.0)
     """Elevation band (lo, hi) in degrees (kind=band)."""
+    r2n2_diagonal: float = 3.0 ** 0.5
+    """Unit of the r2n2 distances: the bounding-box diagonal they are relative to (ShapeNet: 1;
+    our unit-largest-edge objects: up to sqrt(3), the default, so no view crops the object)."""
     poses_file: str = ""
     """JSON file of explicit poses (kind=poses)."""
 
@@ -143,7 +148,7 @@ def sample_viewpoints(config: ViewpointConfig, seed: int) -> Viewpoints:
     if config.kind == "r2n2":
         az = rng.uniform(0.0, 360.0, n)
         el = rng.uniform(*R2N2_ELEVATION_DEG, n)
-        d = rng.uniform(*R2N2_DISTANCE_RATIO, n) * R2N2_DISTANCE_SCALE
+        d = rng.uniform(*R2N2_DISTANCE_RATIO, n) * R2N2_DISTANCE_SCALE * config.r2n2_diagonal
         return from_spherical(az, el, d)
     if config.kind == "poses":
         if not config.poses_file:

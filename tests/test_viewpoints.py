@@ -45,7 +45,7 @@ def test_ring():
 
 def test_r2n2_ranges():
     v = sample_viewpoints(ViewpointConfig(kind="r2n2", count=5000), seed=3)
-    lo, hi = (r * R2N2_DISTANCE_SCALE for r in R2N2_DISTANCE_RATIO)
+    lo, hi = (r * R2N2_DISTANCE_SCALE * 3.0 ** 0.5 for r in R2N2_DISTANCE_RATIO)
     assert 25.0 <= v.elevation_deg.min() < 25.1 and 29.9 < v.elevation_deg.max() <= 30.0
     assert lo <= v.distance.min() < lo + 0.01 and hi - 0.01 < v.distance.max() <= hi
     assert v.azimuth_deg.min() < 1.0 and v.azimuth_deg.max() > 359.0
