@@ -147,15 +147,23 @@ def _train(plan: TrainPlan, root: Path, data_root: Path, progress: bool) -> Path
 
 
 def _categories(cfg: StudyConfig, data_root: Path) -> tuple[list[str], set[str]]:
-    """(category folders to evaluate, folders seen in training)."""
-    from recon.data import resolve_categories
+    """(category folders of ``data_root`` to evaluate, those of them seen in training).
 
-    seen = set(resolve_categories(data_root, cfg.train_categories))
+    The evaluation data set may hold only unseen categories (a separate, cheaper rendering).
+    """
+    from recon.data import resolve_categories
+    from recon.evaluate import category_names
+
+    names = category_names(data_root)
+    folders = resolve_categories(data_root, ())
+    seen = {f for f in folders if f in cfg.train_categories or names.get(f) in cfg.train_categories}
     unseen = (resolve_categories(data_root, cfg.test_categories) if cfg.test_categories
-              else [c for c in resolve_categories(data_root, ()) if c not in seen])
+              else [c for c in folders if c not in seen])
     evaluated = unseen + (sorted(seen) if cfg.scope.seen_categories else [])
     if not evaluated:
         raise InputError("no categories to evaluate: every category is a training category", data_root)
+    if cfg.scope.seen_categories and not seen:
+        raise InputError("scope.seen_categories is set but the evaluation data set has no training category", data_root)
     return evaluated, seen
 
 
