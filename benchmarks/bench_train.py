@@ -79,7 +79,9 @@ def main() -> None:
             ids = (Path(root) / cat / "train.lst").read_text().split()
             (Path(root) / cat / "train.lst").write_text("\n".join((ids * bs)[: max(2, bs // 2)]) + "\n")
         results = {}
-        for name in args.models.split(","):
+        names = args.models.split(",")
+        bench_model(names[0], args.preset, root, Path(tmp) / "warmup", 1, args.device)  # first-use costs
+        for name in names:
             results[name] = bench_model(name, args.preset, root, Path(tmp) / "runs", args.steps, args.device)
             r = results[name]
             print(f"{name:9s} train {r['objects_per_s']:7.2f} obj/s {r['points_per_s']:10.0f} pts/s "
