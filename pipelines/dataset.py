@@ -13,14 +13,13 @@ from __future__ import annotations
 
 import json
 import logging
-import multiprocessing as mp
 import os
-import queue
 import time
 import zlib
 from dataclasses import dataclass, field, replace
+from functools import partial
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Callable, Literal
 
 import numpy as np
 import yaml
@@ -34,6 +33,7 @@ from render.meshes import MESH_SUFFIXES
 from render.renderer import RenderConfig, object_seed
 from render.shapes import CATEGORIES, SYNSETS, generate
 from render.viewpoints import ViewpointConfig
+from render.workers import run_in_workers
 
 log = logging.getLogger(__name__)
 
@@ -267,55 +267,21 @@ def new_renderer(cfg: DatasetConfig, threads: int = 0) -> Any:
     return renderer
 
 
-def _worker_main(cfg: DatasetConfig, root: Path, threads: int, tasks: Any, results: Any) -> None:
-    renderer = new_renderer(cfg, threads)
-    while (item := tasks.get()) is not None:
-        index, task = item
-        results.put(("start", os.getpid(), index))
-        results.put(("done", os.getpid(), build_object(task, cfg, root, renderer)))
+def _build_in_worker(cfg: DatasetConfig, root: Path, renderer: Any, task: ObjectTask,
+                     progress: Callable[[int], None]) -> Outcome:
+    """:func:`build_object` in a worker process (no per-view progress: the bar counts objects)."""
+    return build_object(task, cfg, root, renderer)
+
+
+def _worker_process_died(todo: list[ObjectTask], index: int, exit_code: int | None) -> Outcome:
+    return Outcome(todo[index], f"{todo[index].source}: worker process died (exit code {exit_code})")
 
 
 def _build_parallel(cfg: DatasetConfig, todo: list[ObjectTask], root: Path, workers: int, report) -> None:
     """Build in ``workers`` spawned processes; an object whose process dies fails, the process is replaced."""
-    ctx = mp.get_context("spawn")
-    tasks, results = ctx.Queue(), ctx.Queue()
-    for item in enumerate(todo):
-        tasks.put(item)
-    for _ in range(workers):
-        tasks.put(None)
     threads = max(1, (os.cpu_count() or 1) // workers)
-
-    def spawn():
-        p = ctx.Process(target=_worker_main, args=(cfg, root, threads, tasks, results), daemon=True)
-        p.start()
-        return p
-
-    procs = {p.pid: p for p in (spawn() for _ in range(workers))}
-    current: dict[int, int] = {}
-    finished = 0
-    while finished < len(todo):
-        try:
-            kind, pid, payload = results.get(timeout=1.0)
-        except queue.Empty:
-            for pid, p in list(procs.items()):
-                if not p.is_alive() and pid in current:
-                    del procs[pid]
-                    task = todo[current.pop(pid)]
-                    report(Outcome(task, f"{task.source}: worker process died (exit code {p.exitcode})"))
-                    finished += 1
-                    new = spawn()  # takes the sentinel the dead worker never reached
-                    procs[new.pid] = new
-            continue
-        if kind == "start":
-            current[pid] = payload
-        else:
-            current.pop(pid, None)
-            report(payload)
-            finished += 1
-    for p in procs.values():
-        p.join(timeout=10)
-        if p.is_alive():
-            p.terminate()
+    run_in_workers(partial(new_renderer, cfg, threads), partial(_build_in_worker, cfg, root), todo, workers,
+                   on_result=lambda index, outcome: report(outcome), on_death=partial(_worker_process_died, todo))
 
 
 def make_dataset(cfg: DatasetConfig, root: str | Path, workers: int = 1, progress: bool = True) -> dict[str, Any]:

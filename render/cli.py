@@ -9,12 +9,11 @@ from __future__ import annotations
 
 import argparse
 import logging
-import multiprocessing as mp
 import os
-import queue
 import sys
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, replace
+from functools import partial
 from pathlib import Path
 from typing import Callable
 
@@ -23,6 +22,7 @@ from render.atomic import remove_stale_temporaries, write_json
 from render.errors import InputError
 from render.meshes import MeshSource, find_meshes
 from render.renderer import RenderConfig, object_seed
+from render.workers import run_in_workers
 
 HELP = "render posed RGB, masks, depth and normals of meshes into OccNet-style object folders"
 log = logging.getLogger(__name__)
@@ -44,7 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", type=Path, help="TOML file of render settings (flags override it)")
     parser.add_argument("--workers", type=int, default=1, help="parallel render processes (default: 1)")
     parser.add_argument("--recycle-every", type=int, default=500,
-                        help="restart a worker process after this many objects (bounds memory; default: 500)")
+                        help="restart a worker process after this many objects (bounds memory; 0: never; default: 500)")
     configs.add_arguments(parser, RenderConfig)
 
 
@@ -105,81 +105,31 @@ def render_serial(cfg: RenderConfig, todo: list[MeshSource], out: Path, bar, rep
         flush(keep=0)
 
 
-def _worker_main(cfg: RenderConfig, out: Path, tasks, results, max_objects: int) -> None:
-    """A worker process: render tasks until a None sentinel, or recycle after ``max_objects``."""
-    from render.renderer import Renderer
+def _render_in_worker(out: Path, renderer, source: MeshSource, progress: Callable[[int], None]) -> Outcome:
+    """:func:`render_object` in a worker process: written there, one ``progress(1)`` per view."""
+    try:
+        return render_object(renderer, source, out, lambda k: progress(1), lambda job: job())
+    except OSError as exc:
+        return Outcome(source, f"{source.path}: cannot write: {exc}")
 
-    renderer = Renderer(cfg)
-    for _ in range(max_objects):
-        item = tasks.get()
-        if item is None:
-            results.put(("exit", os.getpid(), None))
-            return
-        index, source = item
-        results.put(("start", os.getpid(), index))
-        try:
-            outcome = render_object(renderer, source, out, lambda k: results.put(("view", os.getpid(), 1)),
-                                    lambda job: job())
-        except OSError as exc:
-            outcome = Outcome(source, f"{source.path}: cannot write: {exc}")
-        results.put(("done", os.getpid(), outcome))
-    results.put(("recycle", os.getpid(), None))
+
+def _render_process_died(todo: list[MeshSource], index: int, exit_code: int | None) -> Outcome:
+    return Outcome(todo[index], f"{todo[index].path}: render process died (exit code {exit_code})")
 
 
 def render_parallel(cfg: RenderConfig, todo: list[MeshSource], out: Path, workers: int, recycle: int, bar,
-                     report: Callable[[Outcome], None]) -> None:
-    """Render in ``workers`` spawned processes; a crashed worker fails its object and is replaced."""
-    ctx = mp.get_context("spawn")
-    tasks, results = ctx.Queue(), ctx.Queue()
-    for item in enumerate(todo):
-        tasks.put(item)
-    for _ in range(workers):
-        tasks.put(None)
+                    report: Callable[[Outcome], None]) -> None:
+    """Render in ``workers`` spawned processes, each recycled after ``recycle`` objects (0: never).
+
+    A crashed process fails its object and is replaced (see :func:`render.workers.run_in_workers`).
+    """
+    from render.renderer import Renderer
+
     cfg = replace(cfg, threads=cfg.threads or max(1, (os.cpu_count() or 1) // workers))
-
-    def spawn():
-        p = ctx.Process(target=_worker_main, args=(cfg, out, tasks, results, recycle), daemon=True)
-        p.start()
-        return p
-
-    procs = {p.pid: p for p in (spawn() for _ in range(workers))}
-    current: dict[int, int] = {}
-    finished = 0
-    idle_deaths = 0  # workers that died without an object: a broken set-up, not a broken mesh
-    while finished < len(todo):
-        try:
-            kind, pid, payload = results.get(timeout=1.0)
-        except queue.Empty:
-            for pid, p in list(procs.items()):
-                if not p.is_alive():
-                    del procs[pid]
-                    if pid in current:
-                        source = todo[current.pop(pid)]
-                        report(Outcome(source, f"{source.path}: render process died (exit code {p.exitcode})"))
-                        finished += 1
-                    else:
-                        idle_deaths += 1
-                        if idle_deaths > 2 * workers:
-                            raise RuntimeError(f"render worker processes keep dying at start (exit code {p.exitcode})")
-                    new = spawn()
-                    procs[new.pid] = new
-            continue
-        if kind == "view":
-            bar.update(payload)
-        elif kind == "start":
-            current[pid] = payload
-        elif kind == "done":
-            current.pop(pid, None)
-            report(payload)
-            finished += 1
-        elif kind == "recycle":
-            procs.pop(pid).join()
-            new = spawn()
-            procs[new.pid] = new
-    for p in procs.values():
-        p.join(timeout=10)
-        if p.is_alive():
-            p.terminate()
+    run_in_workers(partial(Renderer, cfg), partial(_render_in_worker, out), todo, workers,
+                   on_result=lambda index, outcome: report(outcome),
+                   on_death=partial(_render_process_died, todo), recycle_every=recycle,
+                   on_progress=bar.update, name="render worker")
 
 
 def _views_per_object(cfg: RenderConfig) -> int:
@@ -202,6 +152,8 @@ def run(args: argparse.Namespace) -> int:
     variant.configure(cfg.variant or None)
     if args.workers < 1:
         raise InputError(f"--workers must be >= 1, got {args.workers}")
+    if args.recycle_every < 0:
+        raise InputError(f"--recycle-every must be >= 0, got {args.recycle_every}")
     out: Path = args.out
     sources = find_meshes(args.inputs)
     if not sources:
