@@ -29,14 +29,8 @@ from typing import Any, Iterable
 from render.atomic import atomic_path, write_text
 from render.errors import InputError
 
-#: metric key -> (table heading, higher is better)
-METRICS: dict[str, tuple[str, bool]] = {
-    "iou": ("IoU", True),
-    "chamfer_l1": ("↓Chamfer-L1 (×0.1 unit cube)", False),
-    "normal_consistency": ("Normal Consistency", True),
-    "fscore": ("F-score (1%)", True),
-}
-HEADLINE_METRICS = ("iou", "chamfer_l1", "normal_consistency", "fscore")
+#: axis labels of the plotted metrics
+METRIC_LABELS: dict[str, str] = {"iou": "IoU", "fscore": "F-score@1%"}
 
 #: display names of models, in the paper's column order.
 MODEL_NAMES = {"occnet": "OccNet", "occnet-v": "OccNet-v", "p": "P", "p+c": "P+C", "3d43d": "3D43D"}
@@ -112,43 +106,24 @@ def category_means(
     return dict(table)
 
 
-def _fmt(value: float | None) -> str:
-    return "–" if value is None or math.isnan(value) else f"{value:.3f}"
-
-
-def paper_table(
-    records: list[dict], cell: Cell, seen: bool | None, metrics: tuple[str, ...] = HEADLINE_METRICS
-) -> str:
+def paper_table(records: list[dict], cell: Cell, seen: bool | None) -> str:
     """A markdown table laid out like the paper's: categories as rows, metric groups × models.
 
     The mean row averages the per-category means (the paper's convention: every category counts
-    once, whatever its number of objects).  The best value of each metric group is in bold.
+    once, whatever its number of objects); Chamfer-L1 is shown in OccNet's table unit.
     """
+    from recon.tables import METRIC_GROUPS, MetricGroup, paper_table as format_table
+
+    groups = METRIC_GROUPS + (MetricGroup("fscore", "F-score@1% ↑"),)
     models = ordered_models({r["model"] for r in records})
-    per_metric = {m: category_means(records, m, cell, seen) for m in metrics}
-    categories = sorted({c for t in per_metric.values() for c in t})
+    values: dict[str, dict[str, dict[str, float]]] = {}
+    for g in groups:
+        per_category = category_means(records, g.key, cell, seen)
+        values[g.key] = {m: {c: row[m] for c, row in per_category.items() if m in row} for m in models}
+    categories = sorted({c for per_model in values.values() for by_cat in per_model.values() for c in by_cat})
     if not categories:
         return "_no results_\n"
-    header = ["category"] + [f"{METRICS[m][0]} · {MODEL_NAMES.get(x, x)}" for m in metrics for x in models]
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-
-    def row(name: str, values: dict[str, dict[str, float]]) -> str:
-        out = [name]
-        for m in metrics:
-            group = [values[m].get(x) for x in models]
-            finite = [v for v in group if v is not None and not math.isnan(v)]
-            best = (max if METRICS[m][1] else min)(finite) if len(finite) > 1 else None
-            out += [f"**{_fmt(v)}**" if v is not None and v == best else _fmt(v) for v in group]
-        return "| " + " | ".join(out) + " |"
-
-    for category in categories:
-        lines.append(row(category, {m: per_metric[m].get(category, {}) for m in metrics}))
-    means = {
-        m: {x: _mean([per_metric[m][c][x] for c in categories if x in per_metric[m].get(c, {})]) for x in models}
-        for m in metrics
-    }
-    lines.append(row("**mean**", means))
-    return "\n".join(lines) + "\n"
+    return format_table(values, [(c, c) for c in categories], [(m, MODEL_NAMES.get(m, m)) for m in models], groups)
 
 
 def headline(records: list[dict], seen: bool | None = False, metric: str = "iou") -> dict[str, dict[str, float]]:
@@ -211,7 +186,7 @@ def plot_metric_vs_views(records: list[dict], metric: str, path: Path, viewpoint
         ax.set_xlabel("number of input views")
         ax.set_xticks(view_counts)
         ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel(METRICS.get(metric, (metric,))[0])
+    axes[0][0].set_ylabel(METRIC_LABELS.get(metric, metric))
     axes[0][-1].legend(loc="best", fontsize=8)
     fig.tight_layout()
     _save(fig, path)
@@ -235,8 +210,8 @@ def plot_category_bars(records: list[dict], metric: str, cell: Cell, path: Path)
             ax.axvspan(i - 0.5, i + 0.5, color="0.9", zorder=-1)
     ax.set_xticks(range(len(categories)))
     ax.set_xticklabels(categories, rotation=35, ha="right")
-    ax.set_ylabel(METRICS.get(metric, (metric,))[0])
-    ax.set_title(f"{METRICS.get(metric, (metric,))[0]} per category, {cell.label} (shaded: seen in training)")
+    ax.set_ylabel(METRIC_LABELS.get(metric, metric))
+    ax.set_title(f"{METRIC_LABELS.get(metric, metric)} per category, {cell.label} (shaded: seen in training)")
     ax.legend(fontsize=8)
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
@@ -281,7 +256,7 @@ def build_report(study_dir: str | Path) -> dict[str, Path]:
         for metric in ("iou", "fscore"):
             path = study_dir / "plots" / f"{metric}_vs_views_{_slug(regime)}.png"
             if plot_metric_vs_views(records, metric, path, regime):
-                plots.append((f"{METRICS[metric][0]} vs number of views ({regime} viewpoints)", path))
+                plots.append((f"{METRIC_LABELS[metric]} vs number of views ({regime} viewpoints)", path))
     for cell in cells(records):
         path = study_dir / "plots" / f"iou_per_category_{cell.views}v_{_slug(cell.viewpoints)}.png"
         plot_category_bars(records, "iou", cell, path)
@@ -294,8 +269,9 @@ def build_report(study_dir: str | Path) -> dict[str, Path]:
         + ", ".join(MODEL_NAMES.get(m, m) for m in ordered_models(results["runs"]))
         + f"; generated {results.get('generated', '')}.",
         "",
-        "Chamfer-L1 is in OccNet's table unit: one tenth of the maximal edge length of the unit cube as 1. "
-        "F-score at 1% of the unit cube. Means average the per-category means. Bold: best of the group.",
+        "Chamfer-L1 is in OccNet's table unit (×10: one tenth of the largest bounding-box edge as 1); "
+        "F-score at 1% of the unit cube. Means average the per-category means. Bold: best of the group. "
+        "Empty or failed predictions count with OccNet's worst-case values.",
         "",
     ]
     failures = failure_counts(records)

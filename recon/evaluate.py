@@ -27,7 +27,6 @@ import hashlib
 import io
 import json
 import logging
-import math
 import time
 import zlib
 from dataclasses import dataclass, field
@@ -439,19 +438,12 @@ def category_names(root: Path) -> dict[str, str]:
     return {str(k): str((v or {}).get("name", k)).split(",")[0].strip() for k, v in data.items()}
 
 
-#: table column groups: (metric column, header, scale, decimals)
-TABLE_GROUPS = (
-    ("iou", "IoU ↑", 1.0, 3),
-    ("chamfer_l1", "Chamfer-L1 ↓ (1 = max edge/10)", CHAMFER_L1_TABLE_SCALE, 3),
-    ("normal_consistency", "Normal consistency ↑", 1.0, 3),
-)
-
-
 def markdown_tables(summary: dict[str, Any], config: EvaluationConfig, names: dict[str, str]) -> str:
     """One paper-style table per (view count, regime): categories as rows, metric groups × runs."""
-    groups = TABLE_GROUPS + tuple(
-        (fscore_column(t), f"F-score@{100 * t:g}% ↑", 1.0, 3) for t in config.metrics.fscore_thresholds[:1]
-    )
+    from recon.tables import METRIC_GROUPS, fscore_group, paper_table
+
+    thresholds = config.metrics.fscore_thresholds[:1]
+    groups = METRIC_GROUPS + tuple(fscore_group(fscore_column(t), t) for t in thresholds)
     runs = list(summary["results"])
     lines = [
         f"# Evaluation on `{summary['dataset_id']}` (split `{config.split}`)",
@@ -467,19 +459,12 @@ def markdown_tables(summary: dict[str, Any], config: EvaluationConfig, names: di
             key = cell_key(count, regime)
             cells = {run: summary["results"][run][key] for run in runs}
             categories = sorted({c for cell in cells.values() for c in cell["per_category"]}, key=lambda c: names.get(c, c))
+            values = {
+                g.key: {run: {c: stats[g.key] for c, stats in cells[run]["per_category"].items()} for run in runs}
+                for g in groups
+            }
             lines += [f"## {count} view{'s' if count > 1 else ''}, viewpoints `{regime}`", ""]
-            header = ["category"] + [f"{title} · {run}" for _, title, _, _ in groups for run in runs]
-            lines.append("| " + " | ".join(header) + " |")
-            lines.append("|---|" + "---:|" * (len(header) - 1))
-            for name, getter in [(names.get(c, c), lambda cell, c=c: cell["per_category"].get(c)) for c in categories] + [
-                ("**mean**", lambda cell: cell["mean"])
-            ]:
-                values = []
-                for metric, _, scale, decimals in groups:
-                    for run in runs:
-                        stats = getter(cells[run])
-                        values.append("–" if stats is None or math.isnan(stats[metric]) else f"{scale * stats[metric]:.{decimals}f}")
-                lines.append("| " + " | ".join([name] + values) + " |")
+            lines.append(paper_table(values, [(c, names.get(c, c)) for c in categories], [(r, r) for r in runs], groups))
             counts = ", ".join(f"{run}: {cells[run]['empty']} empty, {cells[run]['failed']} failed of {cells[run]['objects']}" for run in runs)
             lines += ["", f"Empty / failed predictions: {counts}.", ""]
     return "\n".join(lines)

@@ -83,7 +83,7 @@ def test_evaluate_two_runs_end_to_end_and_resume(tmp_path):
     assert "model" in on_disk["runs"]["good"]["config"]
 
     table = (out / "table.md").read_text()
-    assert table.count("## ") == 4 and "Chamfer-L1 ↓ (1 = max edge/10) · good" in table
+    assert table.count("## ") == 4 and "Chamfer-L1 ↓ (×10: 1 = max edge/10) · good" in table
     section = table.split("## 2 views, viewpoints `all`")[1].split("##")[0]
     body = [line for line in section.splitlines() if line.startswith("| ")][1:]
     assert [line.split(" | ")[0] for line in body] == ["| Ball", "| Orb", "| **mean**"]

@@ -45,11 +45,10 @@ def test_category_means_known_values():
 def test_paper_table_layout_and_bold_best():
     text = report.paper_table(_records(), report.Cell(1, "default"), seen=False)
     lines = text.strip().splitlines()
-    assert lines[0].startswith("| category | IoU · OccNet | IoU · 3D43D")
-    assert lines[2].startswith("| lamp | 0.200 | **0.400**")
-    assert lines[-1].startswith("| **mean** |")
-    # lower Chamfer is better: 3D43D has 0.6 < 0.8, so it is bold.
-    assert "**0.600**" in lines[2]
+    assert lines[0].startswith("| category | IoU ↑ · OccNet | IoU ↑ · 3D43D | Chamfer-L1 ↓ (×10")
+    assert lines[2].startswith("| lamp | 0.200 | **0.400** | 8.000 | **6.000** |")
+    # lower Chamfer is better, shown in OccNet's unit (x10): 3D43D's 0.6 -> 6.000 is bold.
+    assert lines[-1].startswith("| **mean** | 0.200 | **0.400** | 8.000 | **6.000** |")
 
 
 def test_headline_mean_over_categories():
