@@ -11,7 +11,6 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
-import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -124,7 +123,12 @@ class Trainer:
             if path.is_file():
                 lines = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
                 self.metrics = [m for m in lines if m["step"] <= self.state.step]
-        self.steps_per_epoch = math.ceil(len(self.train_set) / cfg.train.batch_size)
+        # Every batch is full (drop-last): a last batch of one object would give OccNet's batch
+        # norms a single image. A data set smaller than a batch is one batch per epoch.
+        self.steps_per_epoch = max(1, len(self.train_set) // cfg.train.batch_size)
+        if min(len(self.train_set), cfg.train.batch_size) * d.num_views < 2:
+            raise InputError(f"training needs at least 2 images per step, but the split has "
+                             f"{len(self.train_set)} object(s) and data.num_views is {d.num_views}", d.root)
         limit = cfg.train.epochs * self.steps_per_epoch
         self.total_steps = min(limit, cfg.train.max_steps) if cfg.train.max_steps else limit
         self.autocast = (torch.autocast("cuda", dtype=torch.bfloat16)

@@ -164,3 +164,20 @@ def test_checkpoint_of_another_model_is_rejected(cli_run, tmp_path):
     runs.save_checkpoint(runs.checkpoint_path(bad, "best"), state)
     with pytest.raises(InputError, match="does not fit model 'occnet'"):
         runs.load_model(bad)
+
+
+def test_every_batch_is_full_so_single_view_models_never_see_one_image(data_root, tmp_path):
+    # 4 training objects, batch 3: a ceil-based epoch would end with a batch of one object,
+    # i.e. a single image for OccNet, which its batch norms cannot train on.
+    cfg = resolve_config("smoke", "occnet", overrides={"data.root": str(data_root), "train.batch_size": 3,
+                                                        "train.max_steps": 3})
+    trainer = Trainer(cfg, tmp_path / "run", progress=False)
+    assert trainer.steps_per_epoch == 1
+    assert all(len(trainer.batch_indices(step)) == 3 for step in range(3))
+    assert trainer.run()["steps"] == 3
+
+
+def test_too_few_images_per_step_is_an_input_error(one_object, tmp_path):
+    cfg = resolve_config("smoke", "occnet", overrides={"data.root": str(one_object), "data.image_size": 64})
+    with pytest.raises(InputError, match="at least 2 images per step"):
+        Trainer(cfg, tmp_path / "run", progress=False)
