@@ -328,11 +328,7 @@ def make_dataset(cfg: DatasetConfig, root: str | Path, workers: int = 1, progres
             _build_parallel(cfg, todo, root, min(workers, len(todo)), report)
     finally:
         bar.close()
-        failures_path = root / layout.FAILURES_FILE
-        if failures:
-            write_json(failures_path, sorted(failures, key=lambda f: (f["category"], f["model_id"])))
-        elif built == len(todo):
-            failures_path.unlink(missing_ok=True)
+        layout.update_failures(root, failures, clear=built == len(todo))
     _write_splits(root, tasks, cfg)
     done = sum(object_complete(layout.object_dir(root, t.category, t.model_id)) for t in tasks)
     return {"root": str(root), "id": ident, "objects": done, "built": built, "skipped": len(tasks) - len(todo),

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Callable
 
 from render import configs, layout, variant
-from render.atomic import remove_stale_temporaries, write_json
+from render.atomic import remove_stale_temporaries
 from render.errors import InputError
 from render.meshes import MeshSource, find_meshes
 from render.renderer import RenderConfig, object_seed
@@ -185,11 +185,7 @@ def run(args: argparse.Namespace) -> int:
             render_parallel(cfg, todo, out, min(args.workers, len(todo)), args.recycle_every, bar, report)
     finally:
         bar.close()
-        failures_path = out / layout.FAILURES_FILE
-        if failures:
-            write_json(failures_path, sorted(failures, key=lambda f: (f["category"], f["model_id"])))
-        elif rendered == len(todo):
-            failures_path.unlink(missing_ok=True)  # every earlier failure has now been rendered
+        layout.update_failures(out, failures, clear=rendered == len(todo))
     print(f"rendered {rendered}, skipped {skipped} (already done), failed {len(failures)} -> {out}"
           + (f" (see {out / layout.FAILURES_FILE})" if failures else ""))
     return 1 if failures else 0

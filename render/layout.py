@@ -68,3 +68,16 @@ def list_objects(root: str | Path) -> list[tuple[str, str, Path]]:
         for model in sorted(p for p in category.iterdir() if p.is_dir() and not p.name.startswith(".")):
             found.append((category.name, model.name, model))
     return found
+
+
+def update_failures(root: str | Path, failures: list[dict], clear: bool) -> None:
+    """Write ``<root>/failures.json`` (sorted by category, model id) when there are failures;
+    remove a stale one when ``clear`` (every object of this run is now done)."""
+    from render.atomic import write_json
+
+    path = Path(root) / FAILURES_FILE
+    if failures:
+        write_json(path, sorted(failures, key=lambda f: (f["category"], f["model_id"])))
+    elif clear:
+        path.unlink(missing_ok=True)
+
