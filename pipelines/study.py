@@ -54,6 +54,7 @@ class StudyPlan:
     cache: Path
     dataset: Stage
     eval_dataset: Stage
+    eval_dataset_config: Any  # pipelines.dataset.DatasetConfig: cfg.dataset with cfg.eval_dataset applied
     trains: dict[str, TrainPlan] = field(default_factory=dict)
     evals: list[EvalPlan] = field(default_factory=list)
 
@@ -77,9 +78,9 @@ def plan_study(cfg: StudyConfig, out: str | Path, cache: str | Path) -> StudyPla
     from recon.config import resolve_config
 
     dataset = _dataset_stage(cfg.dataset)
-    eval_dataset = (_dataset_stage(apply_overrides(cfg.dataset, cfg.eval_dataset, where="eval_dataset"))
-                    if cfg.eval_dataset else dataset)
-    plan = StudyPlan(cfg, Path(out) / cfg.name, Path(cache), dataset, eval_dataset)
+    eval_cfg = apply_overrides(cfg.dataset, cfg.eval_dataset, where="eval_dataset") if cfg.eval_dataset else cfg.dataset
+    eval_dataset = _dataset_stage(eval_cfg) if cfg.eval_dataset else dataset
+    plan = StudyPlan(cfg, Path(out) / cfg.name, Path(cache), dataset, eval_dataset, eval_cfg)
     for model in cfg.models:
         overrides = {**cfg.train, **cfg.model_overrides.get(model, {}), "data.categories": list(cfg.train_categories)}
         train_cfg = resolve_config(cfg.preset, model, overrides=overrides)
@@ -229,8 +230,7 @@ def run_study(plan: StudyPlan, workers: int = 2, progress: bool = True) -> dict[
     data_root = _build_dataset(plan.dataset, cfg.dataset, plan.cache, workers, progress)
     eval_root = data_root
     if plan.eval_dataset is not plan.dataset:
-        eval_cfg = apply_overrides(cfg.dataset, cfg.eval_dataset, where="eval_dataset")
-        eval_root = _build_dataset(plan.eval_dataset, eval_cfg, plan.cache, workers, progress)
+        eval_root = _build_dataset(plan.eval_dataset, plan.eval_dataset_config, plan.cache, workers, progress)
     run_dirs = {model: _train(t, plan.folder, data_root, progress) for model, t in plan.trains.items()}
     categories, seen = _categories(cfg, eval_root)
     for ev in plan.evals:
