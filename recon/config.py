@@ -41,6 +41,10 @@ class ModelConfig:
     """ResNet of OccNet's global image encoder."""
     global_dim: int = 256
     """Size of OccNet's global image feature."""
+    global_norm: Literal["batch", "group"] = "batch"
+    """Normalization layers of OccNet's ResNet: 'batch' (torchvision's batch norm, as OccNet) or
+    'group' (GroupNorm, 32 groups): independent of the batch, so one image per step trains the same
+    network that is evaluated (tiny batches, overfitting one object)."""
     encoder_weights: str = ""
     """Local file (.safetensors or a torch state dict) with ResNet weights for the image encoder;
     empty: random initialization."""
@@ -194,6 +198,11 @@ def config_from_dict(data: dict[str, Any]) -> ExperimentConfig:
     return cfg
 
 
+def uses_only_group_norm(m: ModelConfig) -> bool:
+    """True when no image-encoder layer of the model depends on the batch (OccNet with group norm)."""
+    return m.name in ("occnet", "occnet-v") and m.global_norm == "group"
+
+
 def check_config(cfg: ExperimentConfig) -> None:
     """Value checks that types alone cannot express; InputError names the key."""
     from render.errors import InputError
@@ -211,7 +220,13 @@ def check_config(cfg: ExperimentConfig) -> None:
         (m.feature_channels >= 1 and m.hidden_dim >= 1, "model widths must be >= 1"),
         (m.point_blocks >= 0 and m.decoder_blocks >= 0, "model block counts must be >= 0"),
         (t.batch_size >= 1, f"train.batch_size must be >= 1, got {t.batch_size}"),
-        (t.batch_size * d.num_views >= 2 or d.image_size >= 64,
+        (m.name != "occnet-v" or d.num_views == 1,
+         f"data.num_views must be 1 for occnet-v, got {d.num_views}: its frame is view 0's, and the "
+         "feature averaged over views cannot tell which view that is (more views work at inference)"),
+        (not (m.encoder_weights and m.global_norm == "group" and m.name in ("occnet", "occnet-v")),
+         "model.encoder_weights cannot initialize a group-norm ResNet (model.global_norm = 'group'): "
+         "the weights are for batch norm"),
+        (t.batch_size * d.num_views >= 2 or d.image_size >= 64 or uses_only_group_norm(m),
          "train.batch_size x data.num_views must be >= 2 below 64² images (the ResNet's batch norms "
          "see a 1x1 map)"),
         (t.lr > 0, f"train.lr must be > 0, got {t.lr}"),

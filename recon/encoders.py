@@ -106,16 +106,36 @@ class UNetFeatureEncoder(nn.Module):
         return self.net(normalize_imagenet(images))
 
 
-class GlobalEncoder(nn.Module):
-    """OccNet's image encoder: a ResNet whose pooled 512/2048-d feature maps to ``out_dim``."""
+def group_norm(channels: int) -> nn.GroupNorm:
+    """GroupNorm with 32 groups (fewer when ``channels`` is not a multiple of 32)."""
+    groups = 32
+    while channels % groups:
+        groups //= 2
+    return nn.GroupNorm(groups, channels)
 
-    def __init__(self, backbone: str, out_dim: int, weights: str = ""):
+
+class GlobalEncoder(nn.Module):
+    """OccNet's image encoder: a ResNet whose pooled 512/2048-d feature maps to ``out_dim``.
+
+    Args:
+        backbone: resnet18, resnet34 or resnet50 (torchvision).
+        out_dim: size of the global feature.
+        weights: optional local file with (batch-norm) ResNet weights.
+        norm: 'batch' (torchvision's ResNet) or 'group' (GroupNorm in place of every batch norm).
+    """
+
+    def __init__(self, backbone: str, out_dim: int, weights: str = "", norm: str = "batch"):
         super().__init__()
         factories = {"resnet18": torchvision.models.resnet18, "resnet34": torchvision.models.resnet34,
                      "resnet50": torchvision.models.resnet50}
         if backbone not in factories:
             raise InputError(f"global encoder must be one of {sorted(factories)}, got {backbone!r}")
-        self.net = factories[backbone](weights=None)
+        if norm not in ("batch", "group"):
+            raise ValueError(f"norm must be 'batch' or 'group', got {norm!r}")
+        norm_layer = group_norm if norm == "group" else None
+        self.net = factories[backbone](weights=None, norm_layer=norm_layer)
+        if weights and norm == "group":
+            raise InputError("ResNet weights are for batch norm; a group-norm encoder cannot load them", weights)
         if weights:
             load_encoder_weights(self.net, weights)
         self.net.fc = nn.Linear(self.net.fc.in_features, out_dim)

@@ -147,7 +147,7 @@ class GlobalFeatureOccupancy(nn.Module):
         if cfg.name not in ("occnet", "occnet-v"):
             raise ValueError(f"not an OccNet model: {cfg.name!r}")
         self.view_centric = cfg.name == "occnet-v"
-        self.encoder = GlobalEncoder(cfg.global_backbone, cfg.global_dim, cfg.encoder_weights)
+        self.encoder = GlobalEncoder(cfg.global_backbone, cfg.global_dim, cfg.encoder_weights, cfg.global_norm)
         self.decoder = ConditionalOccupancyDecoder(3, cfg.global_dim, cfg.hidden_dim, cfg.decoder_blocks)
 
     def encode(self, images: torch.Tensor, K: torch.Tensor, T: torch.Tensor) -> GlobalCode:

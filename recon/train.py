@@ -21,7 +21,7 @@ import torch
 import torch.nn.functional as F
 
 from recon import runs
-from recon.config import ExperimentConfig
+from recon.config import ExperimentConfig, uses_only_group_norm
 from recon.data import OccupancyDataset, collate, color_jiggle, dataset_id, list_objects
 from recon.models import build_model
 from render.atomic import write_json, write_text
@@ -126,7 +126,7 @@ class Trainer:
         # Every batch is full (drop-last): a last batch of one object would give OccNet's batch
         # norms a single image. A data set smaller than a batch is one batch per epoch.
         self.steps_per_epoch = max(1, len(self.train_set) // cfg.train.batch_size)
-        if min(len(self.train_set), cfg.train.batch_size) * d.num_views < 2:
+        if min(len(self.train_set), cfg.train.batch_size) * d.num_views < 2 and not uses_only_group_norm(cfg.model):
             raise InputError(f"training needs at least 2 images per step, but the split has "
                              f"{len(self.train_set)} object(s) and data.num_views is {d.num_views}", d.root)
         limit = cfg.train.epochs * self.steps_per_epoch

@@ -165,3 +165,19 @@ def test_encoder_weights_load_from_local_file(tmp_path, fmt):
         load_encoder_weights(GlobalEncoder("resnet18", 8).net, bad)
     with pytest.raises(InputError, match="no such weights file"):
         load_encoder_weights(GlobalEncoder("resnet18", 8).net, tmp_path / "missing.pt")
+
+
+def test_group_norm_global_encoder_is_independent_of_the_batch():
+    torch.manual_seed(0)
+    encoder = GlobalEncoder("resnet18", 8, norm="group").train()
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in encoder.modules())
+    images = torch.rand(3, 3, 32, 32)
+    alone = encoder(images[:1])  # one image in train mode: impossible with batch norm at 32²
+    torch.testing.assert_close(encoder(images)[:1], alone, rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(encoder.eval()(images[:1]), alone)
+    batch_norm = GlobalEncoder("resnet18", 8).train()
+    assert not torch.allclose(batch_norm(images)[:1], batch_norm(images[:2])[:1])
+    with pytest.raises(ValueError, match="'batch' or 'group'"):
+        GlobalEncoder("resnet18", 8, norm="layer")
+    with pytest.raises(InputError, match="group-norm"):
+        GlobalEncoder("resnet18", 8, weights="w.pt", norm="group")

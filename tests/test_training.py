@@ -20,9 +20,15 @@ OVERFIT = {
     "data.val_points": 4096, "train.batch_size": 1, "train.lr": 1e-3, "train.max_steps": 120,
     "train.val_every": 20, "train.checkpoint_every": 1000, "train.log_every": 1000,
 }
-#: best validation IoU each model must reach. OccNet's global code drives every conditional batch
-#: norm and its short runs oscillate (peaks 0.8-0.87 in 150-300 steps here); see docs/model.md.
-OVERFIT_IOU = {"3d43d": 0.9, "p": 0.9, "p+c": 0.9, "occnet": 0.75, "occnet-v": 0.6}
+#: OccNet overfits one image per step. Its ResNet's batch norms would normalize that one image (or
+#: the views of one object) against itself, so the network trained is not the one evaluated:
+#: group norm makes them the same (docs/model.md). Its decoder sees the shape only through the
+#: point coordinates, and with few points per step the decoder's batch statistics are noisy:
+#: 2048 points (the paper's number) and a lower learning rate.
+OVERFIT_GLOBAL = {
+    **OVERFIT, "model.global_norm": "group", "data.num_views": 1, "data.num_points": 2048,
+    "train.lr": 3e-4, "train.max_steps": 160, "train.val_every": 10,
+}
 
 
 @pytest.fixture(scope="module")
@@ -30,12 +36,22 @@ def data_root(tmp_path_factory):
     return make_recon_dataset(tmp_path_factory.mktemp("recon") / "data")
 
 
-@pytest.fixture(scope="module")
-def one_object(tmp_path_factory):
-    root = make_recon_dataset(tmp_path_factory.mktemp("one") / "data", categories=("blob",))
+def one_object_dataset(root, n_views):
+    root = make_recon_dataset(root, categories=("blob",), n_views=n_views)
     for split in ("train", "val"):
         (root / "blob" / f"{split}.lst").write_text("blob-00000\n")
     return root
+
+
+@pytest.fixture(scope="module")
+def one_object(tmp_path_factory):
+    return one_object_dataset(tmp_path_factory.mktemp("one") / "data", n_views=6)
+
+
+@pytest.fixture(scope="module")
+def one_view_object(tmp_path_factory):
+    """OccNet-v's target is the object in its view's frame: one object is one view of it."""
+    return one_object_dataset(tmp_path_factory.mktemp("one-view") / "data", n_views=1)
 
 
 @pytest.fixture(scope="module")
@@ -91,10 +107,35 @@ def test_loss_and_iou_known_answers():
 
 
 @pytest.mark.parametrize("name", MODEL_NAMES)
-def test_each_model_overfits_one_object(name, one_object, tmp_path):
-    cfg = resolve_config("smoke", name, overrides={**OVERFIT, "data.root": str(one_object)})
-    summary = Trainer(cfg, tmp_path / name, progress=False).run()
-    assert summary["best_iou"] >= OVERFIT_IOU[name], summary
+def test_each_model_overfits_one_object(name, one_object, one_view_object, tmp_path):
+    root = one_view_object if name == "occnet-v" else one_object
+    overrides = OVERFIT_GLOBAL if name in ("occnet", "occnet-v") else OVERFIT
+    cfg = resolve_config("smoke", name, overrides={**overrides, "data.root": str(root)})
+    trainer = Trainer(cfg, tmp_path / name, progress=False)
+    summary = trainer.run()
+    assert summary["best_iou"] >= 0.9, summary
+    trainer.model, _, info = runs.load_model(tmp_path / name, "best")  # the kept checkpoint holds it
+    assert info["step"] == summary["best_step"]
+    assert trainer.validate() == pytest.approx(summary["best_iou"], abs=1e-6)
+
+
+def test_occnet_v_trains_on_one_view_and_group_norm_takes_no_weights(tmp_path):
+    with pytest.raises(InputError, match="num_views must be 1 for occnet-v"):
+        resolve_config("cpu", "occnet-v", overrides={"data.num_views": 4})
+    assert resolve_config("cpu", "occnet", overrides={"data.num_views": 4}).data.num_views == 4
+    with pytest.raises(InputError, match="group-norm"):
+        resolve_config("cpu", "occnet", overrides={"model.global_norm": "group", "model.encoder_weights": "w.pt"})
+
+
+def test_one_image_per_step_needs_group_norm_below_64px(one_view_object, tmp_path):
+    with pytest.raises(InputError, match="batch_size x data.num_views must be >= 2"):
+        resolve_config("smoke", "occnet", overrides={"data.root": str(one_view_object), "train.batch_size": 1})
+    bn_64 = resolve_config("smoke", "occnet", overrides={"data.root": str(one_view_object), "data.image_size": 64})
+    with pytest.raises(InputError, match="at least 2 images per step"):  # the split has one object
+        Trainer(bn_64, tmp_path / "bn")
+    cfg = resolve_config("smoke", "occnet", overrides={"data.root": str(one_view_object), "train.batch_size": 1,
+                                                         "model.global_norm": "group", "train.max_steps": 1})
+    assert Trainer(cfg, tmp_path / "gn", progress=False).run()["steps"] == 1
 
 
 def test_resume_gives_the_same_parameters_as_an_uninterrupted_run(data_root, tmp_path):
