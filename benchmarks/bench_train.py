@@ -1,8 +1,8 @@
 """Training and inference throughput of every model with the ``cpu`` preset (or ``--preset``).
 
 Training: objects/s and points/s of full steps (data sampling, colour jitter, forward, backward,
-Adam) on a small synthetic data set at the preset's image size, and the process's peak resident
-memory. Inference: points/s of ``decode`` for 1 and 5 views (encode excluded, eval mode). All
+Adam) on a small synthetic data set at the preset's image size, and the peak resident memory of
+training and inference (each model runs in its own fresh process, so its peak is its own). Inference: points/s of ``decode`` for 1 and 5 views (encode excluded, eval mode). All
 models are measured side by side in one run, with ratios to 3D43D.
 
     .venv/bin/python benchmarks/bench_train.py [--preset cpu] [--steps 5] [--device cpu]
@@ -11,9 +11,11 @@ models are measured side by side in one run, with ratios to 3D43D.
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import resource
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import torch
@@ -63,6 +65,12 @@ def bench_model(name: str, preset: str, root: Path, out: Path, steps: int, devic
     return result
 
 
+def bench_in_fresh_process(*args) -> dict[str, float]:
+    """:func:`bench_model` in a spawned process (one warm-up step included there)."""
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        return pool.submit(bench_model, *args).result()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--preset", default="cpu")
@@ -80,9 +88,8 @@ def main() -> None:
             (Path(root) / cat / "train.lst").write_text("\n".join((ids * bs)[: max(2, bs // 2)]) + "\n")
         results = {}
         names = args.models.split(",")
-        bench_model(names[0], args.preset, root, Path(tmp) / "warmup", 1, args.device)  # first-use costs
         for name in names:
-            results[name] = bench_model(name, args.preset, root, Path(tmp) / "runs", args.steps, args.device)
+            results[name] = bench_in_fresh_process(name, args.preset, root, Path(tmp) / "runs", args.steps, args.device)
             r = results[name]
             print(f"{name:9s} train {r['objects_per_s']:7.2f} obj/s {r['points_per_s']:10.0f} pts/s "
                   f"({r['step_s']:.2f} s/step) | infer 1 view {r['infer_1v_points_per_s']:10.0f} pts/s, "
