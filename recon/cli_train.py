@@ -28,12 +28,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--model", choices=list(MODEL_NAMES), default=None, help="which model (default 3d43d)")
     parser.add_argument("--data", default=None, help="data-set folder (sets data.root)")
     parser.add_argument("--categories", default=None, help="comma-separated categories (sets data.categories)")
+    parser.add_argument("--encoder-weights", default=None, metavar="PATH",
+                        help="local ResNet weights (.safetensors or a torch state dict) for the image "
+                             "encoder (sets model.encoder_weights; default: random initialization)")
     parser.add_argument("--out", required=True, help="run folder")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     parser.add_argument("--config", default=None, help="TOML file of config overrides")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     group = parser.add_argument_group("config fields (dotted, as in config.toml)")
-    add_config_arguments(group, ExperimentConfig, skip=("data.root", "data.categories", "model.name"))  # type: ignore[arg-type]
+    add_config_arguments(group, ExperimentConfig, skip=("data.root", "data.categories", "model.name", "model.encoder_weights"))  # type: ignore[arg-type]
 
 
 def _shortcuts(args: argparse.Namespace) -> dict[str, object]:
@@ -42,6 +45,8 @@ def _shortcuts(args: argparse.Namespace) -> dict[str, object]:
         out["data.root"] = args.data
     if args.categories is not None:
         out["data.categories"] = args.categories
+    if args.encoder_weights is not None:
+        out["model.encoder_weights"] = args.encoder_weights
     return out
 
 

@@ -93,6 +93,8 @@ class Trainer:
             raise InputError("run folder already holds a checkpoint; pass --resume or another --out", self.run_dir)
         if not cfg.data.root:
             raise InputError("no data set given (--data ROOT)")
+        if resume_state is None and cfg.model.encoder_weights and not Path(cfg.model.encoder_weights).is_file():
+            raise InputError("no such weights file", cfg.model.encoder_weights)
         self.cfg = cfg
         self.device = select_device(cfg.train.device)
         d = cfg.data

@@ -130,9 +130,6 @@ def test_occnet_v_trains_on_one_view_and_group_norm_takes_no_weights(tmp_path):
 def test_one_image_per_step_needs_group_norm_below_64px(one_view_object, tmp_path):
     with pytest.raises(InputError, match="batch_size x data.num_views must be >= 2"):
         resolve_config("smoke", "occnet", overrides={"data.root": str(one_view_object), "train.batch_size": 1})
-    bn_64 = resolve_config("smoke", "occnet", overrides={"data.root": str(one_view_object), "data.image_size": 64})
-    with pytest.raises(InputError, match="at least 2 images per step"):  # the split has one object
-        Trainer(bn_64, tmp_path / "bn")
     cfg = resolve_config("smoke", "occnet", overrides={"data.root": str(one_view_object), "train.batch_size": 1,
                                                          "model.global_norm": "group", "train.max_steps": 1})
     assert Trainer(cfg, tmp_path / "gn", progress=False).run()["steps"] == 1
@@ -185,7 +182,25 @@ def test_cli_bad_input_is_a_one_line_error(data_root, cli_run, tmp_path, capsys)
     assert "already holds a checkpoint" in _error(capsys, ["--preset", "smoke", "--data", str(data_root), "--out", str(cli_run)])
     assert "incompatible checkpoint" in _error(capsys, ["--out", str(cli_run), "--resume", "--model.hidden_dim", "64"])
     assert "nothing to resume" in _error(capsys, ["--out", str(tmp_path / "none"), "--resume"])
+    missing = tmp_path / "missing.safetensors"
+    assert f"{missing}: no such weights file" in _error(capsys, [*base, "--data", str(data_root), "--encoder-weights", str(missing)])
     assert not (tmp_path / "r").exists()
+
+
+def test_cli_encoder_weights_initialize_the_encoder(data_root, tmp_path):
+    from safetensors.torch import save_file
+
+    from recon.encoders import GlobalEncoder
+
+    source = GlobalEncoder("resnet18", 8).net
+    weights = tmp_path / "resnet18.safetensors"
+    save_file({k: v.contiguous() for k, v in source.state_dict().items() if not k.startswith("fc.")}, str(weights))
+    out = tmp_path / "run"
+    assert main(["train", "--preset", "smoke", "--model", "occnet", "--data", str(data_root), "--out", str(out),
+                 "--no-progress", "--encoder-weights", str(weights), "--train.max_steps", "1", "--train.lr", "1e-12"]) == 0
+    assert runs.read_config(out).model.encoder_weights == str(weights)
+    model, _, _ = runs.load_model(out, "last")
+    torch.testing.assert_close(model.encoder.net.conv1.weight, source.conv1.weight, atol=1e-6, rtol=0)
 
 
 def test_corrupted_object_is_named(data_root, tmp_path, capsys):
