@@ -14,7 +14,9 @@ setup: $(STAMP)
 # Installed only when apt-get exists, we are root, and no libLLVM >= 16 is present; otherwise the
 # renderer falls back to scalar_rgb with a warning.
 llvm:
-	@if ls /usr/lib/x86_64-linux-gnu/libLLVM-1[6-9]*.so* /usr/lib/*/libLLVM.so.1[6-9]* /usr/lib/llvm-1[6-9]/lib/libLLVM*.so* >/dev/null 2>&1; then \
+	@found=; for f in /usr/lib/*/libLLVM-1[6-9]*.so* /usr/lib/*/libLLVM.so.1[6-9]* /usr/lib/llvm-1[6-9]/lib/libLLVM*.so*; do \
+	  [ -e "$$f" ] && found=1; done; \
+	if [ -n "$$found" ]; then \
 	  echo "setup: libLLVM >= 16 found"; \
 	elif command -v apt-get >/dev/null 2>&1 && [ "$$(id -u)" = 0 ]; then \
 	  echo "setup: installing Debian's libllvm19 for Mitsuba's LLVM backend"; \
