@@ -2,8 +2,9 @@
 
 Training: objects/s and points/s of full steps (data sampling, colour jitter, forward, backward,
 Adam) on a small synthetic data set at the preset's image size, and the peak resident memory of
-training and inference (each model runs in its own fresh process, so its peak is its own). Inference: points/s of ``decode`` for 1 and 5 views (encode excluded, eval mode). All
-models are measured side by side in one run, with ratios to 3D43D.
+training and inference (each model runs in its own fresh process, so its peak is its own).
+Inference: points/s of ``decode`` for 1 and 5 views (encode excluded, eval mode). All models are
+measured side by side in one run, with ratios to 3D43D.
 
     .venv/bin/python benchmarks/bench_train.py [--preset cpu] [--steps 5] [--device cpu]
 """

@@ -16,6 +16,7 @@ from render.configs import apply_overrides, from_dict, load_toml
 ModelName = Literal["3d43d", "p", "p+c", "occnet", "occnet-v"]
 MODEL_NAMES: tuple[str, ...] = ("3d43d", "p", "p+c", "occnet", "occnet-v")
 PIXEL_ALIGNED = ("3d43d", "p", "p+c")
+GLOBAL_FEATURE = ("occnet", "occnet-v")
 
 
 @dataclass(frozen=True)
@@ -200,7 +201,7 @@ def config_from_dict(data: dict[str, Any]) -> ExperimentConfig:
 
 def uses_only_group_norm(m: ModelConfig) -> bool:
     """True when no image-encoder layer of the model depends on the batch (OccNet with group norm)."""
-    return m.name in ("occnet", "occnet-v") and m.global_norm == "group"
+    return m.name in GLOBAL_FEATURE and m.global_norm == "group"
 
 
 def check_config(cfg: ExperimentConfig) -> None:
@@ -223,7 +224,7 @@ def check_config(cfg: ExperimentConfig) -> None:
         (m.name != "occnet-v" or d.num_views == 1,
          f"data.num_views must be 1 for occnet-v, got {d.num_views}: its frame is view 0's, and the "
          "feature averaged over views cannot tell which view that is (more views work at inference)"),
-        (not (m.encoder_weights and m.global_norm == "group" and m.name in ("occnet", "occnet-v")),
+        (not (m.encoder_weights and uses_only_group_norm(m)),
          "model.encoder_weights cannot initialize a group-norm ResNet (model.global_norm = 'group'): "
          "the weights are for batch norm"),
         (t.batch_size * d.num_views >= 2 or d.image_size >= 64 or uses_only_group_norm(m),

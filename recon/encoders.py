@@ -44,7 +44,8 @@ def read_state_dict(path: str | Path) -> dict[str, torch.Tensor]:
             return load_file(str(path))
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - any reader failure is a bad file
-        raise InputError(f"cannot read weights: {exc}", path) from None
+        reason = type(exc).__name__ + (f": {str(exc).splitlines()[0]}" if str(exc) else "")
+        raise InputError(f"cannot read weights (not a safetensors file or a torch state dict; {reason})", path) from None
     for key in ("state_dict", "model"):
         if isinstance(state, dict) and isinstance(state.get(key), dict):
             state = state[key]
@@ -132,10 +133,9 @@ class GlobalEncoder(nn.Module):
             raise InputError(f"global encoder must be one of {sorted(factories)}, got {backbone!r}")
         if norm not in ("batch", "group"):
             raise ValueError(f"norm must be 'batch' or 'group', got {norm!r}")
-        norm_layer = group_norm if norm == "group" else None
-        self.net = factories[backbone](weights=None, norm_layer=norm_layer)
         if weights and norm == "group":
             raise InputError("ResNet weights are for batch norm; a group-norm encoder cannot load them", weights)
+        self.net = factories[backbone](weights=None, norm_layer=group_norm if norm == "group" else None)
         if weights:
             load_encoder_weights(self.net, weights)
         self.net.fc = nn.Linear(self.net.fc.in_features, out_dim)

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn as nn
 
-from recon.config import PIXEL_ALIGNED, ModelConfig
+from recon.config import GLOBAL_FEATURE, PIXEL_ALIGNED, ModelConfig
 from recon.decoders import ConditionalOccupancyDecoder, PointFeatureMLP
 from recon.encoders import GlobalEncoder, UNetFeatureEncoder
 from recon.geometry import camera_centres, project_to_pixels, sample_features, world_to_camera
@@ -144,7 +144,7 @@ class GlobalFeatureOccupancy(nn.Module):
 
     def __init__(self, cfg: ModelConfig):
         super().__init__()
-        if cfg.name not in ("occnet", "occnet-v"):
+        if cfg.name not in GLOBAL_FEATURE:
             raise ValueError(f"not an OccNet model: {cfg.name!r}")
         self.view_centric = cfg.name == "occnet-v"
         self.encoder = GlobalEncoder(cfg.global_backbone, cfg.global_dim, cfg.encoder_weights, cfg.global_norm)

@@ -93,8 +93,6 @@ class Trainer:
             raise InputError("run folder already holds a checkpoint; pass --resume or another --out", self.run_dir)
         if not cfg.data.root:
             raise InputError("no data set given (--data ROOT)")
-        if resume_state is None and cfg.model.encoder_weights and not Path(cfg.model.encoder_weights).is_file():
-            raise InputError("no such weights file", cfg.model.encoder_weights)
         self.cfg = cfg
         self.device = select_device(cfg.train.device)
         d = cfg.data
@@ -105,8 +103,7 @@ class Trainer:
             raise InputError(f"incompatible checkpoint: trained on data set {resume_state['dataset_id']}, "
                              f"now {self.dataset_id}", last)
         self.categories = sorted({r.category for r in train_records})
-        self.train_set = OccupancyDataset(train_records, d, progress=progress)
-        self.val_set = OccupancyDataset(val_records, d, progress=progress) if val_records else None
+        # The model comes before the data are loaded: a bad encoder-weights file fails at once.
         torch.manual_seed(cfg.train.seed)
         self.state = RunState()
         self.metrics: list[dict[str, Any]] = []
@@ -125,6 +122,8 @@ class Trainer:
             if path.is_file():
                 lines = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
                 self.metrics = [m for m in lines if m["step"] <= self.state.step]
+        self.train_set = OccupancyDataset(train_records, d, progress=progress)
+        self.val_set = OccupancyDataset(val_records, d, progress=progress) if val_records else None
         # Every batch is full (drop-last): a last batch of one object would give OccNet's batch
         # norms a single image. A data set smaller than a batch is one batch per epoch.
         self.steps_per_epoch = max(1, len(self.train_set) // cfg.train.batch_size)

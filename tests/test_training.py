@@ -119,7 +119,7 @@ def test_each_model_overfits_one_object(name, one_object, one_view_object, tmp_p
     assert trainer.validate() == pytest.approx(summary["best_iou"], abs=1e-6)
 
 
-def test_occnet_v_trains_on_one_view_and_group_norm_takes_no_weights(tmp_path):
+def test_occnet_v_trains_on_one_view_and_group_norm_takes_no_weights():
     with pytest.raises(InputError, match="num_views must be 1 for occnet-v"):
         resolve_config("cpu", "occnet-v", overrides={"data.num_views": 4})
     assert resolve_config("cpu", "occnet", overrides={"data.num_views": 4}).data.num_views == 4
