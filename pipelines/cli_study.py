@@ -17,12 +17,14 @@ def add_study_arguments(parser: argparse.ArgumentParser) -> None:
     """Flags shared by ``study`` and ``demo``."""
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="folder of study outputs (default: %(default)s)")
     parser.add_argument("--cache", type=Path, default=DEFAULT_CACHE,
-                        help="folder of data sets shared between studies (default: %(default)s)")
+                        help="folder of data sets and trained runs shared between studies (default: %(default)s)")
     parser.add_argument("--workers", type=int, default=2, help="processes for data-set building (default: %(default)s)")
     parser.add_argument("--dry-run", action="store_true", help="print the plan and what is cached, do nothing")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="override a study setting, e.g. --set evaluation.max_objects=3 (value parsed as JSON when it can be)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    parser.add_argument("--until", choices=("dataset", "train", "all"), default="all",
+                        help="stop after this stage kind (default: all; e.g. train here, evaluate elsewhere)")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -56,7 +58,11 @@ def run_study_file(path: Path, args: argparse.Namespace) -> int:
     print(describe_plan(plan))
     if args.dry_run:
         return 0
-    results = run_study(plan, workers=args.workers, progress=not args.quiet)
+    results = run_study(plan, workers=args.workers, progress=not args.quiet, until=args.until)
+    if "stopped_after" in results:
+        done = results.get("runs") or results.get("datasets")
+        print(f"stopped after the {results['stopped_after']} stages as asked (--until): {done}")
+        return 0
     print()
     print(f"Unseen categories (mean over categories):")
     print(headline_text(headline(results["records"], seen=False)))

@@ -5,7 +5,9 @@
 runs what is not cached yet and writes ``results.json`` and the report.  Folders::
 
     <cache>/datasets/<name>-<id>/      data sets, shared by every study with the same data config
-    <out>/<study>/train/<model>-<id>/run/         one training run per model
+    <cache>/train/<model>-<id>/run/    training runs, shared by every study with the same training
+                                       config and data set (a refinement study reuses the models
+                                       of the unseen-categories study)
     <out>/<study>/evaluate/<model>-<cell>-<id>/   one evaluation per model × grid cell
     <out>/<study>/results.json, report.md, report.html, plots/, figures/
 """
@@ -62,7 +64,7 @@ class StudyPlan:
         out = [(self.dataset, self.cache)]
         if self.eval_dataset is not self.dataset:
             out.append((self.eval_dataset, self.cache))
-        out += [(t.stage, self.folder) for t in self.trains.values()]
+        out += [(t.stage, self.cache) for t in self.trains.values()]
         out += [(e.stage, self.folder) for e in self.evals]
         return out
 
@@ -221,8 +223,18 @@ def _first_fscore(rec: dict[str, Any]) -> float:
     return rec[keys[0]] if keys else float("nan")
 
 
-def run_study(plan: StudyPlan, workers: int = 2, progress: bool = True) -> dict[str, Any]:
-    """Run every stage not yet cached, then write results.json and the report."""
+#: Stage kinds ``run_study(until=...)`` can stop after.
+UNTIL_CHOICES = ("dataset", "train", "all")
+
+
+def run_study(plan: StudyPlan, workers: int = 2, progress: bool = True, until: str = "all") -> dict[str, Any]:
+    """Run every stage not yet cached, then write results.json and the report.
+
+    ``until``: ``dataset`` or ``train`` stops after those stages (e.g. train on one machine, then
+    evaluate on another from the same cache) and returns ``{"stopped_after": until, ...}``.
+    """
+    if until not in UNTIL_CHOICES:
+        raise InputError(f"until must be one of {', '.join(UNTIL_CHOICES)}, got {until!r}")
     from pipelines.figures import qualitative_figures
     from pipelines.report import build_report
 
@@ -231,7 +243,11 @@ def run_study(plan: StudyPlan, workers: int = 2, progress: bool = True) -> dict[
     eval_root = data_root
     if plan.eval_dataset is not plan.dataset:
         eval_root = _build_dataset(plan.eval_dataset, plan.eval_dataset_config, plan.cache, workers, progress)
-    run_dirs = {model: _train(t, plan.folder, data_root, progress) for model, t in plan.trains.items()}
+    if until == "dataset":
+        return {"study": cfg.name, "stopped_after": "dataset", "datasets": sorted({str(data_root), str(eval_root)})}
+    run_dirs = {model: _train(t, plan.cache, data_root, progress) for model, t in plan.trains.items()}
+    if until == "train":
+        return {"study": cfg.name, "stopped_after": "train", "runs": {m: str(d) for m, d in run_dirs.items()}}
     categories, seen = _categories(cfg, eval_root)
     for ev in plan.evals:
         _evaluate(ev, plan.folder, run_dirs[ev.model], eval_root, categories, progress)

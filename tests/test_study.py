@@ -95,6 +95,20 @@ def test_second_run_recomputes_nothing(finished):
     assert _markers(tmp) == before
 
 
+def test_another_study_reuses_trained_runs_and_until_stops_after_training(finished, tmp_path):
+    tmp, plan, _ = finished
+    text = TINY.replace('name = "tiny"', 'name = "other"').replace("views = [1, 2]", "views = [2]")
+    other = plan_study(load_study(_write(tmp_path, text, "other.toml")), tmp_path / "out", plan.cache)
+    assert all(t.stage.is_done(other.cache) for t in other.trains.values())  # trained once, shared
+    assert not any(e.stage.is_done(other.folder) for e in other.evals)
+    stopped = run_study(other, workers=1, progress=False, until="train")
+    assert stopped["stopped_after"] == "train" and set(stopped["runs"]) == {"3d43d", "occnet"}
+    assert not (other.folder / "results.json").exists()
+    assert not any(e.stage.is_done(other.folder) for e in other.evals)
+    with pytest.raises(InputError, match="until must be"):
+        run_study(other, until="evaluate-ish")
+
+
 def test_changing_one_model_retrains_only_that_model(finished):
     tmp, plan, _ = finished
     text = TINY + '\n[model_overrides."3d43d"]\n"model.variance" = "norm"\n'
@@ -104,7 +118,10 @@ def test_changing_one_model_retrains_only_that_model(finished):
 
 
 def test_interrupted_study_resumes(finished, tmp_path, monkeypatch):
-    cache = finished[1].cache  # the data set stage is shared; this test is about the later stages
+    import shutil
+
+    cache = tmp_path / "cache"  # the data set is reused; this test is about the later stages
+    shutil.copytree(finished[1].cache / "datasets", cache / "datasets")
     cfg = load_study(_write(tmp_path), {"scope.qualitative_per_category": 0})
     plan = plan_study(cfg, tmp_path / "out", cache)
     real_train = study_mod._train
@@ -119,8 +136,8 @@ def test_interrupted_study_resumes(finished, tmp_path, monkeypatch):
     monkeypatch.setattr(study_mod, "_train", flaky_train)
     with pytest.raises(KeyboardInterrupt):
         run_study(plan, workers=1, progress=False)
-    assert plan.dataset.is_done(plan.cache) and plan.trains["3d43d"].stage.is_done(plan.folder)
-    assert not plan.trains["occnet"].stage.is_done(plan.folder)
+    assert plan.dataset.is_done(plan.cache) and plan.trains["3d43d"].stage.is_done(plan.cache)
+    assert not plan.trains["occnet"].stage.is_done(plan.cache)
     first = _markers(tmp_path)
     monkeypatch.setattr(study_mod, "_train", real_train)
     run_study(plan, workers=1, progress=False)

@@ -1,0 +1,413 @@
+"""Render-and-compare refinement of a mesh (and of camera poses) against posed views.
+
+The learned model gives the start; Mitsuba's differentiable renderer makes the mesh agree with
+the evidence.  :func:`refine_mesh`:
+
+1. **prepares** the mesh: components under ``min_component_faces`` faces are dropped (Large Steps
+   does not damp a small component's translation: simplification fragments get flung away), it is
+   simplified to ``vertex_budget`` vertices and oriented outwards (area emitters are one-sided);
+2. optionally **corrects the poses** first (shape fixed, ``poses.iterations_before`` iterations),
+   view 0 being the reference frame, with a step-size limit per iteration;
+3. **optimizes the vertices** with Large Steps preconditioning (``mi.ad.LargeSteps``, λ =
+   ``smoothness``) and uniform Adam: the silhouette loss (mean squared coverage error) of every
+   view, plus from ``depth_start`` on a truncated L1 depth term when the views have depth
+   (residuals above ``depth_truncation`` are ignored, or a thin wall can turn inside out), with
+   the poses too when ``poses.joint``; optional Botsch–Kobbelt remeshing (gpytoolbox) between
+   rounds;
+4. every ``check_every`` iterations scores the state (:mod:`render.score`) and **rolls back** to
+   the best one with halved step sizes when it got worse;
+5. **guards** the result: the refined mesh (and cameras) are kept only when the reprojection
+   score on the given views improved and the mesh stayed inside the padded cube; a NaN stops the
+   optimization and keeps the input.  :class:`RefineResult` says what happened.
+
+Refinement moves vertices; it cannot change topology: holes, filled cavities and missing thin
+parts of the start stay as they are.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from render.errors import InputError
+from render.observations import ObservedViews
+from render.score import Score, score_mesh
+
+
+@dataclass(frozen=True)
+class PoseConfig:
+    """Per-view rigid camera corrections (``--refine-poses``)."""
+
+    enabled: bool = False
+    """Correct the camera poses (views 1..N-1; view 0 is the reference frame)."""
+    iterations_before: int = 40
+    """Pose-only iterations (shape fixed) before the shape is refined; they use depth from the start."""
+    joint: bool = True
+    """Keep correcting the poses while the shape is refined."""
+    lr: float = 2e-3
+    """Adam step size of the rotation vector (radians) and the translation (normalized units)."""
+    max_rotation_step_deg: float = 0.25
+    """Largest rotation change of one view per iteration (degrees): the step-size limit."""
+    max_translation_step: float = 0.004
+    """Largest translation change of one view per iteration (normalized units)."""
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    """Render-and-compare refinement (``3d43d refine``, ``--refine``, ``[evaluation.refine]``)."""
+
+    iterations: int = 100
+    """Shape iterations (each renders every view once)."""
+    resolution: int = 128
+    """Largest image side of the silhouettes; larger views are downsampled by an integer factor."""
+    spp: int = 4
+    """Samples per pixel of each silhouette (image and boundary term)."""
+    lr: float = 0.05
+    """Adam step size (uniform Adam on Large Steps' parametrization)."""
+    smoothness: float = 19.0
+    """Large Steps λ: larger keeps the mesh smoother."""
+    depth_weight: float = 2.0
+    """Weight of the depth term (used when the views have depth and use_depth is set)."""
+    depth_start: int = 50
+    """Shape iteration from which the depth term is used."""
+    depth_truncation: float = 0.1
+    """Depth residuals above this (normalized units) are ignored."""
+    use_depth: bool = True
+    """Use the views' depth when they have it (RGB-D); False: silhouettes only."""
+    vertex_budget: int = 5000
+    """The input mesh is simplified to about this many vertices first."""
+    min_component_faces: int = 20
+    """Connected components with fewer faces are dropped first."""
+    remesh_every: int = 0
+    """Isotropic remeshing (gpytoolbox Botsch–Kobbelt) every this many iterations; 0: never."""
+    remesh_edge: float = 0.0
+    """Target edge length of remeshing (normalized units); 0: the prepared mesh's mean edge."""
+    check_every: int = 10
+    """Score the state every this many iterations; roll back to the best when it got worse."""
+    bound: float = 0.55
+    """Half-size of the padded cube the refined mesh must stay inside."""
+    seed: int = 0
+    """Seed of the render noise."""
+    variant: str = ""
+    """Mitsuba variant (an autodiff one: llvm_ad_rgb, cuda_ad_rgb); empty: the project's choice."""
+    poses: PoseConfig = field(default_factory=PoseConfig)
+    """Camera pose correction."""
+
+
+def check_config(config: RefineConfig) -> None:
+    """InputError for settings no refinement can use."""
+    positive = {"resolution": config.resolution, "spp": config.spp, "vertex_budget": config.vertex_budget,
+                "check_every": config.check_every}
+    for name, value in positive.items():
+        if value < 1:
+            raise InputError(f"refine {name} must be >= 1, got {value}")
+    if config.iterations < 0 or config.poses.iterations_before < 0:
+        raise InputError("refine iterations must be >= 0")
+    if not (config.lr > 0 and config.smoothness > 0 and config.bound > 0 and config.depth_truncation > 0):
+        raise InputError("refine lr, smoothness, bound and depth_truncation must be > 0")
+
+
+@dataclass
+class RefineResult:
+    """What refinement did to one mesh."""
+
+    vertices: np.ndarray
+    """(V, 3) the mesh kept: refined when ``accepted``, else the input."""
+    faces: np.ndarray
+    """(F, 3)."""
+    T: np.ndarray
+    """(N, 3, 4) the cameras kept (corrected when ``accepted`` and poses were refined)."""
+    accepted: bool
+    """Whether the refined mesh was kept."""
+    reason: str
+    """Why (improved / score did not improve / left the cube / NaN at iteration k / ...)."""
+    before: Score
+    """Score of the input mesh with the input cameras."""
+    after: Score | None
+    """Score of the refined mesh with the refined cameras (None when it failed)."""
+    iterations: int
+    """Iterations run (pose-only plus shape)."""
+    rollbacks: int
+    """How often the guard rolled back to the best state."""
+    losses: list[float]
+    """Loss per iteration."""
+    seconds: float
+    """Wall time."""
+    prepared_vertices: int = 0
+    """Vertices after preparation (drop, simplify)."""
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "accepted": self.accepted, "reason": self.reason, "iterations": self.iterations,
+            "rollbacks": self.rollbacks, "seconds": round(self.seconds, 3),
+            "prepared_vertices": self.prepared_vertices, "vertices": int(len(self.vertices)),
+            "faces": int(len(self.faces)), "before": self.before.as_dict(),
+            "after": None if self.after is None else self.after.as_dict(),
+            "first_loss": self.losses[0] if self.losses else None, "last_loss": self.losses[-1] if self.losses else None,
+        }
+
+
+# ---------------------------------------------------------------------------------------------
+# Preparation
+# ---------------------------------------------------------------------------------------------
+
+
+def check_mesh(vertices: np.ndarray, faces: np.ndarray, where: str | None = None) -> None:
+    """InputError for an empty or non-finite mesh."""
+    if len(faces) == 0 or len(vertices) == 0:
+        raise InputError("the mesh is empty (no faces): nothing to refine or score", where)
+    if not np.isfinite(vertices).all():
+        raise InputError("the mesh has non-finite vertex coordinates", where)
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise InputError("the mesh has faces that index missing vertices", where)
+
+
+def prepare_mesh(vertices: np.ndarray, faces: np.ndarray, config: RefineConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Drop small components, simplify to the vertex budget, orient outwards: (V', 3), (F', 3)."""
+    import trimesh
+
+    mesh = trimesh.Trimesh(np.asarray(vertices, np.float64), np.asarray(faces, np.int64), process=True)
+    parts = mesh.split(only_watertight=False)
+    if len(parts) > 1:
+        kept = [p for p in parts if len(p.faces) >= config.min_component_faces]
+        mesh = trimesh.util.concatenate(kept or [max(parts, key=lambda p: len(p.faces))])
+    if len(mesh.vertices) > config.vertex_budget:
+        import fast_simplification
+
+        reduction = 1.0 - config.vertex_budget / len(mesh.vertices)
+        points, tris = fast_simplification.simplify(mesh.vertices.astype(np.float32), mesh.faces.astype(np.int32),
+                                                    target_reduction=reduction)
+        mesh = trimesh.Trimesh(points, tris, process=True)
+    mesh.update_faces(mesh.nondegenerate_faces())
+    mesh.remove_unreferenced_vertices()
+    trimesh.repair.fix_normals(mesh, multibody=True)
+    return np.asarray(mesh.vertices, np.float32), np.asarray(mesh.faces, np.uint32)
+
+
+def remesh(vertices: np.ndarray, faces: np.ndarray, edge: float) -> tuple[np.ndarray, np.ndarray]:
+    """Botsch–Kobbelt isotropic remeshing (gpytoolbox) to edge length ``edge``, oriented outwards."""
+    import gpytoolbox
+    import trimesh
+
+    V, F = gpytoolbox.remesh_botsch(vertices.astype(np.float64), faces.astype(np.int32), i=5, h=float(edge))
+    mesh = trimesh.Trimesh(V, F, process=True)
+    trimesh.repair.fix_normals(mesh, multibody=True)
+    return np.asarray(mesh.vertices, np.float32), np.asarray(mesh.faces, np.uint32)
+
+
+def mean_edge(vertices: np.ndarray, faces: np.ndarray) -> float:
+    edges = vertices[faces[:, [1, 2, 0]]] - vertices[faces]
+    return float(np.linalg.norm(edges, axis=-1).mean())
+
+
+# ---------------------------------------------------------------------------------------------
+# The optimization
+# ---------------------------------------------------------------------------------------------
+
+
+class _Problem:
+    """The optimization state: Large Steps parametrization of the shape, pose corrections, losses."""
+
+    def __init__(self, renderer, views: ObservedViews, vertices: np.ndarray, faces: np.ndarray, config: RefineConfig):
+        self.r, self.mi, self.dr = renderer, renderer.mi, renderer.dr
+        self.views, self.config = views, config
+        mi = self.mi
+        w, h = views.size
+        self.pixels = w * h
+        self.targets = [mi.TensorXf(np.ascontiguousarray(m, np.float32)) for m in views.masks]
+        self.depths = None if views.depth is None else [mi.Float(np.ascontiguousarray(d.ravel(), np.float32)) for d in views.depth]
+        self.pose_views = list(range(1, len(views))) if config.poses.enabled else []
+        self.omega = {k: np.zeros(3) for k in self.pose_views}
+        self.tau = {k: np.zeros(3) for k in self.pose_views}
+        self.pose_lr = config.poses.lr
+        self.set_shape(vertices, faces, config.lr)
+
+    # -- shape --------------------------------------------------------------------------------
+
+    def set_shape(self, vertices: np.ndarray, faces: np.ndarray, lr: float) -> None:
+        mi = self.mi
+        self.faces = faces
+        self.r.set_mesh(vertices, faces)
+        self.ls = mi.ad.LargeSteps(mi.Float(np.ascontiguousarray(vertices, np.float32).ravel()), mi.UInt32(faces.ravel()),
+                                   self.config.smoothness)
+        self.opt = mi.ad.Adam(lr=lr, uniform=True)
+        self.opt["u"] = self.ls.to_differential(mi.Float(np.ascontiguousarray(vertices, np.float32).ravel()))
+
+    def vertices(self) -> np.ndarray:
+        with self.dr.suspend_grad():
+            flat = self.ls.from_differential(self.dr.detach(self.opt["u"]))
+        return np.asarray(flat, np.float32).reshape(-1, 3)
+
+    # -- one iteration --------------------------------------------------------------------------
+
+    def _pose_variables(self, k: int, grad: bool) -> tuple[Any, Any]:
+        mi, dr = self.mi, self.dr
+        omega, tau = mi.Vector3f(*map(float, self.omega[k])), mi.Vector3f(*map(float, self.tau[k]))
+        if grad:
+            dr.enable_grad(omega, tau)
+        return omega, tau
+
+    def step(self, iteration: int, shape: bool, poses: bool, use_depth: bool) -> float:
+        """Render every view, back-propagate, update; the summed loss (NaN when it diverged)."""
+        from render.poses import move_vertices
+
+        mi, dr, cfg = self.mi, self.dr, self.config
+        total, pose_grads = 0.0, {}
+        for k in range(len(self.views)):
+            u = self.opt["u"] if shape else dr.detach(self.opt["u"])
+            points = dr.unravel(mi.Point3f, self.ls.from_differential(u))
+            pose_k = poses and k in self.omega
+            if k in self.omega:
+                omega, tau = self._pose_variables(k, pose_k)
+                points = move_vertices(mi, dr, points, self.views.T[k], omega, tau)
+            self.r.set_vertices(points)
+            coverage = self.r.silhouette(k, cfg.spp, cfg.seed + iteration * len(self.views) + k)
+            loss = dr.mean(dr.square(coverage - self.targets[k]), axis=None)
+            if use_depth:
+                z, hit = self.r.depth(k)
+                residual = dr.abs(z - self.depths[k])
+                used = hit & (self.depths[k] > 0) & (residual < cfg.depth_truncation)
+                loss = loss + cfg.depth_weight * dr.sum(dr.select(used, residual, 0.0)) / self.pixels
+            if shape or pose_k:
+                dr.backward(loss)
+            total += float(loss.array[0] if hasattr(loss, "array") else loss)
+            if pose_k:
+                pose_grads[k] = (np.asarray(dr.grad(omega), np.float64).ravel(), np.asarray(dr.grad(tau), np.float64).ravel())
+        if not math.isfinite(total):
+            return float("nan")
+        if shape:
+            self.opt.step()
+        if poses:
+            self._pose_step(pose_grads, iteration)
+        return total
+
+    def _pose_step(self, grads: dict[int, tuple[np.ndarray, np.ndarray]], iteration: int) -> None:
+        """Adam on the corrections, each change limited to the step-size limit."""
+        p = self.config.poses
+        if not hasattr(self, "_moments"):
+            self._moments = {k: [np.zeros(6), np.zeros(6), 0] for k in self.pose_views}
+        limits = np.array([np.radians(p.max_rotation_step_deg)] * 3 + [p.max_translation_step] * 3)
+        for k, (g_omega, g_tau) in grads.items():
+            m, v, n = self._moments[k]
+            g = np.concatenate([g_omega, g_tau])
+            n += 1
+            m[:] = 0.9 * m + 0.1 * g
+            v[:] = 0.999 * v + 0.001 * g * g
+            update = self.pose_lr * (m / (1 - 0.9 ** n)) / (np.sqrt(v / (1 - 0.999 ** n)) + 1e-12)
+            update *= min(1.0, float(np.min(limits / np.maximum(np.abs(update), 1e-30))))
+            self._moments[k][2] = n
+            self.omega[k] = self.omega[k] - update[:3]
+            self.tau[k] = self.tau[k] - update[3:]
+
+    # -- state ----------------------------------------------------------------------------------
+
+    def cameras(self) -> np.ndarray:
+        from render.poses import correct
+
+        T = self.views.T.copy()
+        for k in self.omega:
+            T[k] = correct(T[k], self.omega[k], self.tau[k])
+        return T
+
+    def snapshot(self) -> dict[str, Any]:
+        return {"vertices": self.vertices(), "faces": self.faces, "omega": {k: v.copy() for k, v in self.omega.items()},
+                "tau": {k: v.copy() for k, v in self.tau.items()}}
+
+    def restore(self, state: dict[str, Any], lr: float) -> None:
+        self.omega = {k: v.copy() for k, v in state["omega"].items()}
+        self.tau = {k: v.copy() for k, v in state["tau"].items()}
+        self._moments = {k: [np.zeros(6), np.zeros(6), 0] for k in self.pose_views}
+        self.set_shape(state["vertices"], state["faces"], lr)
+
+    def score(self) -> Score:
+        """Score of the current state on the (refinement-resolution) views, corrected cameras."""
+        views = self.views.with_cameras(self.cameras())
+        score = score_mesh(self.r, self.vertices(), self.faces, views)
+        self.r.set_views(self.views.K, self.views.T, self.views.size)  # back to the given cameras
+        return score
+
+
+def refine_mesh(
+    vertices: np.ndarray, faces: np.ndarray, views: ObservedViews, config: RefineConfig | None = None,
+    renderer=None, on_iteration: Callable[[int, float], None] | None = None,
+) -> RefineResult:
+    """Refine a mesh (normalized frame) against ``views``; see the module docstring.
+
+    ``renderer``: a :class:`render.diffrender.DiffRenderer` to reuse (one is made otherwise);
+    ``on_iteration(i, loss)`` is called after each iteration (progress bars).
+    """
+    from render.diffrender import DiffRenderer
+
+    config = config or RefineConfig()
+    check_config(config)
+    vertices, faces = np.asarray(vertices, np.float32), np.asarray(faces, np.int64)
+    check_mesh(vertices, faces)
+    if config.poses.enabled and len(views) < 2:
+        raise InputError("pose refinement needs at least 2 views (view 0 is the reference frame)")
+    start = time.perf_counter()
+    renderer = renderer or DiffRenderer(config.variant)
+    before = score_mesh(renderer, vertices, faces, views)
+    small = views.downsampled(config.resolution)
+    use_depth = config.use_depth and small.depth is not None
+    prepared = prepare_mesh(vertices, faces, config)
+    renderer.set_views(small.K, small.T, small.size)
+    problem = _Problem(renderer, small, *prepared, config)
+
+    def result(accepted: bool, reason: str, after: Score | None, state: dict | None, iterations: int,
+               rollbacks: int, losses: list[float]) -> RefineResult:
+        keep = accepted and state is not None
+        return RefineResult(
+            vertices=state["vertices"] if keep else vertices, faces=state["faces"].astype(np.int64) if keep else faces,
+            T=state["T"] if keep else views.T.copy(), accepted=accepted, reason=reason, before=before, after=after,
+            iterations=iterations, rollbacks=rollbacks, losses=losses, seconds=time.perf_counter() - start,
+            prepared_vertices=len(prepared[0]))
+
+    losses: list[float] = []
+    best, best_score, rollbacks, lr = problem.snapshot(), problem.score(), 0, config.lr
+    schedule = [("poses", i) for i in range(config.poses.iterations_before if config.poses.enabled else 0)]
+    schedule += [("shape", i) for i in range(config.iterations)]
+    edge = config.remesh_edge or mean_edge(*prepared)
+    for n, (phase, i) in enumerate(schedule, start=1):
+        shape = phase == "shape"
+        poses = config.poses.enabled and (not shape or config.poses.joint)
+        loss = problem.step(n, shape, poses, use_depth and (not shape or i >= config.depth_start))
+        if not math.isfinite(loss) or not np.isfinite(problem.vertices()).all():
+            return result(False, f"NaN at iteration {n}: kept the input mesh", None, None, n, rollbacks, losses)
+        losses.append(loss)
+        if on_iteration is not None:
+            on_iteration(n, loss)
+        if shape and config.remesh_every and (i + 1) % config.remesh_every == 0 and i + 1 < config.iterations:
+            problem.set_shape(*remesh(problem.vertices(), problem.faces, edge), lr)
+        if n % config.check_every == 0 or n == len(schedule):
+            score = problem.score()
+            if score.better_than(best_score, config.depth_weight) or score.objective() == best_score.objective():
+                best, best_score = problem.snapshot(), score
+            else:
+                rollbacks += 1
+                lr *= 0.5
+                problem.pose_lr *= 0.5
+                problem.restore(best, lr)
+    best["T"] = _cameras_of(problem, best)
+    inside = bool(np.all(np.abs(best["vertices"]) <= config.bound))
+    after = score_mesh(renderer, best["vertices"], best["faces"], views.with_cameras(best["T"]))
+    if not inside:
+        return result(False, f"left the padded cube |x| <= {config.bound:g}: kept the input mesh", after, best,
+                      len(schedule), rollbacks, losses)
+    if not after.better_than(before, config.depth_weight):
+        return result(False, "the reprojection score did not improve: kept the input mesh", after, best,
+                      len(schedule), rollbacks, losses)
+    return result(True, "improved", after, best, len(schedule), rollbacks, losses)
+
+
+def _cameras_of(problem: _Problem, state: dict[str, Any]) -> np.ndarray:
+    """The given cameras corrected by ``state``'s pose corrections."""
+    from render.poses import correct
+
+    T = problem.views.T.copy()
+    for k in state["omega"]:
+        T[k] = correct(T[k], state["omega"][k], state["tau"][k])
+    return T
