@@ -28,6 +28,8 @@ COMMANDS: dict[str, str] = {
     "train": "recon.cli_train",
     "evaluate": "recon.cli_evaluate",
     "reconstruct": "recon.cli_reconstruct",
+    "score": "render.cli_score",
+    "refine": "render.cli_refine",
     "study": "pipelines.cli_study",
     "report": "pipelines.cli_report",
     "demo": "pipelines.cli_demo",

@@ -53,8 +53,19 @@ def load_results(study_dir: str | Path) -> dict[str, Any]:
 
 
 def ordered_models(models: Iterable[str]) -> list[str]:
+    """Models in the paper's column order, each followed by its refinement variants ("<model>+refine-<v>")."""
     models = set(models)
-    return [m for m in MODEL_ORDER if m in models] + sorted(models - set(MODEL_ORDER))
+    bases = {m.partition("+refine-")[0] for m in models}
+    order = [m for m in MODEL_ORDER if m in bases] + sorted(bases - set(MODEL_ORDER))
+    return [x for base in order for x in [base] + sorted(m for m in models if m.startswith(base + "+refine-"))
+            if x in models]
+
+
+def model_label(model: str) -> str:
+    """Display name: "3D43D", "3D43D + refine (sil+depth)"."""
+    base, refined, variant = model.partition("+refine-")
+    name = MODEL_NAMES.get(base, base)
+    return f"{name} + refine ({variant})" if refined else name
 
 
 def _mean(values: list[float]) -> float:
@@ -123,7 +134,7 @@ def paper_table(records: list[dict], cell: Cell, seen: bool | None) -> str:
     categories = sorted({c for per_model in values.values() for by_cat in per_model.values() for c in by_cat})
     if not categories:
         return "_no results_\n"
-    return format_table(values, [(c, c) for c in categories], [(m, MODEL_NAMES.get(m, m)) for m in models], groups)
+    return format_table(values, [(c, c) for c in categories], [(m, model_label(m)) for m in models], groups)
 
 
 def headline(records: list[dict], seen: bool | None = False, metric: str = "iou") -> dict[str, dict[str, float]]:
@@ -180,7 +191,7 @@ def plot_metric_vs_views(records: list[dict], metric: str, path: Path, viewpoint
                 vals = [float(r[metric]) for r in recs if r["model"] == model and int(r["views"]) == n and bool(r.get("seen")) == seen]
                 means.append(_mean(vals))
                 stds.append(_std(vals))
-            ax.plot(view_counts, means, marker="o", label=MODEL_NAMES.get(model, model))
+            ax.plot(view_counts, means, marker="o", label=model_label(model))
             ax.fill_between(view_counts, [m - s for m, s in zip(means, stds)], [m + s for m, s in zip(means, stds)], alpha=0.15)
         ax.set_title(title)
         ax.set_xlabel("number of input views")
@@ -204,7 +215,7 @@ def plot_category_bars(records: list[dict], metric: str, cell: Cell, path: Path)
     fig, ax = plt.subplots(figsize=(max(6, 0.6 * len(categories) * max(1, len(models) / 2)), 3.6))
     for k, model in enumerate(models):
         xs = [i + (k - (len(models) - 1) / 2) * width for i in range(len(categories))]
-        ax.bar(xs, [table[c].get(model, float("nan")) for c in categories], width, label=MODEL_NAMES.get(model, model))
+        ax.bar(xs, [table[c].get(model, float("nan")) for c in categories], width, label=model_label(model))
     for i, c in enumerate(categories):
         if seen_of.get(c):
             ax.axvspan(i - 0.5, i + 0.5, color="0.9", zorder=-1)
@@ -266,7 +277,7 @@ def build_report(study_dir: str | Path) -> dict[str, Path]:
     ds = results.get("dataset", {})
     md += [
         f"Data set `{ds.get('id', '?')}` ({ds.get('description', '')}); models: "
-        + ", ".join(MODEL_NAMES.get(m, m) for m in ordered_models(results["runs"]))
+        + ", ".join(model_label(m) for m in ordered_models(results["runs"]))
         + f"; generated {results.get('generated', '')}.",
         "",
         "Chamfer-L1 is in OccNet's table unit (×10: one tenth of the largest bounding-box edge as 1); "
@@ -277,9 +288,10 @@ def build_report(study_dir: str | Path) -> dict[str, Path]:
     failures = failure_counts(records)
     if failures:
         md += ["Failed/empty predictions (counted with OccNet's worst-case values): "
-               + ", ".join(f"{MODEL_NAMES.get(m, m)}: {n}" for m, n in failures.items()), ""]
+               + ", ".join(f"{model_label(m)}: {n}" for m, n in failures.items()), ""]
     for title, cell, seen in _sections(records):
         md += [f"## {title}", "", paper_table(records, cell, seen)]
+    md += reprojection_section(records)
     md += ["## Plots", ""]
     for title, path in plots:
         md += [f"### {title}", "", f"![{title}]({path.relative_to(study_dir).as_posix()})", ""]
@@ -294,6 +306,35 @@ def build_report(study_dir: str | Path) -> dict[str, Path]:
     write_text(study_dir / "report.md", md_text)
     write_text(study_dir / "report.html", markdown_to_html(md_text, study_dir, title=f"Study {results.get('study', '')}"))
     return {"md": study_dir / "report.md", "html": study_dir / "report.html"}
+
+
+def reprojection_section(records: list[dict]) -> list[str]:
+    """Markdown: how well the reprojection score predicts 3D IoU, and what refinement did."""
+    from recon.refinement import spearman
+
+    scored = [r for r in records if not _nan(r.get("reproj_iou"))]
+    if not scored:
+        return []
+    lines = ["## Reprojection score and refinement", "",
+             "`reproj IoU`: mask IoU of the mesh against its own input views (no ground truth). ρ: Spearman rank "
+             "correlation across objects between the reprojection IoU and the 3D IoU (1: the score orders objects "
+             "exactly as the ground truth does). `kept`: refined meshes the guard kept (score improved, inside the cube).",
+             "", "| cell | model | objects | 3D IoU | F-score | reproj IoU | ρ(reproj IoU, 3D IoU) | kept | pose error ° |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for cell in cells(scored):
+        in_cell = [r for r in scored if int(r["views"]) == cell.views and str(r.get("viewpoints", "default")) == cell.viewpoints]
+        for model in ordered_models({r["model"] for r in in_cell}):
+            rs = [r for r in in_cell if r["model"] == model]
+            kept = [r for r in rs if "refine_accepted" in r]
+            errors = [float(r.get("pose_error_after_deg", r.get("pose_error_deg", float("nan")))) for r in rs]
+            errors = [e for e in errors if not _nan(e)]
+            lines.append(
+                f"| {cell.label} | {model_label(model)} | {len(rs)} | {_mean([float(r['iou']) for r in rs]):.3f} | "
+                f"{_mean([float(r['fscore']) for r in rs]):.3f} | {_mean([float(r['reproj_iou']) for r in rs]):.3f} | "
+                f"{spearman([float(r['reproj_iou']) for r in rs], [float(r['iou']) for r in rs]):.2f} | "
+                + (f"{sum(bool(r['refine_accepted']) for r in kept)}/{len(kept)}" if kept else "—") + " | "
+                + (f"{_mean(errors):.2f}" if errors else "—") + " |")
+    return lines + [""]
 
 
 def _slug(text: str) -> str:

@@ -30,7 +30,8 @@ from render.errors import InputError
 
 log = logging.getLogger(__name__)
 
-METRIC_KEYS = ("iou", "chamfer_l1", "chamfer_l2", "normal_consistency")
+METRIC_KEYS = ("iou", "chamfer_l1", "chamfer_l2", "normal_consistency", "reproj_iou", "reproj_depth",
+               "pose_error_deg", "pose_error_after_deg")
 
 
 @dataclass
@@ -204,8 +205,9 @@ def collect_records(plan: StudyPlan, data_root: Path, seen: set[str]) -> list[di
     records = []
     for ev in plan.evals:
         for row in _read_rows(ev.stage.folder(plan.folder)):
+            _, refined, variant = row["run"].partition("+refine-")
             rec: dict[str, Any] = {
-                "model": ev.model, "category": names.get(row["category"], row["category"]),
+                "model": f"{ev.model}+refine-{variant}" if refined else ev.model, "category": names.get(row["category"], row["category"]),
                 "object": row["model_id"], "seen": row["category"] in seen,
                 "views": int(row["views"]), "viewpoints": row["viewpoints"],
                 "failed": row["status"] != "ok", "status": row["status"],
@@ -214,6 +216,8 @@ def collect_records(plan: StudyPlan, data_root: Path, seen: set[str]) -> list[di
                 if key in METRIC_KEYS or key.startswith("fscore"):
                     rec[key] = _number(value)
             rec["fscore"] = rec.get("fscore", _first_fscore(rec))
+            if refined:
+                rec["refine_accepted"] = row.get("refine_accepted") == "True"
             records.append(rec)
     return records
 

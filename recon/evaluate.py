@@ -16,7 +16,15 @@ Viewpoint regimes (``viewpoints``), chosen among an object's stored views:
 * ``all``: any view;
 * ``elevation:LO:HI``: views whose elevation (degrees above the xz-plane) lies in [LO, HI];
 * ``within:DEG``: all chosen views within DEG degrees (angle between viewing directions from the
-  origin) of the first one, a narrow baseline.
+  origin) of the first one, a narrow baseline;
+* any of these followed by ``+noise:DEG:FRACTION`` (e.g. ``all+noise:3:0.01``): the cameras given
+  to the model (and to refinement) are perturbed, views 1.. by a rotation of DEG degrees about a
+  random axis and a move of FRACTION × their distance (:func:`render.poses.perturb`, seeded like
+  the view choice); view 0 stays exact, as the reference frame of the user's cameras.
+
+With ``reprojection`` every prediction is also scored against its input views (``reproj_iou``,
+``reproj_depth``), and ``refine.variants`` add a refined row per prediction
+(:mod:`recon.refinement`).
 """
 
 from __future__ import annotations
@@ -39,6 +47,7 @@ import yaml
 
 from recon.extraction import ExtractionConfig, ExtractionResult, extract_mesh
 from recon.metrics import CHAMFER_L1_TABLE_SCALE, MetricsConfig, MeshMetrics, evaluate_mesh, fscore_column, load_ground_truth, worst_case_metrics
+from recon.refinement import RefineEvaluation, Scorer
 from render.atomic import atomic_path, write_json, write_text
 from render.cameras import position_to_spherical
 from render.configs import config_id, to_dict
@@ -74,6 +83,11 @@ class EvaluationConfig:
     """Mesh extraction."""
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
     """Metric settings."""
+    reprojection: bool = True
+    """Score each prediction against its input views (reproj_iou, reproj_depth); needs an autodiff
+    Mitsuba variant (llvm_ad_rgb), else the columns are NaN with a warning."""
+    refine: RefineEvaluation = field(default_factory=RefineEvaluation)
+    """Render-and-compare refinement of every prediction: a "<run>+refine-<variant>" row each."""
 
     def __post_init__(self) -> None:
         if not self.views or min(self.views) < 1:
@@ -97,23 +111,52 @@ class ViewpointRegime:
     """Elevation range end (degrees), for 'elevation'."""
     degrees: float = 180.0
     """Largest angle to the first view, for 'within'."""
+    noise_deg: float = 0.0
+    """Camera rotation noise (degrees) of views 1.., from a '+noise:DEG:FRACTION' suffix."""
+    noise_fraction: float = 0.0
+    """Camera centre noise as a fraction of its distance to the origin, views 1.."""
 
 
 def parse_regime(spec: str) -> ViewpointRegime:
-    """'all' | 'elevation:LO:HI' | 'within:DEG' -> :class:`ViewpointRegime` (InputError otherwise)."""
-    parts = spec.split(":")
+    """'all' | 'elevation:LO:HI' | 'within:DEG', optionally '+noise:DEG:FRACTION' -> :class:`ViewpointRegime`."""
+    base, plus, noise = spec.partition("+")
+    parts = base.split(":")
+    regime = None
     try:
         if parts == ["all"]:
-            return ViewpointRegime("all")
+            regime = ViewpointRegime("all")
         if parts[0] == "elevation" and len(parts) == 3:
             low, high = float(parts[1]), float(parts[2])
             if low <= high:
-                return ViewpointRegime("elevation", low=low, high=high)
+                regime = ViewpointRegime("elevation", low=low, high=high)
         if parts[0] == "within" and len(parts) == 2 and float(parts[1]) > 0:
-            return ViewpointRegime("within", degrees=float(parts[1]))
+            regime = ViewpointRegime("within", degrees=float(parts[1]))
+        if regime is not None and plus:
+            kind, *values = noise.split(":")
+            if kind != "noise" or len(values) != 2 or float(values[0]) < 0 or not 0 <= float(values[1]) < 1:
+                regime = None
+            else:
+                regime = dataclasses.replace(regime, noise_deg=float(values[0]), noise_fraction=float(values[1]))
     except ValueError:
-        pass
-    raise InputError(f"viewpoint regime {spec!r} is not 'all', 'elevation:LO:HI' (LO <= HI) or 'within:DEG'")
+        regime = None
+    if regime is None:
+        raise InputError(f"viewpoint regime {spec!r} is not 'all', 'elevation:LO:HI' (LO <= HI) or 'within:DEG', "
+                         "optionally followed by '+noise:DEG:FRACTION' (FRACTION in [0, 1))")
+    return regime
+
+
+def camera_noise(T: np.ndarray, regime: str, seed: int, key: str) -> np.ndarray:
+    """The chosen views' extrinsics T (V, 3, 4) with the regime's camera noise (views 1..; view 0 exact)."""
+    from render.poses import perturb
+
+    spec = parse_regime(regime)
+    if spec.noise_deg == 0 and spec.noise_fraction == 0:
+        return T
+    rng = np.random.default_rng([seed, zlib.crc32(key.encode()), len(T), zlib.crc32(regime.encode()), 1])
+    noisy = np.array(T, np.float64)
+    for k in range(1, len(T)):
+        noisy[k] = perturb(noisy[k], spec.noise_deg, spec.noise_fraction, rng)
+    return noisy
 
 
 def view_directions(T: np.ndarray) -> np.ndarray:
@@ -226,42 +269,80 @@ def _mesh_path(out: Path, run: str, category: str, model_id: str, views: int, re
     return out / "meshes" / run / category / model_id / f"{views}views-{safe}.ply"
 
 
-def evaluate_object(run: RunHandle, record, config: EvaluationConfig, out: Path, device: torch.device) -> list[dict[str, Any]]:
-    """All (view count, regime) rows of one run on one object."""
+def evaluate_object(run: RunHandle, record, config: EvaluationConfig, out: Path, device: torch.device,
+                    scorer: Scorer | None = None) -> list[dict[str, Any]]:
+    """All (view count, regime) rows of one run on one object, refinement rows included."""
     from recon.data import load_views
+    from recon.refinement import observed_views, refine_rows, reprojection_columns
+    from render.poses import rotation_error_deg
 
     image_folder = run.config.data.image_folder
     truth = load_ground_truth(record.path)
     T_all = stored_extrinsics(record.path, image_folder)
     key = f"{record.category}/{record.model_id}"
+    scorer = scorer or Scorer()
+    scoring = config.reprojection or bool(config.refine.variants)
     rows = []
+
+    def metric_columns_of(mesh) -> dict[str, Any]:
+        metrics: MeshMetrics = evaluate_mesh(mesh, truth, config.metrics)
+        columns = metrics.as_row()
+        columns["empty"] = bool(columns["empty"])
+        return columns
+
+    def save(row: dict[str, Any], mesh) -> None:
+        if mesh is not None and config.save_meshes and len(mesh.faces):
+            with atomic_path(_mesh_path(out, row["run"], record.category, record.model_id, row["views"], row["viewpoints"])) as tmp:
+                mesh.export(tmp)
+
     for count in config.views:
         for regime in config.viewpoints:
             row: dict[str, Any] = {"run": run.label, "category": record.category, "model_id": record.model_id,
                                    "views": count, "viewpoints": regime, "view_ids": "", "status": "ok", "reason": ""}
             start = time.perf_counter()
+            observed, T_true = None, None
             try:
                 ids = choose_views(T_all, count, regime, config.seed, key)
                 row["view_ids"] = " ".join(map(str, ids))
                 views = load_views(record.path, ids, int(run.info["image_size"]), image_folder=image_folder)
+                T_true = views["T"].double().numpy()
+                T_given = camera_noise(T_true, regime, config.seed, key)
+                views["T"] = torch.from_numpy(T_given).float()
                 result = reconstruct(run.model, views["images"], views["K"], views["T"], config.extraction, device)
                 mesh, n_queries = result.mesh, result.n_queries
+                if not np.array_equal(T_given, T_true):
+                    row["pose_error_deg"] = float(np.mean([rotation_error_deg(a, b) for a, b in zip(T_given, T_true)]))
             except (InputError, RuntimeError, ValueError) as exc:
                 logger.warning("%s %s, %d views, %s: prediction failed: %s", run.label, key, count, regime, exc)
                 mesh, n_queries, row["status"], row["reason"] = None, 0, "failed", str(exc).splitlines()[0]
             predict_s = time.perf_counter() - start
-            metrics: MeshMetrics = evaluate_mesh(mesh, truth, config.metrics)
-            if metrics.empty and row["status"] == "ok":
+            columns = metric_columns_of(mesh)
+            if columns.pop("empty") and row["status"] == "ok":
                 row["status"] = "empty"
-            if mesh is not None and config.save_meshes and len(mesh.faces):
-                with atomic_path(_mesh_path(out, run.label, record.category, record.model_id, count, regime)) as tmp:
-                    mesh.export(tmp)
-            metric_row = metrics.as_row()
-            metric_row.pop("empty")
-            row.update(metric_row)
+            row.update(columns)
             row.update(faces=0 if mesh is None else len(mesh.faces), queries=n_queries,
                        predict_s=round(predict_s, 4), metrics_s=round(time.perf_counter() - start - predict_s, 4))
+            if scoring and T_true is not None:
+                try:
+                    observed = observed_views(record.path, ids, T_given)
+                except InputError as exc:  # e.g. a data set without masks: no score, no refinement
+                    logger.warning("%s: no reprojection score: %s", key, exc)
+            if scoring:
+                row.update(reprojection_columns(scorer, mesh, observed))
+            save(row, mesh)
             rows.append(row)
+
+            def refined_columns(refined) -> dict[str, Any]:
+                columns = metric_columns_of(refined)
+                columns.pop("empty")
+                return {**columns, "faces": 0 if refined is None else len(refined.faces)}
+
+            spec = parse_regime(regime)
+            noisy = spec.noise_deg > 0 or spec.noise_fraction > 0
+            for refined_row, refined in refine_rows(scorer, row, mesh, observed, T_true if noisy else None,
+                                                    config.refine, refined_columns):
+                save(refined_row, refined)
+                rows.append(refined_row)
     return rows
 
 
@@ -342,6 +423,7 @@ def evaluate_runs(
         raise InputError(f"no objects in split {config.split!r}", data_root)
     device = resolve_device(config.device)
     runs = load_runs([Path(r) for r in run_dirs], config, device, load_model)
+    scorer = Scorer(config.refine.settings.variant)
     rows: list[dict[str, Any]] = []
     reused = 0
     with tqdm(total=len(runs) * len(records), desc="evaluate", unit="object", disable=not progress) as bar:
@@ -352,7 +434,7 @@ def evaluate_runs(
                 path = out / "objects" / run.label / record.category / f"{record.model_id}.json"
                 cached = _cached_rows(path, fingerprint, config, out)
                 if cached is None:
-                    cached = evaluate_object(run, record, config, out, device)
+                    cached = evaluate_object(run, record, config, out, device, scorer)
                     write_json(path, {"fingerprint": fingerprint, "rows": cached})
                 else:
                     reused += 1
@@ -372,6 +454,14 @@ def evaluate_runs(
 # ---------------------------------------------------------------------------------------------
 
 METRIC_COLUMNS = ("iou", "chamfer_l1", "chamfer_l2", "accuracy", "completeness", "normal_consistency")
+#: The reprojection score of each prediction on its input views (NaN where it could not be computed).
+REPROJECTION_COLUMNS = ("reproj_iou", "reproj_depth")
+
+
+def _mean(values: list[float]) -> float:
+    """Mean of the finite values (NaN when none)."""
+    finite = [float(v) for v in values if v is not None and np.isfinite(v)]
+    return float(np.mean(finite)) if finite else float("nan")
 
 
 def metric_columns(config: MetricsConfig) -> tuple[str, ...]:
@@ -386,20 +476,22 @@ def summarize(rows: list[dict[str, Any]], runs: list[RunHandle], config: Evaluat
               names: dict[str, str]) -> dict[str, Any]:
     """Per run and cell: per-category means, the class mean (OccNet's), empty / failed counts."""
     columns = metric_columns(config.metrics)
+    if config.reprojection or config.refine.variants:
+        columns += REPROJECTION_COLUMNS
     results: dict[str, Any] = {}
-    for run in runs:
-        per_run = results.setdefault(run.label, {})
+    for label in row_labels(rows, runs):
+        per_run = results.setdefault(label, {})
         for count in config.views:
             for regime in config.viewpoints:
-                cell = [r for r in rows if r["run"] == run.label and r["views"] == count and r["viewpoints"] == regime]
+                cell = [r for r in rows if r["run"] == label and r["views"] == count and r["viewpoints"] == regime]
                 categories = sorted({r["category"] for r in cell}, key=lambda c: names.get(c, c))
                 per_category = {
-                    c: {m: float(np.mean([r[m] for r in cell if r["category"] == c])) for m in columns}
+                    c: {m: _mean([r[m] for r in cell if r["category"] == c]) for m in columns}
                     for c in categories
                 }
                 per_run[cell_key(count, regime)] = {
                     "per_category": per_category,
-                    "mean": {m: float(np.mean([per_category[c][m] for c in categories])) for m in columns},
+                    "mean": {m: _mean([per_category[c][m] for c in categories]) for m in columns},
                     "objects": len(cell),
                     "empty": sum(r["status"] == "empty" for r in cell),
                     "failed": sum(r["status"] == "failed" for r in cell),
@@ -416,11 +508,21 @@ def summarize(rows: list[dict[str, Any]], runs: list[RunHandle], config: Evaluat
     }
 
 
+def row_labels(rows: list[dict[str, Any]], runs: list[RunHandle]) -> list[str]:
+    """Column labels in order: each run, followed by its refinement variants."""
+    labels = []
+    for run in runs:
+        labels.append(run.label)
+        labels += sorted({r["run"] for r in rows if r["run"].startswith(run.label + "+refine-")})
+    return labels
+
+
 def rows_to_csv(rows: list[dict[str, Any]]) -> str:
     """The per-object rows as CSV text (columns in the order of the first row)."""
     buffer = io.StringIO()
     if rows:
-        writer = csv.DictWriter(buffer, fieldnames=list(rows[0]), lineterminator="\n")
+        fields = list(dict.fromkeys(k for r in rows for k in r))  # refinement rows add columns
+        writer = csv.DictWriter(buffer, fieldnames=fields, lineterminator="\n", restval="")
         writer.writeheader()
         writer.writerows(rows)
     return buffer.getvalue()

@@ -237,6 +237,14 @@ class _Problem:
         self.opt = mi.ad.Adam(lr=lr, uniform=True)
         self.opt["u"] = self.ls.to_differential(mi.Float(np.ascontiguousarray(vertices, np.float32).ravel()))
 
+    def _keep_inside(self) -> None:
+        """Project the vertices back into the padded cube (a box constraint on Large Steps' variable)."""
+        vertices = self.vertices()
+        bound = self.config.bound
+        if np.abs(vertices).max() > bound:
+            clamped = np.clip(vertices, -bound, bound)
+            self.opt["u"] = self.ls.to_differential(self.mi.Float(np.ascontiguousarray(clamped, np.float32).ravel()))
+
     def vertices(self) -> np.ndarray:
         with self.dr.suspend_grad():
             flat = self.ls.from_differential(self.dr.detach(self.opt["u"]))
@@ -281,6 +289,7 @@ class _Problem:
             return float("nan")
         if shape:
             self.opt.step()
+            self._keep_inside()
         if poses:
             self._pose_step(pose_grads, iteration)
         return total

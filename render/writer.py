@@ -50,22 +50,28 @@ def cameras_json(result: RenderResult) -> dict:
 
 def transforms_json(result: RenderResult) -> dict:
     """nerfstudio / instant-ngp ``transforms.json`` (OpenGL camera-to-world poses, normalized frame)."""
-    w, h = result.image_size
-    K0 = result.K[0]
-    shared = np.allclose(result.K, K0)
-    doc: dict = {"camera_model": "OPENCV", "w": w, "h": h}
+    files = [f"img/{layout.view_name(k)}.png" for k in range(len(result.viewpoints))]
+    return transforms_doc(result.K, result.T, result.image_size, files)
+
+
+def transforms_doc(K: np.ndarray, T: np.ndarray, size: tuple[int, int], files: list[str]) -> dict:
+    """``transforms.json`` of cameras K (N, 3, 3), T (N, 3, 4) at ``size`` (W, H) with image ``files``
+    (``img/kkk.png``; each frame's ``mask_path`` is ``mask/kkk.png``)."""
+    w, h = size
+    K0 = K[0]
+    shared = np.allclose(K, K0)
+    doc: dict = {"camera_model": "OPENCV", "w": int(w), "h": int(h)}
     if shared:
         doc.update(fl_x=float(K0[0, 0]), fl_y=float(K0[1, 1]), cx=float(K0[0, 2]), cy=float(K0[1, 2]))
     frames = []
-    for k in range(len(result.viewpoints)):
-        name = layout.view_name(k)
+    for k, file in enumerate(files):
         frame = {
-            "file_path": f"img/{name}.png",
-            "mask_path": f"mask/{name}.png",
-            "transform_matrix": cameras.opengl_camera_to_world(result.T[k]).tolist(),
+            "file_path": file,
+            "mask_path": f"mask/{Path(file).stem}.png",
+            "transform_matrix": cameras.opengl_camera_to_world(T[k]).tolist(),
         }
         if not shared:
-            Kk = result.K[k]
+            Kk = K[k]
             frame.update(fl_x=float(Kk[0, 0]), fl_y=float(Kk[1, 1]), cx=float(Kk[0, 2]), cy=float(Kk[1, 2]))
         frames.append(frame)
     doc["frames"] = frames

@@ -1,0 +1,159 @@
+"""Differentiable rendering inside the evaluation: reprojection scores and "<model> + refine" columns.
+
+For every prediction :func:`recon.evaluate.evaluate_object` makes, this module
+
+* **scores** the predicted mesh against the input views it was predicted from (the chosen views'
+  ``mask/`` and ``depth/`` files, with the cameras the model was given): the columns
+  ``reproj_iou`` and ``reproj_depth`` (:mod:`render.score`), no ground truth involved;
+* **refines** it (:mod:`render.refine`) on exactly those views for each configured variant and
+  adds a row per variant, labelled ``<run>+refine-<variant>``, with OccNet's metrics of the
+  refined mesh, its reprojection score, and what the guard decided.
+
+Variants (``[evaluation.refine] variants``):
+
+* ``sil``: silhouettes of the input views only;
+* ``sil+depth``: silhouettes and the views' depth (RGB-D inputs);
+* ``sil+poses`` / ``sil+depth+poses``: the same, correcting the input cameras too (view 0 is the
+  reference frame); with ``camera noise`` regimes (``all+noise:DEG:FRACTION``) the rows report the
+  cameras' rotation error before and after.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from render.errors import InputError
+from render.refine import RefineConfig
+
+logger = logging.getLogger(__name__)
+
+#: The refinement variants: name -> (use depth, refine poses).
+VARIANTS: dict[str, tuple[bool, bool]] = {
+    "sil": (False, False), "sil+depth": (True, False), "sil+poses": (False, True), "sil+depth+poses": (True, True),
+}
+
+
+@dataclass(frozen=True)
+class RefineEvaluation:
+    """Refinement of every prediction during evaluation (``[evaluation.refine]``)."""
+
+    variants: tuple[str, ...] = ()
+    """Refinement variants, each a column "<model>+refine-<variant>": sil, sil+depth, sil+poses,
+    sil+depth+poses (see recon/refinement.py); empty: no refinement."""
+    settings: RefineConfig = field(default_factory=RefineConfig)
+    """The refinement's settings (its use_depth and poses.enabled are set by each variant)."""
+
+    def __post_init__(self) -> None:
+        for name in self.variants:
+            if name not in VARIANTS:
+                raise InputError(f"unknown refinement variant {name!r} (choose from {', '.join(VARIANTS)})")
+        if len(set(self.variants)) != len(self.variants):
+            raise InputError("refine.variants lists a variant twice")
+
+
+def variant_config(settings: RefineConfig, variant: str) -> RefineConfig:
+    """``settings`` with the depth and pose switches of ``variant``."""
+    depth, poses = VARIANTS[variant]
+    return dataclasses.replace(settings, use_depth=depth, poses=dataclasses.replace(settings.poses, enabled=poses))
+
+
+def variant_label(run_label: str, variant: str) -> str:
+    """Column name of a refinement variant of a run."""
+    return f"{run_label}+refine-{variant}"
+
+
+class Scorer:
+    """One differentiable renderer for a whole evaluation (made on first use, reused per object)."""
+
+    def __init__(self, variant: str = ""):
+        self._variant = variant
+        self._renderer = None
+        self.unavailable: str | None = None
+
+    @property
+    def renderer(self):
+        if self._renderer is None and self.unavailable is None:
+            from render.diffrender import DiffRenderer
+
+            try:
+                self._renderer = DiffRenderer(self._variant)
+            except InputError as exc:
+                self.unavailable = exc.message
+                logger.warning("reprojection scores and refinement are off: %s", exc.message)
+        return self._renderer
+
+
+def observed_views(object_dir: Path, view_ids: list[int], T: np.ndarray):
+    """The chosen views' masks and depth (``mask/``, ``depth/``) with the cameras ``T`` the model was given."""
+    from render.observations import read_object_views
+
+    return read_object_views(object_dir, view_ids).with_cameras(T)
+
+
+def reprojection_columns(scorer: Scorer, mesh, views) -> dict[str, float]:
+    """``reproj_iou`` / ``reproj_depth`` of a predicted trimesh (None: failed) on ``views``."""
+    from render.score import score_mesh
+
+    renderer = scorer.renderer
+    if renderer is None or views is None:
+        return {"reproj_iou": float("nan"), "reproj_depth": float("nan")}
+    vertices = np.zeros((0, 3)) if mesh is None else np.asarray(mesh.vertices)
+    faces = np.zeros((0, 3), np.int64) if mesh is None else np.asarray(mesh.faces)
+    score = score_mesh(renderer, vertices, faces, views)
+    return {"reproj_iou": score.mask_iou, "reproj_depth": score.depth_mae}
+
+
+def refine_rows(scorer: Scorer, base_row: dict[str, Any], mesh, views, T_true: np.ndarray | None,
+                config: RefineEvaluation, evaluate) -> list[tuple[dict[str, Any], Any]]:
+    """One (row, refined trimesh or None) per variant; ``evaluate(mesh)`` returns the metric columns."""
+    import trimesh
+
+    from render.poses import rotation_error_deg
+    from render.refine import refine_mesh
+
+    out = []
+    for variant in config.variants:
+        row = {**base_row, "run": variant_label(base_row["run"], variant), "refine_accepted": False,
+               "refine_reason": "", "refine_s": 0.0}
+        refined = mesh
+        start = time.perf_counter()
+        if scorer.renderer is None:
+            row.update(status="failed", reason=f"no refinement: {scorer.unavailable}")
+        elif mesh is None or len(mesh.faces) == 0 or views is None:
+            row["refine_reason"] = "nothing to refine (empty or failed prediction)"
+        else:
+            try:
+                result = refine_mesh(mesh.vertices, mesh.faces, views, variant_config(config.settings, variant),
+                                     renderer=scorer.renderer)
+                refined = trimesh.Trimesh(result.vertices, result.faces, process=False)
+                kept = result.after if result.accepted else result.before
+                row.update(refine_accepted=result.accepted, refine_reason=result.reason,
+                           reproj_iou=kept.mask_iou, reproj_depth=kept.depth_mae)
+                if T_true is not None and VARIANTS[variant][1]:
+                    row["pose_error_after_deg"] = float(np.mean([rotation_error_deg(a, b) for a, b in zip(result.T, T_true)]))
+            except (InputError, RuntimeError, ValueError) as exc:
+                logger.warning("%s: refinement failed: %s", row["run"], exc)
+                row.update(refine_reason=f"failed: {str(exc).splitlines()[0]}")
+        row["refine_s"] = round(time.perf_counter() - start, 3)
+        row.update(evaluate(refined))
+        out.append((row, refined))
+    return out
+
+
+def spearman(x: list[float], y: list[float]) -> float:
+    """Spearman rank correlation of paired values (NaN pairs dropped; NaN with fewer than 3 pairs)."""
+    pairs = [(a, b) for a, b in zip(x, y) if not (math.isnan(a) or math.isnan(b))]
+    if len(pairs) < 3:
+        return float("nan")
+    from scipy.stats import spearmanr
+
+    value = spearmanr([p[0] for p in pairs], [p[1] for p in pairs]).statistic
+    return float(value) if value == value else float("nan")
