@@ -14,6 +14,13 @@ The camera file is our ``cameras.json`` (docs/conventions.md), of which only thi
                  "T": [[r, r, r, t], [r, r, r, t], [r, r, r, t]]}, ...]   # world -> camera
     }
 
+With ``--refine`` the predicted mesh is then refined against the images' silhouettes (and depth
+with ``--depths D1.npz ...``, key ``depth``, z-depth) with Mitsuba's differentiable renderer
+(render/refine.py; ``--refine.iterations``, ``--refine.lr``, ...), and ``--refine-poses`` also
+corrects the cameras (written beside the mesh as ``<mesh>.cameras.json``). Masks for refinement
+come from ``--masks``, the images' alpha channel, or ``--mask-background R,G,B`` (the colour behind
+the object in the photos).
+
 ``T`` maps the *normalized object frame* (the object centred at the origin, its largest
 bounding-box edge 1, up = +y) to the camera. Views are matched to the images by file name when
 every image's name appears among the views' ``file`` entries, otherwise by order. Images of any
@@ -25,7 +32,6 @@ size are resized to the run's input size with ``K`` scaled accordingly. Backgrou
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -35,12 +41,14 @@ import torch
 from render.configs import add_arguments as add_config_arguments
 from render.configs import apply_overrides, overrides_from_args
 from render.errors import InputError
+from render.observations import camera_matrix, check_camera_sees_object, read_camera_json
 
 HELP = "reconstruct a mesh from your own posed images with a trained run"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from recon.extraction import ExtractionConfig
+    from render.refine import RefineConfig
 
     parser.add_argument("--run", required=True, metavar="RUN_DIR", help="a training run folder")
     parser.add_argument("images", nargs="+", metavar="IMAGE", help="input images (PNG/JPEG, RGB or RGBA)")
@@ -51,7 +59,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="colour in [0, 1] put behind the masked object (default: white, as rendered)")
     parser.add_argument("--checkpoint", choices=("best", "last"), default="best", help="checkpoint (default: best)")
     parser.add_argument("--device", default="auto", help="torch device, or auto (default)")
+    parser.add_argument("--refine", action="store_true",
+                        help="refine the mesh against the images' silhouettes with Mitsuba's differentiable renderer")
+    parser.add_argument("--refine-poses", action="store_true", help="with --refine: also correct the cameras (view 0 is the reference)")
+    parser.add_argument("--mask-background", metavar="R,G,B",
+                        help="for --refine without masks or alpha: the photos' background colour in [0, 1]")
+    parser.add_argument("--depths", nargs="+", metavar="DEPTH",
+                        help="for --refine: z-depth per image (.npz, key 'depth', 0 = none), e.g. from an RGB-D camera")
     add_config_arguments(parser, ExtractionConfig, prefix="extraction.")
+    add_config_arguments(parser, RefineConfig, prefix="refine.")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -59,30 +75,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 # ---------------------------------------------------------------------------------------------
 
 
-def _matrix(view: dict, key: str, shape: tuple[int, int], where: str, path: Path) -> np.ndarray:
-    try:
-        value = np.asarray(view[key], dtype=np.float64)
-    except (KeyError, TypeError, ValueError):
-        raise InputError(f"{where} has no numeric {key!r}", path) from None
-    if value.shape != shape or not np.isfinite(value).all():
-        raise InputError(f"{where}: {key} must be a finite {shape[0]}x{shape[1]} matrix, got shape {value.shape}", path)
-    return value
-
-
 def read_camera_file(path: Path, images: list[Path]) -> tuple[np.ndarray, np.ndarray, tuple[int, int] | None]:
     """K (V, 3, 3), T (V, 3, 4) in image order, and the image size K refers to (or None)."""
-    try:
-        meta = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise InputError("no such camera file", path) from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"not valid JSON: {exc}", path) from None
-    if not isinstance(meta, dict) or not isinstance(meta.get("views"), list):
-        raise InputError("expected an object with a 'views' list", path)
-    for key, want in (("frame", "opencv"), ("coordinates", "normalized")):
-        if meta.get(key, want) != want:
-            raise InputError(f"{key} must be {want!r}, got {meta[key]!r}", path)
-    views = meta["views"]
+    meta, views = read_camera_json(path)
     given = [p.name for p in images]
     if len(set(given)) != len(given):
         raise InputError(f"an image name is given twice: {' '.join(given)}")
@@ -91,27 +86,12 @@ def read_camera_file(path: Path, images: list[Path]) -> tuple[np.ndarray, np.nda
         views = [views[names.index(p.name)] for p in images]
     elif len(views) != len(images):
         raise InputError(f"{len(images)} images but {len(views)} cameras", path)
-    K = np.stack([_matrix(v, "K", (3, 3), f"view {i}", path) for i, v in enumerate(views)])
-    T = np.stack([_matrix(v, "T", (3, 4), f"view {i}", path) for i, v in enumerate(views)])
+    K = np.stack([camera_matrix(v, "K", (3, 3), f"view {i}", path) for i, v in enumerate(views)])
+    T = np.stack([camera_matrix(v, "T", (3, 4), f"view {i}", path) for i, v in enumerate(views)])
     size = meta.get("image_size")
     if size is not None and (not isinstance(size, list) or len(size) != 2 or min(size) <= 0):
         raise InputError(f"image_size must be [W, H], got {size!r}", path)
     return K, T, None if size is None else (int(size[0]), int(size[1]))
-
-
-def check_camera_sees_object(K: np.ndarray, T: np.ndarray, size: tuple[int, int], name: str, path: Path) -> None:
-    """InputError unless the unit cube at the origin is in front of the camera and in its image."""
-    from render.cameras import project
-
-    corners = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)])
-    uv, depth = project(np.vstack([np.zeros((1, 3)), corners]), K, T)
-    if depth[0] <= 0:
-        raise InputError(f"camera of {name} has the object (the origin) behind it; is T world->camera, OpenCV?", path)
-    front = uv[depth > 0]
-    (u0, v0), (u1, v1) = front.min(axis=0), front.max(axis=0)
-    if u1 < 0 or v1 < 0 or u0 > size[0] or v0 > size[1]:
-        raise InputError(f"camera of {name} does not see the object region (the unit cube at the origin "
-                         f"projects to u {u0:.0f}..{u1:.0f}, v {v0:.0f}..{v1:.0f}, image {size[0]}x{size[1]})", path)
 
 
 def read_input_image(path: Path, mask_path: Path | None, background: np.ndarray, size: int) -> tuple[torch.Tensor, tuple[int, int]]:
@@ -141,8 +121,11 @@ def read_input_image(path: Path, mask_path: Path | None, background: np.ndarray,
     return torch.from_numpy(np.asarray(resized, np.float32) / 255.0).permute(2, 0, 1), rgba.size
 
 
-def load_inputs(args: argparse.Namespace, size: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """images (V, 3, size, size), K (V, 3, 3) at ``size``, T (V, 3, 4) from the command line."""
+def load_inputs(args: argparse.Namespace, size: int, native: list | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """images (V, 3, size, size), K (V, 3, 3) at ``size``, T (V, 3, 4) from the command line.
+
+    ``native``: when a list, receives (K at the image's own size, T, (W, H)) per image (refinement).
+    """
     images = [Path(p) for p in args.images]
     masks = [Path(p) for p in args.masks] if args.masks else [None] * len(images)
     if len(masks) != len(images):
@@ -162,6 +145,8 @@ def load_inputs(args: argparse.Namespace, size: int) -> tuple[torch.Tensor, torc
         if camera_size is not None and camera_size != original:  # K given for another resolution
             K_i = np.diag([original[0] / camera_size[0], original[1] / camera_size[1], 1.0]) @ K_i
         check_camera_sees_object(K_i, T_i, original, image.name, cameras)
+        if native is not None:
+            native.append((K_i, T_i, original))
         tensors.append(tensor)
         Ks.append(np.diag([size / original[0], size / original[1], 1.0]) @ K_i)
     return torch.stack(tensors), torch.from_numpy(np.stack(Ks)).float(), torch.from_numpy(T).float()
@@ -181,19 +166,90 @@ def run(args: argparse.Namespace) -> int:
     output = Path(args.output)
     if output.suffix.lower() not in (".ply", ".obj", ".off", ".stl"):
         raise InputError("output must end in .ply, .obj, .off or .stl", output)
-    overrides = {k.removeprefix("extraction."): v for k, v in overrides_from_args(args).items()}
+    overrides = {k.removeprefix("extraction."): v for k, v in overrides_from_args(args).items()
+                 if k.startswith("extraction.")}
     config = apply_overrides(ExtractionConfig(), overrides, where="extraction")
     device = resolve_device(args.device)
+    refine_cfg = refine_config(args)
     model, _, info = load_model(args.run, which=args.checkpoint, device=device)
-    images, K, T = load_inputs(args, int(info["image_size"]))
+    native: list = []
+    images, K, T = load_inputs(args, int(info["image_size"]), native)
+    observed = observed_views(args, native) if args.refine else None  # bad masks fail before the model runs
     start = time.perf_counter()
     result = reconstruct(model, images, K, T, config, device)
     seconds = time.perf_counter() - start
     if len(result.mesh.faces) == 0:
         print(f"the model predicts no surface at probability {config.threshold} (try a lower --extraction.threshold)")
         return 1
+    mesh = result.mesh
+    if observed is not None:
+        mesh = refine_prediction(mesh, observed, refine_cfg, output)
     with atomic_path(output) as tmp:
-        result.mesh.export(tmp)
-    print(f"wrote {output}: {len(result.mesh.vertices):,d} vertices, {len(result.mesh.faces):,d} faces, "
+        mesh.export(tmp)
+    print(f"wrote {output}: {len(mesh.vertices):,d} vertices, {len(mesh.faces):,d} faces, "
           f"from {len(images)} views at {info['image_size']} px, {result.n_queries:,d} queries, {seconds:.1f} s")
     return 0
+
+
+def refine_config(args: argparse.Namespace):
+    from render.refine import RefineConfig
+
+    overrides = {k.removeprefix("refine."): v for k, v in overrides_from_args(args).items() if k.startswith("refine.")}
+    if args.refine_poses:
+        overrides["poses.enabled"] = True
+    if (args.refine_poses or args.depths or overrides) and not args.refine:
+        raise InputError("--refine-poses, --depths and --refine.* settings go with --refine")
+    return apply_overrides(RefineConfig(), overrides, where="refine")
+
+
+def observed_views(args: argparse.Namespace, native: list):
+    """The evidence refinement compares against: each image's mask (and depth) with its camera."""
+    from render.cli_refine import parse_colour
+    from render.observations import MASK_HINT, ObservedViews, read_depth, read_image, check_cameras, mask_from_image
+
+    background = parse_colour(args.mask_background, "--mask-background")
+    if args.depths and len(args.depths) != len(args.images):
+        raise InputError(f"{len(args.images)} images but {len(args.depths)} depth files")
+    masks, depths = [], []
+    for k, image in enumerate(args.images):
+        mask = (read_image(Path(args.masks[k]), "mask") if args.masks
+                else mask_from_image(read_image(Path(image), "image"), background))
+        if mask is None:
+            raise InputError(f"--refine needs masks: the image has no alpha channel ({MASK_HINT})", image)
+        masks.append(mask)
+        if args.depths:
+            depths.append(read_depth(Path(args.depths[k]), mask.shape))
+    if len({m.shape for m in masks}) != 1:
+        raise InputError("--refine needs images of one size")
+    K = np.stack([n[0] for n in native])
+    T = np.stack([n[1] for n in native])
+    views = ObservedViews(K, T, np.stack(masks), np.stack(depths) if depths else None,
+                          tuple(Path(p).name for p in args.images))
+    check_cameras(views.K, views.T, views.size, args.cameras)
+    return views
+
+
+def refine_prediction(mesh, views, cfg, output: Path):
+    """The predicted mesh refined against ``views`` (the guard may keep it as it is); prints what happened."""
+    import trimesh
+    from tqdm import tqdm
+
+    from render.atomic import write_json
+    from render.observations import views_json
+    from render.refine import refine_mesh
+
+    total = cfg.iterations + (cfg.poses.iterations_before if cfg.poses.enabled else 0)
+    with tqdm(total=total, desc="refine", unit="it") as bar:
+        def on_iteration(i: int, loss: float) -> None:
+            bar.set_postfix_str(f"loss {loss:.4f}")
+            bar.update()
+
+        result = refine_mesh(mesh.vertices, mesh.faces, views, cfg, on_iteration=on_iteration)
+    after = result.after.mask_iou if result.after else float("nan")
+    print(f"refinement: {result.reason}; mask IoU {result.before.mask_iou:.3f} -> {after:.3f} "
+          f"({result.iterations} iterations, {result.seconds:.1f} s)")
+    if cfg.poses.enabled and result.accepted:
+        path = output.with_name(output.stem + ".cameras.json")
+        write_json(path, views_json(views.with_cameras(result.T)))
+        print(f"wrote corrected cameras {path}")
+    return trimesh.Trimesh(result.vertices, result.faces, process=False)

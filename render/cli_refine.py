@@ -85,7 +85,8 @@ def _fmt(x: float, digits: int = 4) -> str:
     return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
 
 
-def print_score(score, file=sys.stdout) -> None:
+def print_score(score, file=None) -> None:
+    file = file or sys.stdout
     print(f"{'view':<16} {'mask IoU':>9} {'depth MAE':>10}", file=file)
     for v in score.views:
         print(f"{v.name:<16} {v.mask_iou:>9.4f} {_fmt(v.depth_mae):>10}", file=file)

@@ -138,7 +138,7 @@ def check_camera_sees_object(K: np.ndarray, T: np.ndarray, size: tuple[int, int]
 # ---------------------------------------------------------------------------------------------
 
 
-def _read_image(path: Path, mode: str) -> np.ndarray:
+def read_image(path: Path, mode: str) -> np.ndarray:
     from PIL import Image
 
     try:
@@ -155,7 +155,7 @@ def _read_image(path: Path, mode: str) -> np.ndarray:
         raise InputError(f"unreadable image: {exc}", path) from None
 
 
-def _read_depth(path: Path, shape: tuple[int, int]) -> np.ndarray:
+def read_depth(path: Path, shape: tuple[int, int]) -> np.ndarray:
     try:
         with np.load(path) as f:
             depth = np.asarray(f["depth"], np.float32)
@@ -195,9 +195,9 @@ def read_object_views(folder: str | Path, view_ids: list[int] | None = None, dep
         paths = layout.view_paths(folder, v)
         if not paths["mask"].is_file():
             raise InputError(f"no mask file for view {v} ({MASK_HINT})", paths["mask"])
-        masks.append(_read_image(paths["mask"], "mask"))
+        masks.append(read_image(paths["mask"], "mask"))
         if depth and paths["depth"].is_file():
-            depths.append(_read_depth(paths["depth"], masks[-1].shape))
+            depths.append(read_depth(paths["depth"], masks[-1].shape))
     sizes = {m.shape for m in masks}
     if len(sizes) != 1:
         raise InputError(f"masks of different sizes {sorted(sizes)}", folder / "mask")
@@ -207,7 +207,7 @@ def read_object_views(folder: str | Path, view_ids: list[int] | None = None, dep
     return views
 
 
-def _matrix(view: dict, key: str, shape: tuple[int, int], where: str, path: Path) -> np.ndarray:
+def camera_matrix(view: dict, key: str, shape: tuple[int, int], where: str, path: Path) -> np.ndarray:
     try:
         value = np.asarray(view[key], dtype=np.float64)
     except (KeyError, TypeError, ValueError):
@@ -237,8 +237,8 @@ def read_camera_json(path: Path) -> tuple[dict, list[dict]]:
 
 def _cameras_from_json(path: Path) -> tuple[np.ndarray, np.ndarray, tuple[int, int] | None]:
     meta, views = read_camera_json(path)
-    K = np.stack([_matrix(v, "K", (3, 3), f"view {i}", path) for i, v in enumerate(views)])
-    T = np.stack([_matrix(v, "T", (3, 4), f"view {i}", path) for i, v in enumerate(views)])
+    K = np.stack([camera_matrix(v, "K", (3, 3), f"view {i}", path) for i, v in enumerate(views)])
+    T = np.stack([camera_matrix(v, "T", (3, 4), f"view {i}", path) for i, v in enumerate(views)])
     size = meta.get("image_size")
     if size is not None and (not isinstance(size, list) or len(size) != 2 or min(size) <= 0):
         raise InputError(f"image_size must be [W, H], got {size!r}", path)
@@ -257,13 +257,13 @@ def read_camera_views(path: str | Path, masks: list[str | Path] | None = None,
     for k, entry in enumerate(entries):
         image_path = path.parent / str(entry.get("file", ""))
         if masks is not None:
-            mask = _read_image(Path(masks[k]), "mask")
+            mask = read_image(Path(masks[k]), "mask")
         elif entry.get("mask_path"):
-            mask = _read_image(path.parent / str(entry["mask_path"]), "mask")
+            mask = read_image(path.parent / str(entry["mask_path"]), "mask")
         else:
             if not entry.get("file"):
                 raise InputError(f"view {k} has neither 'file' nor 'mask_path' ({MASK_HINT})", path)
-            mask = mask_from_image(_read_image(image_path, "image"), background)
+            mask = mask_from_image(read_image(image_path, "image"), background)
             if mask is None:
                 raise InputError(f"no mask for view {k}: the image has no alpha channel ({MASK_HINT})", image_path)
         if size is not None and (mask.shape[1], mask.shape[0]) != size:
@@ -272,7 +272,7 @@ def read_camera_views(path: str | Path, masks: list[str | Path] | None = None,
         mask_list.append(mask)
         names.append(Path(str(entry.get("file") or entry.get("mask_path"))).name)
         if depth and entry.get("depth_path"):
-            depth_list.append(_read_depth(path.parent / str(entry["depth_path"]), mask.shape))
+            depth_list.append(read_depth(path.parent / str(entry["depth_path"]), mask.shape))
     if len({m.shape for m in mask_list}) != 1:
         raise InputError("views of different image sizes are not supported; resize them to one size", path)
     if depth_list and len(depth_list) != len(entries):

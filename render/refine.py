@@ -240,7 +240,7 @@ class _Problem:
     def _keep_inside(self) -> None:
         """Project the vertices back into the padded cube (a box constraint on Large Steps' variable)."""
         vertices = self.vertices()
-        bound = self.config.bound
+        bound = self.config.bound * (1 - 1e-3)  # a margin for the round trip through the solver
         if np.abs(vertices).max() > bound:
             clamped = np.clip(vertices, -bound, bound)
             self.opt["u"] = self.ls.to_differential(self.mi.Float(np.ascontiguousarray(clamped, np.float32).ravel()))

@@ -174,3 +174,28 @@ def test_dry_run_prints_plan(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "0 of 7 stages cached" in out and "train     3d43d" in out
     assert not (tmp_path / "o").exists()
+
+
+def test_refinement_adds_columns_scores_and_a_report_section(finished, tmp_path):
+    """Evaluation with [evaluation.refine] on the tiny study: "<model>+refine-<variant>" rows on the
+    same inputs, reprojection scores, the rank-correlation section of the report."""
+    tmp, plan, _ = finished
+    text = TINY.replace('name = "tiny"', 'name = "tiny-refine"').replace(
+        "[scope]", '[evaluation.refine]\nvariants = ["sil", "sil+depth"]\n\n'
+        "[evaluation.refine.settings]\niterations = 6\ndepth_start = 3\ncheck_every = 3\n\n[scope]")
+    text = text.replace("qualitative_per_category = 1", "qualitative_per_category = 0")
+    refined = plan_study(load_study(_write(tmp_path, text, "refine.toml")), tmp_path / "out", plan.cache)
+    results = run_study(refined, workers=1, progress=False)
+    records = results["records"]
+    models = {r["model"] for r in records}
+    assert models == {"3d43d", "occnet", "3d43d+refine-sil", "3d43d+refine-sil+depth", "occnet+refine-sil",
+                      "occnet+refine-sil+depth"}
+    base = {(r["model"], r["object"], r["views"]): r for r in records}
+    for r in records:
+        assert 0.0 <= r["reproj_iou"] <= 1.0
+        if "+refine-" in r["model"]:
+            assert isinstance(r["refine_accepted"], bool)
+            if not r["refine_accepted"]:  # the guard kept the input: same metrics as the base row
+                assert r["iou"] == pytest.approx(base[(r["model"].split("+")[0], r["object"], r["views"])]["iou"])
+    report = (refined.folder / "report.md").read_text()
+    assert "Reprojection score and refinement" in report and "3D43D + refine (sil+depth)" in report

@@ -1,0 +1,135 @@
+"""``3d43d score``, ``3d43d refine`` and ``3d43d reconstruct --refine`` end to end, and their bad input."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+import trimesh
+
+from helpers_refine import procedural
+from pipelines.cli import main
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    """A procedural sofa rendered by ``3d43d render`` (RGBA, 6 views at 48 px) and its normalized mesh."""
+    tmp = tmp_path_factory.mktemp("refine_cli")
+    procedural("sofa", 1).export(tmp / "sofa.ply")  # already normalized: render keeps the frame
+    assert main(["render", str(tmp / "sofa.ply"), "--out", str(tmp / "out"), "--width", "48", "--height", "48",
+                 "--spp", "2", "--transparent", "--views.kind", "sphere", "--views.count", "6",
+                 "--views.distance", "1.8"]) == 0
+    folder = tmp / "out" / "meshes" / "sofa"
+    trimesh.creation.icosphere(3, radius=0.3).export(tmp / "ball.ply")
+    return tmp, folder
+
+
+def test_score_of_the_true_mesh_is_one(rendered, capsys):
+    tmp, folder = rendered
+    assert main(["score", str(tmp / "sofa.ply"), "--views", str(folder), "--json", str(tmp / "score.json")]) == 0
+    out = capsys.readouterr().out
+    assert out.strip().splitlines()[-2].startswith("mean")
+    score = json.loads((tmp / "score.json").read_text())
+    assert score["mask_iou"] >= 0.99 and score["depth_mae"] < 1e-3 and len(score["views"]) == 6
+    assert main(["score", str(tmp / "ball.ply"), "--views", str(folder), "--no-depth"]) == 0
+    assert "—" in capsys.readouterr().out  # no depth compared
+
+
+def test_refine_writes_the_kept_mesh_report_and_corrected_cameras(rendered, capsys):
+    tmp, folder = rendered
+    out = tmp / "refined.ply"
+    argv = ["refine", str(tmp / "ball.ply"), "--views", str(folder), "-o", str(out), "--json", str(tmp / "r.json"),
+            "--iterations", "40", "--depth_start", "20", "--no-progress"]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    report = json.loads((tmp / "r.json").read_text())
+    assert report["accepted"] and report["after"]["mask_iou"] > report["before"]["mask_iou"] + 0.3
+    assert "kept the refined mesh" in printed and report["config"]["iterations"] == 40
+    assert len(trimesh.load(out).faces) > 0
+    assert not list(tmp.glob(".*tmp*"))  # nothing half-written
+
+    posed = tmp / "posed.ply"
+    assert main(["refine", str(tmp / "sofa.ply"), "--views", str(folder), "-o", str(posed), "--refine-poses",
+                 "--iterations", "0", "--poses.iterations_before", "10", "--no-progress"]) == 0
+    cams = json.loads((tmp / "posed.cameras.json").read_text())
+    original = json.loads((folder / "cameras.json").read_text())
+    assert len(cams["views"]) == 6 and cams["frame"] == "opencv" and cams["views"][0]["T"] == original["views"][0]["T"]
+    transforms = json.loads((tmp / "posed.transforms.json").read_text())
+    assert len(transforms["frames"]) == 6
+
+
+def test_score_from_a_camera_file_with_alpha_masks(rendered, capsys):
+    tmp, folder = rendered
+    # cameras.json names img/kkk.png (RGBA): the masks come from the alpha channel, the colour pass's
+    # filtered coverage (Gaussian filter at 48 px), so its edges differ from the pixel-centre masks
+    assert main(["score", str(tmp / "sofa.ply"), "--views", str(folder / "cameras.json")]) == 0
+    assert float(capsys.readouterr().out.strip().splitlines()[-1].split()[1]) >= 0.95
+
+
+def test_bad_inputs_are_one_line_errors(rendered, tmp_path, capsys):
+    tmp, folder = rendered
+
+    def error(argv):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1, err
+        return err
+
+    assert "no such mesh file" in error(["score", str(tmp_path / "nope.ply"), "--views", str(folder)])
+    empty = tmp_path / "empty.ply"
+    trimesh.Trimesh(np.zeros((3, 3)), np.zeros((0, 3), int)).export(empty)
+    assert "empty" in error(["score", str(empty), "--views", str(folder)])
+    nomask = tmp_path / "nomask"
+    shutil.copytree(folder, nomask)
+    shutil.rmtree(nomask / "mask")
+    assert "no mask file for view 0" in error(["score", str(tmp / "sofa.ply"), "--views", str(nomask)])
+    # a camera file whose images have no alpha and no masks: say how to give them
+    from PIL import Image
+
+    opaque = tmp_path / "opaque"
+    (opaque / "img").mkdir(parents=True)
+    meta = json.loads((folder / "cameras.json").read_text())
+    for view in meta["views"]:
+        Image.open(folder / view["file"]).convert("RGB").save(opaque / view["file"])
+    (opaque / "cameras.json").write_text(json.dumps(meta))
+    assert "--mask-background" in error(["score", str(tmp / "sofa.ply"), "--views", str(opaque / "cameras.json")])
+    assert main(["score", str(tmp / "sofa.ply"), "--views", str(opaque / "cameras.json"),
+                 "--mask-background", "0,0,0"]) == 0
+    capsys.readouterr()
+    assert "2 masks" in error(["score", str(tmp / "sofa.ply"), "--views", str(opaque / "cameras.json"),
+                               "--masks", str(folder / "mask/000.png"), str(folder / "mask/001.png")])
+    squashed = json.loads(json.dumps(meta))
+    squashed["views"][2]["K"][1][1] *= 1.2
+    (opaque / "squashed.json").write_text(json.dumps(squashed))
+    assert "square pixels" in error(["score", str(tmp / "sofa.ply"), "--views", str(opaque / "squashed.json"),
+                                     "--mask-background", "0,0,0"])
+    away = json.loads(json.dumps(meta))
+    away["views"][1]["T"] = (-np.asarray(away["views"][1]["T"])).tolist()
+    (opaque / "away.json").write_text(json.dumps(away))
+    assert "behind it" in error(["score", str(tmp / "sofa.ply"), "--views", str(opaque / "away.json"),
+                                 "--mask-background", "0,0,0"])
+    assert "autodiff variant" in error(["score", str(tmp / "sofa.ply"), "--views", str(folder), "--variant", "scalar_rgb"])
+    assert "output must end" in error(["refine", str(tmp / "ball.ply"), "--views", str(folder), "-o", str(tmp_path / "x.txt")])
+
+
+def test_reconstruct_with_refine(rendered, monkeypatch, tmp_path, capsys):
+    import recon.runs
+    from helpers_eval import SphereModel, stand_in_loader
+
+    tmp, folder = rendered
+    monkeypatch.setattr(recon.runs, "load_model", stand_in_loader({"run": SphereModel()}, image_size=16))
+    (tmp_path / "run").mkdir()
+    meta = json.loads((folder / "cameras.json").read_text())
+    images = [str(folder / v["file"]) for v in meta["views"]]
+    base = ["reconstruct", "--run", str(tmp_path / "run"), *images, "--cameras", str(folder / "cameras.json"),
+            "--extraction.resolution_0", "8", "--extraction.upsampling_steps", "1"]
+    assert main(base + ["-o", str(tmp_path / "plain.ply")]) == 0
+    assert main(base + ["-o", str(tmp_path / "refined.ply"), "--refine", "--refine.iterations", "30"]) == 0
+    out = capsys.readouterr().out
+    assert "refinement: improved" in out
+    plain, refined = trimesh.load(tmp_path / "plain.ply"), trimesh.load(tmp_path / "refined.ply")
+    assert not np.allclose(plain.bounds, refined.bounds)
+    assert main(base + ["-o", str(tmp_path / "x.ply"), "--refine-poses"]) == 2
+    assert "go with --refine" in capsys.readouterr().err
