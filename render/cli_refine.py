@@ -18,7 +18,6 @@ the corrected cameras (``cameras.json`` and nerfstudio's ``transforms.json`` bes
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from pathlib import Path
@@ -154,7 +153,6 @@ def refine_config(args: argparse.Namespace):
 def run_refine(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from render.atomic import atomic_path, write_json
     from render.refine import refine_mesh
 
     if args.output.suffix.lower() not in MESH_SUFFIXES:

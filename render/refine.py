@@ -314,12 +314,14 @@ class _Problem:
 
     # -- state ----------------------------------------------------------------------------------
 
-    def cameras(self) -> np.ndarray:
+    def cameras(self, state: dict[str, Any] | None = None) -> np.ndarray:
+        """The given cameras corrected by the current pose corrections (or those of ``state``)."""
         from render.poses import correct
 
+        omega, tau = (self.omega, self.tau) if state is None else (state["omega"], state["tau"])
         T = self.views.T.copy()
-        for k in self.omega:
-            T[k] = correct(T[k], self.omega[k], self.tau[k])
+        for k in omega:
+            T[k] = correct(T[k], omega[k], tau[k])
         return T
 
     def snapshot(self) -> dict[str, Any]:
@@ -400,7 +402,7 @@ def refine_mesh(
                 lr *= 0.5
                 problem.pose_lr *= 0.5
                 problem.restore(best, lr)
-    best["T"] = _cameras_of(problem, best)
+    best["T"] = problem.cameras(best)
     inside = bool(np.all(np.abs(best["vertices"]) <= config.bound))
     after = score_mesh(renderer, best["vertices"], best["faces"], views.with_cameras(best["T"]))
     if not inside:
@@ -411,12 +413,3 @@ def refine_mesh(
                       len(schedule), rollbacks, losses)
     return result(True, "improved", after, best, len(schedule), rollbacks, losses)
 
-
-def _cameras_of(problem: _Problem, state: dict[str, Any]) -> np.ndarray:
-    """The given cameras corrected by ``state``'s pose corrections."""
-    from render.poses import correct
-
-    T = problem.views.T.copy()
-    for k in state["omega"]:
-        T[k] = correct(T[k], state["omega"][k], state["tau"][k])
-    return T

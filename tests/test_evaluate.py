@@ -8,7 +8,8 @@ import pytest
 from helpers_eval import SphereModel, make_eval_dataset, sphere_cameras, stand_in_loader
 import torch
 
-from recon.evaluate import EvaluationConfig, choose_views, evaluate_runs, parse_regime, reconstruct, view_directions
+from recon.evaluate import EvaluationConfig, evaluate_runs, reconstruct
+from recon.views import choose_views, parse_regime, view_directions
 from recon.extraction import ExtractionConfig, dense_config
 from recon.metrics import WORST_DISTANCE, MetricsConfig, iou, mesh_occupancy
 from render.errors import InputError

@@ -82,12 +82,17 @@ def test_a_diverging_pose_refinement_is_rolled_back():
 
 
 def test_the_guard_keeps_the_input_outside_the_cube_and_on_nan(blob_views, monkeypatch):
+    from render import refine as refine_module
+
     start = trimesh.creation.icosphere(2, radius=0.25)
+    # The vertices are projected into the cube after every step ...
+    boxed = refine_mesh(start.vertices, start.faces, blob_views, RefineConfig(iterations=10, bound=0.2), renderer())
+    assert np.abs(boxed.vertices).max() <= 0.2
+    # ... and the guard still refuses a mesh that left it (here: with the projection switched off).
+    monkeypatch.setattr(refine_module._Problem, "_keep_inside", lambda self: None)
     tight = refine_mesh(start.vertices, start.faces, blob_views, RefineConfig(iterations=10, bound=0.2), renderer())
     assert not tight.accepted and "padded cube" in tight.reason
     np.testing.assert_allclose(tight.vertices, start.vertices.astype(np.float32))
-
-    from render import refine as refine_module
 
     monkeypatch.setattr(refine_module._Problem, "step", lambda self, *a: float("nan"))
     broken = refine_mesh(start.vertices, start.faces, blob_views, RefineConfig(iterations=10), renderer())
@@ -139,3 +144,12 @@ def test_downsampling_keeps_the_camera_model():
     assert np.abs(small.masks - reference.masks).mean() < 0.03  # area-averaged vs pixel-centre masks
     assert dataclasses.replace(views, depth=None).downsampled(64).depth is None
     assert isinstance(small, ObservedViews)
+
+
+def test_remeshing_between_rounds_keeps_refining(blob_views):
+    start = trimesh.creation.icosphere(3, radius=0.25)
+    cfg = RefineConfig(iterations=30, remesh_every=15, remesh_edge=0.04, use_depth=False)
+    result = refine_mesh(start.vertices, start.faces, blob_views, cfg, renderer())
+    assert result.accepted and result.after.mask_iou > result.before.mask_iou + 0.2
+    assert len(result.vertices) != result.prepared_vertices  # the remesher changed the connectivity
+    assert trimesh.Trimesh(result.vertices, result.faces).is_watertight

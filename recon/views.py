@@ -1,0 +1,128 @@
+"""Which input views an evaluation gives each model: viewpoint regimes, the shared seeded choice, camera noise.
+
+Viewpoint regimes (``viewpoints``), chosen among an object's stored views:
+
+* ``all``: any view;
+* ``elevation:LO:HI``: views whose elevation (degrees above the xz-plane) lies in [LO, HI];
+* ``within:DEG``: all chosen views within DEG degrees (angle between viewing directions from the
+  origin) of the first one, a narrow baseline;
+* any of these followed by ``+noise:DEG:FRACTION`` (e.g. ``all+noise:3:0.01``): the cameras given
+  to the model (and to refinement) are perturbed, views 1.. by a rotation of DEG degrees about a
+  random axis and a move of FRACTION × their distance (:func:`render.poses.perturb`, seeded like
+  the view choice); view 0 stays exact, as the reference frame of the user's cameras.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from render.cameras import position_to_spherical
+from render.errors import InputError
+
+
+@dataclass(frozen=True)
+class ViewpointRegime:
+    kind: str
+    """'all', 'elevation' or 'within'."""
+    low: float = -90.0
+    """Elevation range start (degrees), for 'elevation'."""
+    high: float = 90.0
+    """Elevation range end (degrees), for 'elevation'."""
+    degrees: float = 180.0
+    """Largest angle to the first view, for 'within'."""
+    noise_deg: float = 0.0
+    """Camera rotation noise (degrees) of views 1.., from a '+noise:DEG:FRACTION' suffix."""
+    noise_fraction: float = 0.0
+    """Camera centre noise as a fraction of its distance to the origin, views 1.."""
+
+
+def parse_regime(spec: str) -> ViewpointRegime:
+    """'all' | 'elevation:LO:HI' | 'within:DEG', optionally '+noise:DEG:FRACTION' -> :class:`ViewpointRegime`."""
+    base, plus, noise = spec.partition("+")
+    parts = base.split(":")
+    regime = None
+    try:
+        if parts == ["all"]:
+            regime = ViewpointRegime("all")
+        if parts[0] == "elevation" and len(parts) == 3:
+            low, high = float(parts[1]), float(parts[2])
+            if low <= high:
+                regime = ViewpointRegime("elevation", low=low, high=high)
+        if parts[0] == "within" and len(parts) == 2 and float(parts[1]) > 0:
+            regime = ViewpointRegime("within", degrees=float(parts[1]))
+        if regime is not None and plus:
+            kind, *values = noise.split(":")
+            if kind != "noise" or len(values) != 2 or float(values[0]) < 0 or not 0 <= float(values[1]) < 1:
+                regime = None
+            else:
+                regime = dataclasses.replace(regime, noise_deg=float(values[0]), noise_fraction=float(values[1]))
+    except ValueError:
+        regime = None
+    if regime is None:
+        raise InputError(f"viewpoint regime {spec!r} is not 'all', 'elevation:LO:HI' (LO <= HI) or 'within:DEG', "
+                         "optionally followed by '+noise:DEG:FRACTION' (FRACTION in [0, 1))")
+    return regime
+
+
+def camera_noise(T: np.ndarray, regime: str, seed: int, key: str) -> np.ndarray:
+    """The chosen views' extrinsics T (V, 3, 4) with the regime's camera noise (views 1..; view 0 exact)."""
+    from render.poses import perturb
+
+    spec = parse_regime(regime)
+    if spec.noise_deg == 0 and spec.noise_fraction == 0:
+        return T
+    rng = np.random.default_rng([seed, zlib.crc32(key.encode()), len(T), zlib.crc32(regime.encode()), 1])
+    noisy = np.array(T, np.float64)
+    for k in range(1, len(T)):
+        noisy[k] = perturb(noisy[k], spec.noise_deg, spec.noise_fraction, rng)
+    return noisy
+
+
+def view_directions(T: np.ndarray) -> np.ndarray:
+    """Unit directions (V, 3) from the origin to the camera centres ``C = -R^T t`` of T (V, 3, 4)."""
+    centres = -np.einsum("vji,vj->vi", T[:, :, :3], T[:, :, 3])
+    return centres / np.linalg.norm(centres, axis=1, keepdims=True)
+
+
+def choose_views(T: np.ndarray, count: int, regime: str, seed: int, key: str) -> list[int]:
+    """Seeded choice of ``count`` distinct views among the V stored ones (T (V, 3, 4)).
+
+    The generator depends only on ``seed``, ``key`` (the object), ``count`` and ``regime``, never
+    on the model, so every run gets the same views. InputError when the object has too few views
+    in the regime.
+    """
+    spec = parse_regime(regime)
+    rng = np.random.default_rng([seed, zlib.crc32(key.encode()), count, zlib.crc32(regime.encode())])
+    directions = view_directions(T)
+    candidates = np.arange(len(T))
+    if spec.kind == "elevation":
+        _, elevation, _ = position_to_spherical(directions)
+        candidates = candidates[(elevation >= spec.low - 1e-6) & (elevation <= spec.high + 1e-6)]
+    if spec.kind == "within":
+        close = np.degrees(np.arccos(np.clip(directions @ directions.T, -1, 1))) <= spec.degrees + 1e-6
+        anchors = candidates[close.sum(axis=1) >= count]
+        if len(anchors) == 0:
+            raise InputError(f"no {count} views lie within {spec.degrees:g} degrees of each other", key)
+        anchor = int(rng.choice(anchors))
+        others = np.setdiff1d(candidates[close[anchor]], [anchor])
+        return [anchor] + [int(v) for v in rng.choice(others, size=count - 1, replace=False)]
+    if len(candidates) < count:
+        raise InputError(f"{count} views wanted in regime {regime!r}, the object has {len(candidates)}", key)
+    return [int(v) for v in rng.choice(candidates, size=count, replace=False)]
+
+
+def stored_extrinsics(object_dir: Path, image_folder: str) -> np.ndarray:
+    """T (V, 3, 4) of every stored view of an object (normalized frame), via recon.data."""
+    from PIL import Image
+
+    from recon.data import find_image_folder, list_view_files, read_cameras
+
+    folder = find_image_folder(object_dir, image_folder)
+    with Image.open(list_view_files(folder)[0]) as im:
+        size = im.size
+    return read_cameras(object_dir, folder, size)[1]
