@@ -103,7 +103,9 @@ def main() -> None:
                 dr.backward(loss)
                 dr.eval(dr.grad(positions))
 
-        bare()  # compile
+        cold = time.perf_counter()
+        bare()  # the first call compiles the kernels (Dr.Jit caches them on disk for later processes)
+        cold = (time.perf_counter() - cold) / args.views
         t_bare = _median_time(bare, args.rounds) / args.views
         for depth in (False, True):
             problem = _Problem(renderer, views, *prepared, RefineConfig())
@@ -112,13 +114,14 @@ def main() -> None:
             first = time.perf_counter() - first
             counter = iter(range(1, 10_000))
             t_ours = _median_time(lambda: problem.step(next(counter), True, False, depth), args.rounds) / args.views
-            rows.append((size, depth, t_bare, t_ours, first))
+            rows.append((size, depth, t_bare, t_ours, first, cold))
     print("\nper view and iteration (median of rounds)")
-    print(f"{'size':>5} {'terms':<12} {'bare render+backward':>21} {'ours':>9} {'ours/bare':>10} {'first iteration':>16}")
-    for size, depth, t_bare, t_ours, first in rows:
+    print(f"{'size':>5} {'terms':<12} {'bare render+backward':>21} {'ours':>9} {'ours/bare':>10} "
+          f"{'first bare view (JIT)':>22} {'our first iteration':>20}")
+    for size, depth, t_bare, t_ours, first, cold in rows:
         terms = "sil + depth" if depth else "silhouette"
         print(f"{size:>4}² {terms:<12} {1e3 * t_bare:>18.1f} ms {1e3 * t_ours:>6.1f} ms {t_ours / t_bare:>9.2f}x "
-              f"{first:>14.2f} s")
+              f"{cold:>20.2f} s {first:>18.2f} s")
 
     K, T = _cameras(64, args.views)
     views = _views(renderer, target, K, T, 64)

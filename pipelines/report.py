@@ -310,8 +310,6 @@ def build_report(study_dir: str | Path) -> dict[str, Path]:
 
 def reprojection_section(records: list[dict]) -> list[str]:
     """Markdown: how well the reprojection score predicts 3D IoU, and what refinement did."""
-    from recon.refinement import spearman
-
     scored = [r for r in records if not _nan(r.get("reproj_iou"))]
     if not scored:
         return []
@@ -331,10 +329,17 @@ def reprojection_section(records: list[dict]) -> list[str]:
             lines.append(
                 f"| {cell.label} | {model_label(model)} | {len(rs)} | {_mean([float(r['iou']) for r in rs]):.3f} | "
                 f"{_mean([float(r['fscore']) for r in rs]):.3f} | {_mean([float(r['reproj_iou']) for r in rs]):.3f} | "
-                f"{spearman([float(r['reproj_iou']) for r in rs], [float(r['iou']) for r in rs]):.2f} | "
+                f"{_rho([float(r['reproj_iou']) for r in rs], [float(r['iou']) for r in rs])} | "
                 + (f"{sum(bool(r['refine_accepted']) for r in kept)}/{len(kept)}" if kept else "—") + " | "
                 + (f"{_mean(errors):.2f}" if errors else "—") + " |")
     return lines + [""]
+
+
+def _rho(x: list[float], y: list[float]) -> str:
+    from recon.refinement import spearman
+
+    value = spearman(x, y)
+    return "—" if _nan(value) else f"{value:.2f}"
 
 
 def _slug(text: str) -> str:
