@@ -41,7 +41,7 @@ import torch
 from render.configs import add_arguments as add_config_arguments
 from render.configs import apply_overrides, overrides_from_args
 from render.errors import InputError
-from render.observations import camera_matrix, check_camera_sees_object, read_camera_json
+from render.observations import camera_arrays, check_camera_sees_object, read_camera_json
 
 HELP = "reconstruct a mesh from your own posed images with a trained run"
 
@@ -86,12 +86,7 @@ def read_camera_file(path: Path, images: list[Path]) -> tuple[np.ndarray, np.nda
         views = [views[names.index(p.name)] for p in images]
     elif len(views) != len(images):
         raise InputError(f"{len(images)} images but {len(views)} cameras", path)
-    K = np.stack([camera_matrix(v, "K", (3, 3), f"view {i}", path) for i, v in enumerate(views)])
-    T = np.stack([camera_matrix(v, "T", (3, 4), f"view {i}", path) for i, v in enumerate(views)])
-    size = meta.get("image_size")
-    if size is not None and (not isinstance(size, list) or len(size) != 2 or min(size) <= 0):
-        raise InputError(f"image_size must be [W, H], got {size!r}", path)
-    return K, T, None if size is None else (int(size[0]), int(size[1]))
+    return camera_arrays(meta, views, path)
 
 
 def read_input_image(path: Path, mask_path: Path | None, background: np.ndarray, size: int) -> tuple[torch.Tensor, tuple[int, int]]:

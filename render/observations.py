@@ -236,7 +236,11 @@ def read_camera_json(path: Path) -> tuple[dict, list[dict]]:
 
 
 def _cameras_from_json(path: Path) -> tuple[np.ndarray, np.ndarray, tuple[int, int] | None]:
-    meta, views = read_camera_json(path)
+    return camera_arrays(*read_camera_json(path), path)
+
+
+def camera_arrays(meta: dict, views: list[dict], path: Path) -> tuple[np.ndarray, np.ndarray, tuple[int, int] | None]:
+    """K (N, 3, 3), T (N, 3, 4) of camera-file ``views`` (in that order) and the document's image size (or None)."""
     K = np.stack([camera_matrix(v, "K", (3, 3), f"view {i}", path) for i, v in enumerate(views)])
     T = np.stack([camera_matrix(v, "T", (3, 4), f"view {i}", path) for i, v in enumerate(views)])
     size = meta.get("image_size")
@@ -301,6 +305,8 @@ def views_json(views: ObservedViews, source: dict | None = None) -> dict:
     """A ``cameras.json`` document of ``views`` (our format), keeping the other keys of ``source``."""
     doc = {k: v for k, v in (source or {}).items() if k != "views"}
     doc.update(frame="opencv", coordinates="normalized", image_size=list(views.size))
-    old = (source or {}).get("views") or [{} for _ in range(len(views))]
+    old = (source or {}).get("views") or []
+    if len(old) != len(views):
+        old = [{"file": name} for name in views.names]
     doc["views"] = [{**entry, "K": views.K[k].tolist(), "T": views.T[k].tolist()} for k, entry in enumerate(old)]
     return doc
