@@ -237,7 +237,6 @@ def build_object(task: ObjectTask, cfg: DatasetConfig, root: Path, renderer: Any
         t3 = time.perf_counter()
         timings = {"shape": t1 - t0, "ground_truth": t2 - t1, "render": t3 - t2}
         with atomic_dir(layout.object_dir(root, task.category, task.model_id)) as tmp:
-            tmp.chmod(0o755)
             from render.writer import write_render_outputs
 
             write_render_outputs(result, tmp)

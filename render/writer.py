@@ -126,6 +126,5 @@ def write_object_folder(result: RenderResult, object_folder: str | Path) -> Path
     """Atomically write ``result`` as the object folder ``object_folder`` (replacing an old one)."""
     object_folder = Path(object_folder)
     with atomic_dir(object_folder) as tmp:
-        tmp.chmod(0o755)  # mkdtemp makes it private; the final folder should not be
         write_render_outputs(result, tmp)
     return object_folder

@@ -130,3 +130,27 @@ def test_fixed_length_tuple_is_coerced_elementwise():
     assert configs.from_dict(Ranged, {"band": [15, 40]}).band == (15.0, 40.0)
     with pytest.raises(InputError, match="must have 2 entries"):
         configs.from_dict(Ranged, {"band": [1, 2, 3]})
+
+
+def test_atomic_writes_get_the_umask_mode_not_the_temporary_one(tmp_path):
+    """mkstemp/mkdtemp make 0600/0700 temporaries; the renamed files and folders must be readable
+    by others under the usual umask 022 (shared machines, clusters)."""
+    import os
+    import stat
+
+    from render.atomic import atomic_dir, write_json, write_npz
+
+    old = os.umask(0o022)
+    try:
+        write_json(tmp_path / "a.json", {"x": 1})
+        write_npz(tmp_path / "b.npz", x=[1, 2])
+        with atomic_dir(tmp_path / "folder") as tmp:
+            (tmp / "inner.txt").write_text("x")
+        os.umask(0o077)
+        write_json(tmp_path / "private.json", {})
+    finally:
+        os.umask(old)
+    mode = lambda p: stat.S_IMODE((tmp_path / p).stat().st_mode)  # noqa: E731
+    assert mode("a.json") == mode("b.npz") == 0o644
+    assert mode("folder") == 0o755
+    assert mode("private.json") == 0o600
