@@ -73,6 +73,8 @@ def read_points(path: Path) -> dict[str, np.ndarray]:
         raise InputError(f"corrupted point file: {exc}", path) from None
     if points.ndim != 2 or points.shape[1] != 3:
         raise InputError(f"points must be (N, 3), got {points.shape}", path)
+    if not np.isfinite(points).all() or not np.isfinite(loc).all() or not np.isfinite(scale) or scale <= 0:
+        raise InputError("non-finite point coordinates or normalization (NaN/inf): regenerate this object", path)
     n = points.shape[0]
     if packed.dtype == np.uint8 and packed.size == (n + 7) // 8 and packed.size != n:
         occ = np.unpackbits(packed)[:n].astype(bool)  # np.packbits'd, as OccNet stores them

@@ -159,9 +159,13 @@ def evaluate_object(run: RunHandle, record, config: EvaluationConfig, out: Path,
     from render.poses import rotation_error_deg
 
     image_folder = run.config.data.image_folder
-    truth = load_ground_truth(record.path)
-    T_all = stored_extrinsics(record.path, image_folder)
     key = f"{record.category}/{record.model_id}"
+    try:
+        truth = load_ground_truth(record.path)
+        T_all = stored_extrinsics(record.path, image_folder)
+    except InputError as exc:  # a broken object is named, counted as failed, and the evaluation goes on
+        logger.warning("%s: skipped: %s", key, exc)
+        return failed_rows(run.label, record, config, str(exc).splitlines()[0])
     scorer = scorer or Scorer()
     scoring = config.reprojection or bool(config.refine.variants)
     rows = []
@@ -226,6 +230,16 @@ def evaluate_object(run: RunHandle, record, config: EvaluationConfig, out: Path,
                 save(refined_row, refined)
                 rows.append(refined_row)
     return rows
+
+
+def failed_rows(label: str, record, config: EvaluationConfig, reason: str) -> list[dict[str, Any]]:
+    """Rows of an object that cannot be evaluated at all (broken ground truth or cameras): worst-case metrics."""
+    worst = worst_case_metrics(config.metrics.fscore_thresholds).as_row()
+    worst.pop("empty")
+    return [{"run": label, "category": record.category, "model_id": record.model_id, "views": count,
+             "viewpoints": regime, "view_ids": "", "status": "failed", "reason": reason, **worst,
+             "faces": 0, "queries": 0, "predict_s": 0.0, "metrics_s": 0.0}
+            for count in config.views for regime in config.viewpoints]
 
 
 def _file_digest(path: str | None) -> str | None:
@@ -368,7 +382,7 @@ def summarize(rows: list[dict[str, Any]], runs: list[RunHandle], config: Evaluat
                 cell = [r for r in rows if r["run"] == label and r["views"] == count and r["viewpoints"] == regime]
                 categories = sorted({r["category"] for r in cell}, key=lambda c: names.get(c, c))
                 per_category = {
-                    c: {m: _mean([r[m] for r in cell if r["category"] == c]) for m in columns}
+                    c: {m: _mean([r.get(m, float("nan")) for r in cell if r["category"] == c]) for m in columns}
                     for c in categories
                 }
                 per_run[cell_key(count, regime)] = {

@@ -261,6 +261,8 @@ def load_ground_truth(object_dir: str | Path) -> GroundTruth:
         raise InputError(f"corrupted point cloud file: {exc}", path) from None
     if surface.ndim != 2 or surface.shape[1] != 3 or normals.shape != surface.shape:
         raise InputError(f"points and normals must both be (N, 3), got {surface.shape} and {normals.shape}", path)
+    if not (np.isfinite(surface).all() and np.isfinite(normals).all()):
+        raise InputError("non-finite points or normals (NaN/inf): regenerate this object", path)
     return GroundTruth(
         points=np.asarray(uniform["points"], np.float32), occupancies=uniform["occupancies"],
         surface_points=surface, surface_normals=unit_vectors(normals),

@@ -156,6 +156,11 @@ class Trainer:
         with self.autocast:
             logits = self.model(batch["inputs"], batch["inputs.camera_mat"], batch["inputs.world_mat"], batch["points"])
         loss = occupancy_loss(logits, batch["points.occ"])
+        if not torch.isfinite(loss):  # stop before the weights are touched: the checkpoints stay good
+            last = runs.checkpoint_path(self.run_dir, "last")
+            kept = f"the last good checkpoint {last} is kept" if last.is_file() else "no checkpoint was written yet"
+            raise InputError(f"non-finite training loss at step {step + 1}: training stopped, {kept} "
+                             "(lower --train.lr or check the data)", self.run_dir)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.optimizer.step()

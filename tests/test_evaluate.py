@@ -123,6 +123,25 @@ def test_failed_prediction_counts_as_worst_case(tmp_path):
     assert row["status"] == "failed" and "the object has 3" in row["reason"]
 
 
+def test_object_with_nan_ground_truth_is_named_failed_and_the_evaluation_goes_on(tmp_path):
+    root = make_eval_dataset(tmp_path / "data", categories=("ball",), per_category=2, views=3,
+                             splits=("test", "test"))
+    broken = root / "ball" / "ball-00001" / "pointcloud.npz"
+    with np.load(broken) as f:
+        arrays = dict(f)
+    arrays["points"] = np.full_like(arrays["points"], np.nan)
+    np.savez(broken, **arrays)
+    (tmp_path / "r").mkdir()
+    summary = evaluate_runs([tmp_path / "r"], root, tmp_path / "out", EvaluationConfig(views=(1,), **SMALL),
+                            load_model=stand_in_loader({"r": SphereModel()}), progress=False)
+    cell = summary["results"]["r"]["1-views/all"]
+    assert cell["objects"] == 2 and cell["failed"] == 1
+    with open(tmp_path / "out" / "objects.csv") as f:
+        rows = {r["model_id"]: r for r in csv.DictReader(f)}
+    assert rows["ball-00001"]["status"] == "failed" and "pointcloud.npz" in rows["ball-00001"]["reason"]
+    assert "non-finite" in rows["ball-00001"]["reason"] and rows["ball-00000"]["status"] == "ok"
+
+
 def test_bad_inputs(tmp_path):
     root = make_eval_dataset(tmp_path / "data", categories=("ball",), per_category=1, views=3)
     with pytest.raises(InputError, match="no test2.lst"):

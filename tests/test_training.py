@@ -211,6 +211,42 @@ def test_corrupted_object_is_named(data_root, tmp_path, capsys):
     assert "egg-00001/points.npz" in err and "corrupted point file" in err
 
 
+def test_nan_ground_truth_is_rejected_when_the_object_is_loaded(data_root, tmp_path, capsys):
+    import numpy as np
+
+    root = tmp_path / "data"
+    shutil.copytree(data_root, root)
+    path = root / "egg" / "egg-00001" / "points.npz"
+    with np.load(path) as f:
+        arrays = dict(f)
+    arrays["points"] = np.full_like(arrays["points"], np.nan)
+    np.savez(path, **arrays)
+    err = _error(capsys, ["--preset", "smoke", "--data", str(root), "--out", str(tmp_path / "r")])
+    assert "egg-00001/points.npz" in err and "non-finite" in err
+    assert not (tmp_path / "r" / "best.pt").exists()
+
+
+def test_a_non_finite_loss_stops_training_and_keeps_the_last_good_checkpoint(data_root, tmp_path, monkeypatch):
+    from recon import train as train_module
+
+    cfg = resolve_config("smoke", "3d43d", overrides={"data.root": str(data_root), "train.max_steps": 6,
+                                                      "train.checkpoint_every": 2})
+    calls = {"n": 0}
+    real = train_module.occupancy_loss
+
+    def exploding(logits, occupancies):
+        calls["n"] += 1
+        loss = real(logits, occupancies)
+        return loss * float("nan") if calls["n"] == 4 else loss
+
+    monkeypatch.setattr(train_module, "occupancy_loss", exploding)
+    with pytest.raises(InputError, match="non-finite training loss at step 4.*last good checkpoint"):
+        Trainer(cfg, tmp_path / "run", progress=False).run()
+    state = runs.read_checkpoint(runs.checkpoint_path(tmp_path / "run", "last"))
+    assert state["step"] == 2
+    assert all(torch.isfinite(v).all() for v in state["model"].values() if v.is_floating_point())
+
+
 def test_checkpoint_of_another_model_is_rejected(cli_run, tmp_path):
     state = runs.read_checkpoint(runs.checkpoint_path(cli_run, "best"))
     config = json.loads(state["config"])
