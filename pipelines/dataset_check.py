@@ -87,7 +87,28 @@ def check_object(folder: Path, views: int | None = None, image_size: int | None 
     if image_size is not None and (width, height) != (image_size, image_size):
         problems.append(f"image size {width}x{height}, expected {image_size}x{image_size}")
     problems += _check_cameras(meta["views"], cloud["points"].astype(np.float64)[::50], width, height)
+    problems += _check_occnet_cameras(folder / "img" / "cameras.npz", meta, points)
     problems += _check_view_files(folder, n_views, width, height)
+    return problems
+
+
+def _check_occnet_cameras(path: Path, meta: dict, points: dict[str, np.ndarray]) -> list[str]:
+    """``img/cameras.npz`` (OccNet's keys) must hold every view and agree with ``cameras.json``."""
+    from render.cameras import normalized_from_world_mat
+
+    n = len(meta["views"])
+    spec = {f"world_mat_{k}": ("float32", (3, 4)) for k in range(n)}
+    spec.update({f"camera_mat_{k}": ("float32", (3, 3)) for k in range(n)})
+    arrays, problems = _load_npz(path, spec)
+    if problems:
+        return [f"img/{p}" for p in problems[:3]] + ([f"img/{path.name}: {len(problems) - 3} more problems"]
+                                                   if len(problems) > 3 else [])
+    loc, scale = points["loc"].astype(np.float64), float(points["scale"])
+    for k, view in enumerate(meta["views"]):
+        T = normalized_from_world_mat(arrays[f"world_mat_{k}"], loc, scale)
+        if not np.allclose(T, view["T"], atol=1e-3) or not np.allclose(arrays[f"camera_mat_{k}"], view["K"], rtol=1e-4):
+            problems.append(f"img/{path.name}: view {k} disagrees with cameras.json")
+            break
     return problems
 
 

@@ -117,8 +117,11 @@ def test_check_catches_corrupted_objects(tiny, tmp_path, capsys):
     cams = json.loads(cams_path.read_text())
     cams["views"][0]["T"][2][3] = -cams["views"][0]["T"][2][3]  # camera moved through the object
     cams_path.write_text(json.dumps(cams))
+    (bad / "chair" / "chair-00002" / "img" / "cameras.npz").write_bytes(np.random.default_rng(0).bytes(2000))
     report = check_dataset(bad, progress=False)
-    assert set(report) == {"chair/chair-00000", "chair/chair-00001", "lamp/lamp-00000", "lamp/lamp-00001", "lamp/lamp-00002"}
+    assert set(report) == {"chair/chair-00000", "chair/chair-00001", "chair/chair-00002", "lamp/lamp-00000",
+                           "lamp/lamp-00001", "lamp/lamp-00002"}
+    assert report["chair/chair-00002"] == [report["chair/chair-00002"][0]] and "cameras.npz: unreadable" in report["chair/chair-00002"][0]
     assert "unreadable" in report["chair/chair-00000"][0]
     assert report["chair/chair-00001"] == ["missing depth/001.npz"]
     assert any("NaN" in p for p in report["lamp/lamp-00000"])
@@ -127,6 +130,29 @@ def test_check_catches_corrupted_objects(tiny, tmp_path, capsys):
     assert main(["dataset", "check", str(bad)]) == 1
     assert "chair/chair-00001: missing depth/001.npz" in capsys.readouterr().out
     assert main(["dataset", "check", str(root)]) == 0
+
+
+def test_check_validates_occnet_cameras_npz(tiny, tmp_path):
+    """img/cameras.npz is what OccNet-style readers use: keys, shapes, finiteness and agreement with cameras.json."""
+    root, _, _ = tiny
+    bad = tmp_path / "bad"
+    shutil.copytree(root, bad)
+    for model_id, edit in (("chair-00000", "nan"), ("chair-00001", "drop"), ("chair-00002", "shift")):
+        path = bad / "chair" / model_id / "img" / "cameras.npz"
+        with np.load(path) as f:
+            arrays = {k: f[k].copy() for k in f.files}
+        if edit == "nan":
+            arrays["world_mat_1"][0, 0] = np.nan
+        elif edit == "drop":
+            del arrays["camera_mat_2"]
+        else:
+            arrays["world_mat_0"][:, 3] += 0.5
+        np.savez(path, **arrays)
+    report = check_dataset(bad, progress=False)
+    assert set(report) == {"chair/chair-00000", "chair/chair-00001", "chair/chair-00002"}
+    assert "world_mat_1 has NaN/inf" in report["chair/chair-00000"][0]
+    assert "missing key 'camera_mat_2'" in report["chair/chair-00001"][0]
+    assert "view 0 disagrees with cameras.json" in report["chair/chair-00002"][0]
 
 
 def test_killed_and_resumed_make_equals_uninterrupted(tmp_path):
