@@ -128,7 +128,12 @@ def configure(variant: str | None = None) -> VariantInfo:
             raise InputError(f"unknown Mitsuba variant {variant!r} (available: {', '.join(mi.variants())})")
         if variant.startswith("llvm_") and llvm_path is None:
             raise InputError(f"variant {variant} needs libLLVM >= {MIN_LLVM_MAJOR}: {reason}")
-        mi.set_variant(variant)
+        try:
+            mi.set_variant(variant)
+        except (ImportError, RuntimeError) as exc:  # e.g. cuda_* without a CUDA driver / GPU
+            backend = "CUDA (an NVIDIA GPU and driver)" if variant.startswith("cuda_") else "its backend"
+            raise InputError(f"variant {variant} is not usable on this machine: it needs {backend} "
+                             f"({str(exc).splitlines()[0]})") from None
         return VariantInfo(variant=variant, llvm_path=llvm_path, reason="chosen explicitly")
     variant = FAST_VARIANT if llvm_path else FALLBACK_VARIANT
     if llvm_path is None:

@@ -133,3 +133,19 @@ def test_reconstruct_with_refine(rendered, monkeypatch, tmp_path, capsys):
     assert not np.allclose(plain.bounds, refined.bounds)
     assert main(base + ["-o", str(tmp_path / "x.ply"), "--refine-poses"]) == 2
     assert "go with --refine" in capsys.readouterr().err
+
+
+def test_cuda_variant_without_cuda_is_a_one_line_error(rendered):
+    """In a subprocess: a failed set_variant must not disturb this test process's Mitsuba."""
+    import subprocess
+    import sys
+
+    tmp, folder = rendered
+    probe = subprocess.run([sys.executable, "-c", "import drjit as dr; print(dr.has_backend(dr.JitBackend.CUDA))"],
+                           capture_output=True, text=True)
+    if probe.stdout.strip() == "True":
+        pytest.skip("this machine has CUDA")
+    done = subprocess.run([sys.executable, "-m", "pipelines.cli", "score", str(tmp / "sofa.ply"), "--views", str(folder),
+                           "--variant", "cuda_ad_rgb"], capture_output=True, text=True)
+    assert done.returncode == 2
+    assert done.stderr.count("\n") == 1 and "cuda_ad_rgb is not usable on this machine" in done.stderr
