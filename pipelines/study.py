@@ -18,6 +18,8 @@ import csv
 import dataclasses
 import datetime as _dt
 import logging
+import os
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -83,6 +85,7 @@ def plan_study(cfg: StudyConfig, out: str | Path, cache: str | Path) -> StudyPla
     dataset = _dataset_stage(cfg.dataset)
     eval_cfg = apply_overrides(cfg.dataset, cfg.eval_dataset, where="eval_dataset") if cfg.eval_dataset else cfg.dataset
     eval_dataset = _dataset_stage(eval_cfg) if cfg.eval_dataset else dataset
+    check_plan_against_data(cfg, eval_cfg)
     plan = StudyPlan(cfg, Path(out) / cfg.name, Path(cache), dataset, eval_dataset, eval_cfg)
     for model in cfg.models:
         overrides = {**cfg.train, **cfg.model_overrides.get(model, {}), "data.categories": list(cfg.train_categories)}
@@ -102,6 +105,29 @@ def plan_study(cfg: StudyConfig, out: str | Path, cache: str | Path) -> StudyPla
                 }, [train.stage, eval_dataset])
                 plan.evals.append(EvalPlan(model, views, viewpoints, stage, eval_cfg))
     return plan
+
+
+def check_plan_against_data(cfg: StudyConfig, eval_cfg: Any) -> None:
+    """InputError, before any work, for settings the data sets cannot satisfy (procedural data:
+    the category lists are known up front; every source: the view counts)."""
+    from pipelines.dataset import _category_names
+
+    if cfg.dataset.source == "procedural":
+        trained = set(_category_names(cfg.dataset))
+        missing = [c for c in cfg.train_categories if c not in trained]
+        if missing:
+            raise InputError(f"train_categories {missing} are not in the data set's categories {sorted(trained)}")
+        evaluated = set(_category_names(eval_cfg))
+        missing = [c for c in cfg.test_categories if c not in evaluated]
+        if missing:
+            raise InputError(f"test_categories {missing} are not in the evaluation data set's categories {sorted(evaluated)}")
+        unseen = evaluated - set(cfg.train_categories)
+        if not unseen and not cfg.scope.seen_categories:
+            raise InputError("the evaluation data set has only training categories: nothing unseen to evaluate "
+                             "(set scope.seen_categories = true to evaluate them)")
+    if max(cfg.evaluation.views) > eval_cfg.views:
+        raise InputError(f"evaluation.views asks for {max(cfg.evaluation.views)} input views, the evaluation data set "
+                         f"renders {eval_cfg.views} per object")
 
 
 def describe_plan(plan: StudyPlan) -> str:
@@ -227,6 +253,22 @@ def _first_fscore(rec: dict[str, Any]) -> float:
     return rec[keys[0]] if keys else float("nan")
 
 
+#: Where a study's previous report waits while it runs again: a run that fails leaves no report
+#: that looks current, only ``stale/`` (removed when the new report is written).
+STALE = "stale"
+REPORT_FILES = ("results.json", "report.md", "report.html")
+
+
+def _set_aside_old_report(folder: Path) -> None:
+    present = [name for name in REPORT_FILES if (folder / name).is_file()]
+    if not present:
+        return
+    (folder / STALE).mkdir(parents=True, exist_ok=True)
+    for name in present:
+        os.replace(folder / name, folder / STALE / name)
+    log.info("the previous report of %s is in %s until this run finishes", folder.name, folder / STALE)
+
+
 #: Stage kinds ``run_study(until=...)`` can stop after.
 UNTIL_CHOICES = ("dataset", "train", "all")
 
@@ -239,6 +281,8 @@ def run_study(plan: StudyPlan, workers: int = 2, progress: bool = True, until: s
     """
     if until not in UNTIL_CHOICES:
         raise InputError(f"until must be one of {', '.join(UNTIL_CHOICES)}, got {until!r}")
+    if until == "all":
+        _set_aside_old_report(plan.folder)
     from pipelines.figures import qualitative_figures
     from pipelines.report import build_report
 
@@ -270,6 +314,7 @@ def run_study(plan: StudyPlan, workers: int = 2, progress: bool = True, until: s
     }
     write_json(plan.folder / "results.json", results)
     paths = build_report(plan.folder)
+    shutil.rmtree(plan.folder / STALE, ignore_errors=True)
     results["report"] = {k: str(v) for k, v in paths.items()}
     return results
 

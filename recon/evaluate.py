@@ -232,6 +232,17 @@ def evaluate_object(run: RunHandle, record, config: EvaluationConfig, out: Path,
     return rows
 
 
+def check_view_counts(records: list, config: EvaluationConfig, image_folder: str) -> None:
+    """InputError before any work when an object has fewer stored views than the largest view count."""
+    from recon.data import find_image_folder, list_view_files
+
+    wanted = max(config.views)
+    for record in records:
+        have = len(list_view_files(find_image_folder(record.path, image_folder)))
+        if have < wanted:
+            raise InputError(f"--views asks for up to {wanted} input views, this object has {have}", record.path)
+
+
 def failed_rows(label: str, record, config: EvaluationConfig, reason: str) -> list[dict[str, Any]]:
     """Rows of an object that cannot be evaluated at all (broken ground truth or cameras): worst-case metrics."""
     worst = worst_case_metrics(config.metrics.fscore_thresholds).as_row()
@@ -317,6 +328,7 @@ def evaluate_runs(
         records = kept
     if not records:
         raise InputError(f"no objects in split {config.split!r}", data_root)
+    check_view_counts(records, config, image_folder="auto")
     device = resolve_device(config.device)
     runs = load_runs([Path(r) for r in run_dirs], config, device, load_model)
     scorer = Scorer(config.refine.settings.variant)

@@ -113,14 +113,23 @@ def test_evaluate_two_runs_end_to_end_and_resume(tmp_path):
 def test_failed_prediction_counts_as_worst_case(tmp_path):
     root = make_eval_dataset(tmp_path / "data", categories=("ball",), per_category=1, views=3)
     (tmp_path / "r").mkdir()
-    config = EvaluationConfig(views=(5,), **SMALL)  # more views than the object has
+    config = EvaluationConfig(views=(2,), viewpoints=("elevation:80:90",), **SMALL)  # no view that high
     summary = evaluate_runs([tmp_path / "r"], root, tmp_path / "out", config,
                             load_model=stand_in_loader({"r": SphereModel()}), progress=False)
-    cell = summary["results"]["r"]["5-views/all"]
+    cell = summary["results"]["r"]["2-views/elevation:80:90"]
     assert cell["failed"] == 1 and cell["mean"]["iou"] == 0.0
     with open(tmp_path / "out" / "objects.csv") as f:
         row = next(csv.DictReader(f))
-    assert row["status"] == "failed" and "the object has 3" in row["reason"]
+    assert row["status"] == "failed" and "the object has 0" in row["reason"]
+
+
+def test_more_views_than_the_data_has_is_refused_before_any_work(tmp_path):
+    root = make_eval_dataset(tmp_path / "data", categories=("ball",), per_category=1, views=3)
+    (tmp_path / "r").mkdir()
+    with pytest.raises(InputError, match="up to 5 input views, this object has 3"):
+        evaluate_runs([tmp_path / "r"], root, tmp_path / "out", EvaluationConfig(views=(1, 5), **SMALL),
+                      load_model=stand_in_loader({"r": SphereModel()}), progress=False)
+    assert not (tmp_path / "out").exists()
 
 
 def test_object_with_nan_ground_truth_is_named_failed_and_the_evaluation_goes_on(tmp_path):

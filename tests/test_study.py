@@ -169,6 +169,27 @@ def test_unknown_model_or_train_key_fails_before_work(tmp_path, capsys):
     assert not (tmp_path / "out").exists() and not (tmp_path / "runs").exists()
 
 
+@pytest.mark.parametrize(
+    "old, new, message",
+    [
+        ('train_categories = ["chair"]', 'train_categories = ["sofa"]', r"train_categories \['sofa'\] are not in"),
+        ('test_categories = ["lamp"]', 'test_categories = ["table"]', r"test_categories \['table'\] are not in"),
+        ("views = [1, 2]", "views = [1, 5]", "asks for 5 input views, the evaluation data set renders 3"),
+        ('test_categories = ["lamp"]\n', "", None),
+    ],
+)
+def test_a_plan_the_data_cannot_satisfy_fails_at_dry_run(tmp_path, capsys, old, new, message):
+    text = TINY.replace(old, new)
+    if message is None:  # evaluation data of the training category only
+        text = text.replace("[evaluation]", '[eval_dataset]\ncategories = ["chair"]\n\n[evaluation]')
+        message = "nothing unseen to evaluate"
+    assert main(["study", str(_write(tmp_path, text)), "--out", str(tmp_path / "o"), "--cache", str(tmp_path / "c"),
+                 "--dry-run"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and __import__("re").search(message, err), err
+    assert not (tmp_path / "o").exists() and not (tmp_path / "c").exists()
+
+
 def test_dry_run_prints_plan(tmp_path, capsys):
     assert main(["study", str(_write(tmp_path)), "--out", str(tmp_path / "o"), "--cache", str(tmp_path / "c"), "--dry-run"]) == 0
     out = capsys.readouterr().out
@@ -199,3 +220,24 @@ def test_refinement_adds_columns_scores_and_a_report_section(finished, tmp_path)
                 assert r["iou"] == pytest.approx(base[(r["model"].split("+")[0], r["object"], r["views"])]["iou"])
     report = (refined.folder / "report.md").read_text()
     assert "Reprojection score and refinement" in report and "3D43D + refine (sil+depth)" in report
+
+
+def test_a_failed_run_leaves_no_report_that_looks_current(finished, tmp_path, monkeypatch):
+    import shutil
+
+    tmp, plan, _ = finished
+    folder = tmp_path / "out" / "tiny"
+    shutil.copytree(plan.folder, folder)  # a finished study with its report
+    again = plan_study(load_study(_write(tmp)), tmp_path / "out", plan.cache)
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("evaluation crashed")
+
+    monkeypatch.setattr(study_mod, "collect_records", broken)
+    with pytest.raises(RuntimeError):
+        run_study(again, workers=1, progress=False)
+    assert not (folder / "report.md").exists() and not (folder / "results.json").exists()
+    assert (folder / "stale" / "report.md").is_file()
+    monkeypatch.undo()
+    run_study(again, workers=1, progress=False)
+    assert (folder / "report.md").is_file() and not (folder / "stale").exists()
