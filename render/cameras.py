@@ -109,6 +109,52 @@ def camera_center(T: np.ndarray) -> np.ndarray:
     return -T[:, :3].T @ T[:, 3]
 
 
+def pose_problem(K: np.ndarray, T: np.ndarray, size: tuple[int, int], radius: float = 0.5 * 3 ** 0.5) -> str | None:
+    """What is wrong with a camera ``K`` (3, 3), ``T`` (3, 4) of an image ``size`` (W, H) looking at an
+    object inside the sphere of ``radius`` at the origin, or None when it can see it.
+
+    Checked: finite values; R orthonormal and right-handed (det +1); the camera centre outside the
+    object's bounding sphere; the origin in front of the camera; some point of the bounding sphere
+    (its centre, or one of 512 points on it and on the sphere of half its radius) projecting into
+    the image.
+    """
+    K, T = np.asarray(K, np.float64), np.asarray(T, np.float64)
+    if K.shape != (3, 3) or T.shape != (3, 4):
+        return f"K must be 3x3 and T 3x4, got {K.shape} and {T.shape}"
+    if not (np.isfinite(K).all() and np.isfinite(T).all()):
+        return "non-finite K or T"
+    from render.viewpoints import rotation_problem
+
+    problem = rotation_problem(T)
+    if problem:
+        return problem
+    R = T[:, :3]
+    distance = float(np.linalg.norm(camera_center(T)))
+    if distance <= radius:
+        return f"the camera is inside the object's bounding sphere (distance {distance:.3g} <= radius {radius:.3g})"
+    if T[2, 3] <= 0:
+        return "the camera has the object (the origin) behind it; is T world->camera, OpenCV?"
+    probe = _sphere_probe(radius)
+    cam = probe @ R.T + T[:, 3]
+    front = cam[:, 2] > 1e-9
+    uv = cam[front] @ K.T
+    uv = uv[:, :2] / uv[:, 2:3]
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] <= size[0]) & (uv[:, 1] >= 0) & (uv[:, 1] <= size[1])
+    if not inside.any():
+        return (f"the camera does not see the object region (no point of its bounding sphere of radius {radius:.3g} "
+                f"projects into the {size[0]}x{size[1]} image)")
+    return None
+
+
+def _sphere_probe(radius: float, n: int = 256) -> np.ndarray:
+    """The centre and ``n`` Fibonacci points on each of the spheres of radius ``radius`` and ``radius / 2``."""
+    k = np.arange(n) + 0.5
+    z = 1 - 2 * k / n
+    phi = np.pi * (1 + 5 ** 0.5) * k
+    unit = np.stack([np.sqrt(1 - z * z) * np.cos(phi), np.sqrt(1 - z * z) * np.sin(phi), z], axis=1)
+    return np.concatenate([np.zeros((1, 3)), radius * unit, 0.5 * radius * unit])
+
+
 def to_homogeneous(T: np.ndarray) -> np.ndarray:
     """(3, 4) -> (4, 4) with a last row ``[0, 0, 0, 1]``."""
     T = _check("T", T, (3, 4))

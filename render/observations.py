@@ -105,32 +105,21 @@ class ObservedViews:
 
 
 def check_cameras(K: np.ndarray, T: np.ndarray, size: tuple[int, int], where: str | Path | None) -> None:
-    """InputError unless every camera is finite, has square pixels, and sees the object region.
-
-    The object region is the unit cube at the origin (the normalized object frame): its centre must
-    be in front of the camera and its projection must overlap the image.
-    """
+    """InputError unless every camera is valid and sees the object region (:func:`render.cameras.pose_problem`)
+    and has square pixels (Mitsuba's perspective sensor)."""
     for k, (K_k, T_k) in enumerate(zip(K, T)):
-        if not (np.isfinite(K_k).all() and np.isfinite(T_k).all()):
-            raise InputError(f"view {k}: non-finite K or T", where)
+        check_camera_sees_object(K_k, T_k, size, f"view {k}", where)
         if abs(K_k[0, 0] - K_k[1, 1]) > 1e-6 * abs(K_k[0, 0]):
             raise InputError(f"view {k}: fx = {K_k[0, 0]:g} != fy = {K_k[1, 1]:g}; Mitsuba's perspective sensor "
                              "has square pixels (resample the image so that fx = fy)", where)
-        check_camera_sees_object(K_k, T_k, size, f"view {k}", where)
 
 
 def check_camera_sees_object(K: np.ndarray, T: np.ndarray, size: tuple[int, int], name: str,
                              where: str | Path | None) -> None:
-    """InputError unless the unit cube at the origin is in front of the camera and in its image."""
-    corners = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)])
-    uv, depth = cameras.project(np.vstack([np.zeros((1, 3)), corners]), K, T)
-    if depth[0] <= 0:
-        raise InputError(f"camera of {name} has the object (the origin) behind it; is T world->camera, OpenCV?", where)
-    front = uv[depth > 0]
-    (u0, v0), (u1, v1) = front.min(axis=0), front.max(axis=0)
-    if u1 < 0 or v1 < 0 or u0 > size[0] or v0 > size[1]:
-        raise InputError(f"camera of {name} does not see the object region (the unit cube at the origin "
-                         f"projects to u {u0:.0f}..{u1:.0f}, v {v0:.0f}..{v1:.0f}, image {size[0]}x{size[1]})", where)
+    """InputError naming ``name`` when the camera is not valid or does not see the unit cube at the origin."""
+    problem = cameras.pose_problem(K, T, size, radius=0.5)
+    if problem is not None:
+        raise InputError(f"camera of {name}: {problem}", where)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -15,6 +15,7 @@ integrators are built once per :class:`Renderer`, so memory stays bounded.
 
 from __future__ import annotations
 
+import logging
 import zlib
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -26,6 +27,8 @@ from render.configs import to_dict
 from render.errors import InputError
 from render.meshes import PreparedMesh, prepare_mesh, srgb_to_linear
 from render.viewpoints import ViewpointConfig, Viewpoints, sample_viewpoints
+
+log = logging.getLogger(__name__)
 
 #: Near and far clip planes of every sensor (normalized units).
 NEAR_CLIP, FAR_CLIP = 1e-2, 1e3
@@ -111,6 +114,9 @@ def check_config(config: RenderConfig) -> None:
         value = getattr(config, name)
         if len(value) != 3 or not all(0.0 <= c <= 1.0 for c in value):
             raise InputError(f"{name} must be three numbers in [0, 1], got {list(value)}")
+    from render.viewpoints import check_viewpoint_config
+
+    check_viewpoint_config(config.views)
 
 
 def object_seed(base_seed: int, category: str, model_id: str) -> int:
@@ -281,6 +287,12 @@ class Renderer:
         views = sample_viewpoints(self.config.views, seed) if views is None else views
         n = len(views)
         K_all = np.broadcast_to(self.default_K if K is None else np.asarray(K, float), (n, 3, 3)).copy()
+        radius = float(np.linalg.norm(prepared.vertices, axis=1).max())
+        where = self.config.views.poses_file if sampler.get("kind") == "poses" else None
+        for k in range(n):
+            problem = cameras.pose_problem(K_all[k], views.T[k], (self.config.width, self.config.height), radius)
+            if problem:
+                raise InputError(f"view {k}: {problem}", where or prepared.source)
         self.set_object(prepared)
         outputs = []
         for k in range(n):
@@ -288,6 +300,9 @@ class Renderer:
             if on_view is not None:
                 on_view(k)
         rgb, mask, depth, normal = (np.stack([o[i] for o in outputs]) for i in range(4))
+        for k in range(n):
+            if not mask[k].any() or mask[k].all():
+                log.warning("%s: view %d has an %s mask", prepared.source, k, "empty" if not mask[k].any() else "all-full")
         return RenderResult(
             rgb=rgb, mask=mask, depth=depth, normal=normal, K=K_all, viewpoints=views,
             loc=prepared.loc, scale=prepared.scale, seed=seed, sampler=sampler,

@@ -109,24 +109,63 @@ def load_poses(path: str | Path) -> Viewpoints:
     path = Path(path)
     try:
         entries = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+    except IsADirectoryError:
+        raise InputError("views.poses_file is a folder, not a JSON file of poses", path) from None
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise InputError(f"cannot read poses: {exc}", path) from None
     if isinstance(entries, dict):
         entries = entries.get("views", entries.get("poses"))
     if not isinstance(entries, list) or not entries:
         raise InputError("poses file must hold a non-empty list of poses", path)
+    if not all(isinstance(e, dict) for e in entries):
+        raise InputError("each pose must be an object with T or azimuth_deg/elevation_deg/distance", path)
     if all("T" in e for e in entries):
-        T = np.asarray([e["T"] for e in entries], float)
-        if T.shape[1:] != (3, 4):
+        try:
+            T = np.asarray([e["T"] for e in entries], float)
+        except (ValueError, TypeError):
+            raise InputError("every T must be a 3x4 matrix of numbers (a ragged or non-numeric T was found)", path) from None
+        if T.ndim != 3 or T.shape[1:] != (3, 4):
             raise InputError(f"each T must be 3x4, got {T.shape[1:]}", path)
+        for k, pose in enumerate(T):
+            problem = rotation_problem(pose)
+            if problem:
+                raise InputError(f"pose {k}: {problem}", path)
         return from_extrinsics(T)
     try:
-        return from_spherical(
-            [e["azimuth_deg"] for e in entries], [e["elevation_deg"] for e in entries],
-            [e["distance"] for e in entries],
-        )
-    except (KeyError, TypeError) as exc:
-        raise InputError(f"each pose needs T or azimuth_deg/elevation_deg/distance ({exc})", path) from None
+        values = [[float(e[key]) for e in entries] for key in ("azimuth_deg", "elevation_deg", "distance")]
+        views = from_spherical(*values)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"each pose needs numeric T or azimuth_deg/elevation_deg/distance ({exc})", path) from None
+    if not all(np.isfinite(v).all() for v in values):
+        raise InputError("non-finite azimuth, elevation or distance", path)
+    return views
+
+
+def rotation_problem(T: np.ndarray) -> str | None:
+    """What is wrong with the rotation of extrinsics ``T`` (3, 4), or None (finite, orthonormal, det +1)."""
+    if not np.isfinite(T).all():
+        return "non-finite T"
+    R = T[:, :3]
+    if not np.allclose(R @ R.T, np.eye(3), atol=1e-4):
+        return "the rotation of T is not orthonormal (R R^T != I)"
+    if np.linalg.det(R) < 0:
+        return "the rotation of T is a reflection (det R = -1): not a right-handed OpenCV camera"
+    return None
+
+
+def check_viewpoint_config(config: ViewpointConfig) -> None:
+    """InputError, before any object, for sampler settings no object can use."""
+    if config.kind != "poses" and config.count < 1:
+        raise InputError(f"views.count must be >= 1, got {config.count}")
+    if config.kind == "band":
+        lo, hi = config.elevation_range
+        if not -90.0 <= lo <= hi <= 90.0:
+            raise InputError(f"views.elevation_range must satisfy -90 <= lo <= hi <= 90, got {(lo, hi)}")
+    if config.kind in ("sphere", "ring", "band") and config.distance <= 0.5:
+        raise InputError(f"views.distance {config.distance:g} puts the camera inside every object (normalized "
+                         "objects reach 0.5 from the origin): use a distance above ~1")
+    if config.kind == "poses" and not config.poses_file:
+        raise InputError("views.kind=poses needs views.poses_file")
 
 
 def sample_viewpoints(config: ViewpointConfig, seed: int) -> Viewpoints:

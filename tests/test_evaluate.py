@@ -291,7 +291,8 @@ def test_reconstruct_bad_inputs_are_one_line_errors(monkeypatch, tmp_path, capsy
     assert _reconstruct(monkeypatch, tmp_path, model, files, cameras) == 2
     err = capsys.readouterr().err
     assert "does not see the object region" in err and err.count("\n") == 1
-    meta["views"][1]["T"] = (-np.asarray(meta["views"][1]["T"])).tolist()  # looking away
+    turn = np.diag([-1.0, 1.0, -1.0])  # half a turn about the camera's y axis: looking away
+    meta["views"][1]["T"] = (turn @ np.asarray(meta["views"][1]["T"])).tolist()
     cameras.write_text(json.dumps(meta))
     assert _reconstruct(monkeypatch, tmp_path, model, files, cameras) == 2
     assert "behind it" in capsys.readouterr().err

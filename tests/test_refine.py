@@ -126,8 +126,7 @@ def test_bad_input_is_one_clear_line(blob_views):
     with pytest.raises(InputError, match="iterations"):
         refine_mesh(start.vertices, start.faces, blob_views, RefineConfig(iterations=-1), renderer())
     away = blob_views.T.copy()
-    away[1, :, :3] = -away[1, :, :3]  # looks away from the object
-    away[1, :, 3] = -away[1, :, 3]
+    away[1] = np.diag([-1.0, 1.0, -1.0]) @ away[1]  # half a turn: looks away from the object
     from render.observations import check_cameras
 
     with pytest.raises(InputError, match="behind"):

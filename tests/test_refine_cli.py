@@ -106,7 +106,7 @@ def test_bad_inputs_are_one_line_errors(rendered, tmp_path, capsys):
     assert "square pixels" in error(["score", str(tmp / "sofa.ply"), "--views", str(opaque / "squashed.json"),
                                      "--mask-background", "0,0,0"])
     away = json.loads(json.dumps(meta))
-    away["views"][1]["T"] = (-np.asarray(away["views"][1]["T"])).tolist()
+    away["views"][1]["T"] = (np.diag([-1.0, 1.0, -1.0]) @ np.asarray(away["views"][1]["T"])).tolist()
     (opaque / "away.json").write_text(json.dumps(away))
     assert "behind it" in error(["score", str(tmp / "sofa.ply"), "--views", str(opaque / "away.json"),
                                  "--mask-background", "0,0,0"])

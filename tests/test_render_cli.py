@@ -115,3 +115,60 @@ def test_import_render_stays_light():
     code = ("import sys, render, render.cli, render.layout; import render.viewpoints;"
             "heavy = [m for m in ('mitsuba', 'drjit', 'torch') if m in sys.modules]; assert not heavy, heavy")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def _render_error(tmp_path, capsys, *flags):
+    mesh = write_meshes(tmp_path / "meshes")["box"]
+    rc = main(["render", str(mesh), "--out", str(tmp_path / "out"), "--width", "16", "--height", "16", "--spp", "1", *flags])
+    captured = capsys.readouterr()
+    return rc, captured.err + captured.out
+
+
+def test_degenerate_cameras_are_refused_before_rendering(tmp_path, capsys):
+    """Poses are validated once, where they are read or sampled: finite, orthonormal, right-handed,
+    the camera outside the object's bounding sphere, the object in front and in view."""
+    import numpy as np
+
+    from render import cameras
+
+    def poses(tmp, entries):
+        path = tmp / "poses.json"
+        path.write_text(json.dumps(entries))
+        return ["--views.kind", "poses", "--views.poses_file", str(path)]
+
+    good = cameras.look_at(np.array([0.0, 0.5, 2.0]))
+    nan = good.copy()
+    nan[0, 3] = np.nan
+    sheared = good.copy()
+    sheared[0, 0] *= 1.5
+    away = np.diag([-1.0, 1.0, -1.0]) @ good
+    sideways = cameras.look_at(np.array([0.0, 0.5, 2.0]), target=np.array([10.0, 0.5, -2.0]))  # 69 deg off
+    cases = [
+        ([{"T": nan.tolist()}], "poses.json: pose 0: non-finite T"),
+        ([{"T": sheared.tolist()}], "pose 0: the rotation of T is not orthonormal"),
+        ([{"T": (-good).tolist()}], "reflection"),
+        ([{"T": [[1, 0, 0], [0, 1]]}], "ragged or non-numeric T"),
+        ([{"azimuth_deg": "north", "elevation_deg": 0, "distance": 2}], "numeric T or azimuth"),
+        ([{"T": away.tolist()}], "view 0: the camera has the object (the origin) behind it"),
+        ([{"T": sideways.tolist()}], "does not see the object region"),
+        ([{"azimuth_deg": 0, "elevation_deg": 0, "distance": 0.3}], "inside the object's bounding sphere"),
+    ]
+    for k, (entries, message) in enumerate(cases):
+        tmp = tmp_path / f"case{k}"
+        tmp.mkdir()
+        rc, text = _render_error(tmp, capsys, *poses(tmp, entries))
+        assert rc != 0 and message in text, (message, text)
+        assert not list((tmp / "out").glob("*/*/cameras.json"))  # nothing rendered
+    folder = tmp_path / "folder"
+    folder.mkdir()
+    rc, text = _render_error(folder, capsys, "--views.kind", "poses", "--views.poses_file", str(folder))
+    assert rc == 2 and "is a folder, not a JSON file" in text
+
+
+def test_bad_sampler_settings_are_one_error_up_front(tmp_path, capsys):
+    for flags, message in ((["--views.count", "0"], "views.count must be >= 1"),
+                           (["--views.kind", "band", "--views.elevation_range", "40,10"], "elevation_range"),
+                           (["--views.distance", "0.1"], "inside every object")):
+        rc, text = _render_error(tmp_path, capsys, *flags)
+        assert rc == 2 and message in text and text.count("error:") == 1, text
+        assert not (tmp_path / "out" / "failures.json").exists()
