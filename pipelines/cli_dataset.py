@@ -47,7 +47,7 @@ def resolve_config(args: argparse.Namespace):
 
     cfg = DatasetConfig()
     if args.config:
-        cfg = configs.from_dict(DatasetConfig, configs.load_toml(args.config), where=str(args.config))
+        cfg = configs.load_config_file(DatasetConfig, args.config)
     cfg = configs.apply_overrides(cfg, configs.overrides_from_args(args))
     return with_source(cfg, args.shapenet, args.meshes)
 

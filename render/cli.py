@@ -52,7 +52,7 @@ def resolve_config(args: argparse.Namespace) -> RenderConfig:
     """The render config: defaults, then ``--config`` TOML, then flags."""
     cfg = RenderConfig()
     if getattr(args, "config", None):
-        cfg = configs.from_dict(RenderConfig, configs.load_toml(args.config), where=str(args.config))
+        cfg = configs.load_config_file(RenderConfig, args.config)
     return configs.apply_overrides(cfg, configs.overrides_from_args(args))
 
 

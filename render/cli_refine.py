@@ -141,7 +141,7 @@ def refine_config(args: argparse.Namespace):
 
     cfg = RefineConfig()
     if args.config:
-        cfg = configs.from_dict(RefineConfig, configs.load_toml(args.config), where=str(args.config))
+        cfg = configs.load_config_file(RefineConfig, args.config)
     overrides = configs.overrides_from_args(args)
     if args.refine_poses:
         overrides["poses.enabled"] = True

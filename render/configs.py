@@ -216,6 +216,16 @@ def load_toml(path: str | Path) -> dict[str, Any]:
         raise InputError(f"not valid TOML: {exc}", path) from None
 
 
+def load_config_file(cls: type[T], path: str | Path) -> T:
+    """A ``cls`` config read from the TOML file ``path``; errors name the file and the dotted key apart
+    (``cfg.toml: unknown config key 'hieght' ...``)."""
+    data = load_toml(path)
+    try:
+        return from_dict(cls, data)
+    except InputError as exc:
+        raise InputError(exc.message, path) from None
+
+
 def config_id(obj: Any, length: int = 12) -> str:
     """A short content hash of a config (or any JSON-able value): equal configs, equal ids."""
     blob = json.dumps(to_dict(obj), sort_keys=True, separators=(",", ":"))

@@ -64,7 +64,10 @@ def load_template(name: str) -> SceneTemplate:
             name=path.stem, description=data.get("description", ""),
             integrator=dict(data["integrator"]), environment=dict(data["environment"]),
         )
-    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+    except KeyError as exc:
+        raise InputError(f"scene template has no {exc.args[0]!r} (a template needs 'integrator' and "
+                         "'environment', see scenes/studio.json)", path) from None
+    except (json.JSONDecodeError, TypeError, ValueError) as exc:
         raise InputError(f"bad scene template: {exc}", path) from None
     if template.environment.get("type") not in ("constant", "studio"):
         raise InputError(f"environment.type must be 'constant' or 'studio', got {template.environment.get('type')!r}", path)

@@ -59,7 +59,12 @@ def test_config_file_and_bad_flags(tmp_path, capsys):
     assert doc["image_size"] == [16, 16] and doc["sampler"]["kind"] == "ring" and len(doc["views"]) == 2
     cfg.write_text("widht = 16\n")
     assert main(["render", str(tmp_path / "in"), "--out", str(out), "--config", str(cfg)]) == 2
-    assert "did you mean 'width'" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "did you mean 'width'" in err
+    assert f"{cfg}: unknown config key 'widht'" in err  # the file, then the key: never 'render.toml.widht'
+    cfg.write_text("[views]\ncuont = 2\n")
+    assert main(["render", str(tmp_path / "in"), "--out", str(out), "--config", str(cfg)]) == 2
+    assert f"{cfg}: unknown config key 'views.cuont'" in capsys.readouterr().err
     assert main(["render", str(tmp_path / "nothing"), "--out", str(out)]) == 2
     assert main(["render", str(tmp_path / "in"), "--out", str(out), "--variant", "nope"]) == 2
     assert "unknown Mitsuba variant 'nope'" in capsys.readouterr().err

@@ -307,3 +307,16 @@ def test_is_complete_needs_every_file(folder, tmp_path):
     (copy / "cameras.json").write_text("{")
     assert layout.num_views(copy) is None and not layout.is_complete(copy)
     assert [(c, m) for c, m, _ in layout.list_objects(tmp_path)] == [("meshes", "copy")]
+
+
+def test_scene_template_without_an_integrator_names_the_missing_key(tmp_path):
+    from render.errors import InputError
+    from render.scene import load_template
+
+    path = tmp_path / "mine.json"
+    path.write_text(json.dumps({"environment": {"type": "constant"}}))
+    with pytest.raises(InputError, match="scene template has no 'integrator'"):
+        load_template(str(path))
+    path.write_text("{not json")
+    with pytest.raises(InputError, match="bad scene template"):
+        load_template(str(path))
