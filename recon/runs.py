@@ -67,7 +67,10 @@ def read_checkpoint(path: Path) -> dict[str, Any]:
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - truncated file, foreign pickle
-        raise InputError(f"not a readable checkpoint: {exc}", path) from None
+        kind = "a truncated or corrupt file" if isinstance(exc, (EOFError, RuntimeError)) and "weights" not in str(exc) \
+            else "it holds objects other than tensors, or is not a torch file"
+        raise InputError(f"not a checkpoint written by 3d43d ({kind}); it was not loaded (read with "
+                         "weights_only=True, which never runs code from the file)", path) from None
     missing = [k for k in ("model", "step", "config", "dataset_id") if k not in state]
     if missing:
         raise InputError(f"checkpoint lacks {missing}", path)

@@ -273,3 +273,24 @@ def test_too_few_images_per_step_is_an_input_error(one_object, tmp_path):
     cfg = resolve_config("smoke", "occnet", overrides={"data.root": str(one_object), "data.image_size": 64})
     with pytest.raises(InputError, match="at least 2 images per step"):
         Trainer(cfg, tmp_path / "run", progress=False)
+
+
+class _Payload:
+    """A pickle that would run code when loaded unsafely."""
+
+    def __reduce__(self):
+        return (print, ("payload ran",))
+
+
+def test_foreign_or_malicious_checkpoints_are_refused_in_one_line(tmp_path, capsys):
+    malicious = tmp_path / "evil.pt"
+    torch.save({"model": _Payload()}, malicious)
+    truncated = tmp_path / "cut.pt"
+    truncated.write_bytes(malicious.read_bytes()[:40])
+    for path in (malicious, truncated):
+        with pytest.raises(InputError) as info:
+            runs.read_checkpoint(path)
+        message = str(info.value)
+        assert "\n" not in message and "not a checkpoint written by 3d43d" in message and "not loaded" in message
+        assert "weights_only=False" not in message
+    assert "payload ran" not in capsys.readouterr().out
