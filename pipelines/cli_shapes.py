@@ -16,6 +16,9 @@ import numpy as np
 from render import configs
 from render.errors import InputError
 
+#: Mesh formats ``shapes export`` writes (trimesh's exporters, chosen by the suffix).
+EXPORT_SUFFIXES = (".ply", ".obj", ".off", ".stl", ".glb")
+
 HELP = "procedural categories: a gallery picture (rows = categories, columns = seeds), mesh export"
 
 
@@ -106,6 +109,8 @@ def run(args: argparse.Namespace) -> int:
         from render.atomic import atomic_path
         from render.groundtruth import normalize_mesh
 
+        if args.out.suffix.lower() not in EXPORT_SUFFIXES:
+            raise InputError(f"the output must end in one of {', '.join(EXPORT_SUFFIXES)} (the mesh format)", args.out)
         mesh = generate(args.category, args.seed)
         if args.normalize:
             mesh = normalize_mesh(mesh)[0]

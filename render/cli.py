@@ -155,6 +155,8 @@ def run(args: argparse.Namespace) -> int:
     if args.recycle_every < 0:
         raise InputError(f"--recycle-every must be >= 0, got {args.recycle_every}")
     out: Path = args.out
+    if out.exists() and not out.is_dir():
+        raise InputError("--out must be a folder (the data set root), this is a file", out)
     sources = find_meshes(args.inputs)
     if not sources:
         raise InputError("no mesh files found (" + ", ".join(str(i) for i in args.inputs) + ")")

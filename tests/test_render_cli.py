@@ -177,3 +177,16 @@ def test_bad_sampler_settings_are_one_error_up_front(tmp_path, capsys):
         rc, text = _render_error(tmp_path, capsys, *flags)
         assert rc == 2 and message in text and text.count("error:") == 1, text
         assert not (tmp_path / "out" / "failures.json").exists()
+
+
+def test_output_paths_of_the_wrong_kind_are_one_line_errors(tmp_path, capsys):
+    mesh = write_meshes(tmp_path / "meshes")["box"]
+    a_file = tmp_path / "taken"
+    a_file.write_text("x")
+    assert main(["render", str(mesh), "--out", str(a_file)]) == 2
+    assert "--out must be a folder" in capsys.readouterr().err
+    for name in ("chair.xyz", "chair"):
+        assert main(["shapes", "export", "chair", "-o", str(tmp_path / name)]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "must end in one of .ply" in err
+        assert not (tmp_path / name).exists()
