@@ -126,3 +126,14 @@ def test_bad_inputs_are_one_line_input_errors(tmp_path, case):
 def test_wrong_type_is_a_type_error():
     with pytest.raises(TypeError, match="mesh must be"):
         prepare_mesh(42)
+
+
+def test_ascii_stl_with_a_latin1_name_loads(tmp_path):
+    """trimesh decodes non-UTF-8 text with charset_normalizer (a dependency of ours for that)."""
+    from render.meshes import load_mesh
+
+    tri = "facet normal 0 0 1\n outer loop\n  vertex 0 0 0\n  vertex 1 0 0\n  vertex 0 1 0\n endloop\nendfacet\n"
+    path = tmp_path / "piece.stl"
+    path.write_bytes(("solid pi\xe8ce\n" + tri + "endsolid pi\xe8ce\n").encode("latin-1"))
+    parts = load_mesh(path)
+    assert len(parts) == 1 and len(parts[0].faces) == 1
