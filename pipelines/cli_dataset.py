@@ -32,8 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     make.add_argument("--shapenet", metavar="PATH", help="ShapeNetCore v1/v2 root (sets source=shapenet, path=PATH)")
     make.add_argument("--meshes", metavar="DIR", help="a folder of meshes as one category (sets source=meshes, path=DIR)")
     configs.add_arguments(make, DatasetConfig)
-    for alias, dest in (("--res", "resolution"), ("--per-category", "per_category"), ("--first-seed", "first_seed")):
-        make.add_argument(alias, dest=f"cfg:{dest}", type=int, default=argparse.SUPPRESS, help=f"same as --{dest}")
+    for alias, field in (("--res", "resolution"), ("--per-category", "per_category"), ("--first-seed", "first_seed")):
+        configs.add_alias(make, alias, field)
     check = sub.add_parser("check", help="verify every object of a data set; exit 1 on problems")
     check.add_argument("root", type=Path)
     check.add_argument("--json", type=Path, help="also write the problems per object to this JSON file")
@@ -85,4 +85,7 @@ def run(args: argparse.Namespace) -> int:
 
     info = dataset_info(args.root)
     print(format_info(info))
+    if info.get("incomplete"):
+        print(f"incomplete: {info['incomplete']} (dataset make resumes it)")
+        return 1
     return 0

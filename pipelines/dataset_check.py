@@ -212,11 +212,30 @@ def dataset_info(root: str | Path) -> dict[str, Any]:
             lst = root / category / f"{split}.lst"
             row[split] = len(lst.read_text().split()) if lst.is_file() else 0
         categories[category] = row
+    if not meta and not objects:
+        raise InputError(f"not a data set: no {DATASET_FILE} and no object folders (make one with 3d43d dataset make)", root)
     first = next((f for _, _, f in objects if (f / "cameras.json").is_file()), None)
     cams = json.loads((first / "cameras.json").read_text()) if first else {}
     size = sum(p.stat().st_size for p in root.rglob("*") if p.is_file())
     return {"id": meta.get("id"), "categories": categories, "objects": len(objects),
-            "image_size": cams.get("image_size"), "views": len(cams.get("views", [])) or None, "disk_bytes": size}
+            "image_size": cams.get("image_size"), "views": len(cams.get("views", [])) or None, "disk_bytes": size,
+            "incomplete": _incompleteness(root, meta.get("config", {}), len(objects))}
+
+
+def _incompleteness(root: Path, config: dict[str, Any], found: int) -> str | None:
+    """Why a data set is not finished (objects missing, metadata missing), or None."""
+    missing = [name for name in (DATASET_FILE, METADATA_FILE) if not (root / name).is_file()]
+    if missing:
+        return f"{' and '.join(missing)} missing"
+    if config.get("source", "procedural") == "procedural":
+        from pipelines.dataset import DatasetConfig, _category_names
+        from render.configs import from_dict
+
+        expected = len(_category_names(from_dict(DatasetConfig, config))) * int(config.get("per_category", 0))
+        failed = len(json.loads((root / "failures.json").read_text())) if (root / "failures.json").is_file() else 0
+        if found + failed < expected:
+            return f"{found} of {expected} objects" + (f" ({failed} failed)" if failed else "")
+    return None
 
 
 def format_info(info: dict[str, Any]) -> str:

@@ -285,6 +285,25 @@ def add_arguments(
         )
 
 
+class _StoreOnce(argparse._StoreAction):
+    """A flag that may be given once: with aliases (``--res`` / ``--resolution``) a second value
+    would otherwise silently replace the first."""
+
+    def __call__(self, parser, namespace, values, option_string=None):  # type: ignore[override]
+        if hasattr(namespace, self.dest):
+            parser.error(f"{'/'.join(self.option_strings)} given twice (last: {option_string} {values})")
+        super().__call__(parser, namespace, values, option_string)
+
+
+def add_alias(parser: argparse.ArgumentParser, alias: str, field: str) -> None:
+    """Make ``alias`` (e.g. ``--res``) another name of the generated flag ``--field``; either may be given once."""
+    action = next(a for a in parser._actions if a.dest == f"cfg:{field}")
+    action.__class__ = _StoreOnce
+    action.option_strings.append(alias)
+    parser._option_string_actions[alias] = action
+    action.help = f"{action.help} (alias {alias})"
+
+
 def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
     """The dotted overrides the user typed, for :func:`apply_overrides`."""
     return {k[4:]: v for k, v in vars(args).items() if k.startswith("cfg:")}

@@ -83,7 +83,26 @@ def test_make_builds_complete_valid_dataset(tiny):
     assert info["objects"] == 6 and info["views"] == 3 and info["image_size"] == [32, 32]
     assert info["categories"]["lamp"] == {"name": "lamp", "objects": 3, "train": 1, "val": 1, "test": 1}
     assert "6 objects, 3 views at 32x32" in format_info(info)
-    assert main(["dataset", "info", str(root)]) == 0
+    assert main(["dataset", "info", str(root)]) == 0 and info["incomplete"] is None
+
+
+def test_info_says_when_a_folder_is_not_a_data_set_or_is_half_built(tiny, tmp_path, capsys):
+    root, _, _ = tiny
+    (tmp_path / "empty").mkdir()
+    assert main(["dataset", "info", str(tmp_path / "empty")]) == 2
+    assert "not a data set" in capsys.readouterr().err
+    half = tmp_path / "half"
+    shutil.copytree(root, half)
+    shutil.rmtree(half / "lamp" / "lamp-00002")
+    assert main(["dataset", "info", str(half)]) == 1
+    assert "incomplete: 5 of 6 objects" in capsys.readouterr().out
+
+
+def test_aliased_flags_may_be_given_once(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        main(["dataset", "make", "--out", str(tmp_path / "d"), "--res", "32", "--resolution", "48"])
+    assert "given twice" in capsys.readouterr().err
+    assert not (tmp_path / "d").exists()
 
 
 def test_make_again_skips_everything_and_refuses_other_config(tiny, tmp_path):
