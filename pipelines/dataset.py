@@ -25,7 +25,7 @@ import numpy as np
 import yaml
 
 from render import layout
-from render.atomic import atomic_dir, remove_stale_temporaries, write_json, write_text
+from render.atomic import atomic_dir, output_lock, remove_stale_temporaries, write_json, write_text
 from render.configs import config_id, to_dict
 from render.errors import InputError
 from render.groundtruth import GROUND_TRUTH_FILES, GroundTruthConfig, ground_truth_normalized, write_ground_truth
@@ -285,12 +285,18 @@ def _build_parallel(cfg: DatasetConfig, todo: list[ObjectTask], root: Path, work
 
 def make_dataset(cfg: DatasetConfig, root: str | Path, workers: int = 1, progress: bool = True) -> dict[str, Any]:
     """Build (or resume) the data set of ``cfg`` at ``root``; returns a summary with counts and seconds per stage."""
-    from tqdm import tqdm
-
     root = Path(root)
     if workers < 1:
         raise InputError(f"workers must be >= 1, got {workers}")
     tasks = list_tasks(cfg)
+    with output_lock(root, "dataset make"):
+        return _make(cfg, root, tasks, workers, progress)
+
+
+def _make(cfg: DatasetConfig, root: Path, tasks: list, workers: int, progress: bool) -> dict[str, Any]:
+    """:func:`make_dataset`'s work, holding the root's lock."""
+    from tqdm import tqdm
+
     ident = dataset_id(cfg)
     meta_path = root / DATASET_FILE
     if meta_path.is_file():

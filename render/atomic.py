@@ -90,6 +90,42 @@ def atomic_dir(path: str | Path) -> Iterator[Path]:
             shutil.rmtree(tmp, ignore_errors=True)
 
 
+#: Lock file of an output root (``render``, ``dataset make``): one writer at a time.
+LOCK_FILE = ".3d43d.lock"
+
+
+@contextlib.contextmanager
+def output_lock(root: str | Path, command: str) -> Iterator[None]:
+    """Hold an exclusive lock on the output folder ``root`` while ``command`` writes into it.
+
+    A second command into the same folder fails at once with an InputError naming the holder,
+    instead of silently doing all the work again. The lock is ``flock`` on ``root/.3d43d.lock``:
+    the kernel drops it when the holder dies, so a killed run never leaves a stale lock.
+    """
+    import fcntl
+
+    from render.errors import InputError
+
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    path = root / LOCK_FILE
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.read(fd, 200).decode(errors="replace").strip() or "another 3d43d command"
+        os.close(fd)
+        raise InputError(f"{holder} is writing into this folder; this run stops so as not to redo its work "
+                         "(wait for it, or choose another output folder)", root) from None
+    try:
+        os.ftruncate(fd, 0)
+        os.write(fd, f"3d43d {command} (pid {os.getpid()})".encode())
+        yield
+    finally:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
+
+
 def remove_stale_temporaries(folder: str | Path) -> int:
     """Delete ``.*.tmp`` folders/files left in ``folder`` by killed runs; return how many."""
     folder = Path(folder)

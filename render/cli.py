@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Callable
 
 from render import configs, layout, variant
-from render.atomic import remove_stale_temporaries
+from render.atomic import output_lock, remove_stale_temporaries
 from render.errors import InputError
 from render.meshes import MeshSource, find_meshes
 from render.renderer import RenderConfig, object_seed
@@ -141,8 +141,6 @@ def _views_per_object(cfg: RenderConfig) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
     from render.renderer import check_config
     from render.scene import load_template
 
@@ -160,6 +158,14 @@ def run(args: argparse.Namespace) -> int:
     sources = find_meshes(args.inputs)
     if not sources:
         raise InputError("no mesh files found (" + ", ".join(str(i) for i in args.inputs) + ")")
+    with output_lock(out, "render"):
+        return _render_sources(cfg, args, sources, out)
+
+
+def _render_sources(cfg: RenderConfig, args: argparse.Namespace, sources: list[MeshSource], out: Path) -> int:
+    """Render what is not done yet of ``sources`` into ``out`` (holding its lock)."""
+    from tqdm import tqdm
+
     for category in sorted({s.category for s in sources}):
         remove_stale_temporaries(out / category)
     todo = [s for s in sources if not layout.is_complete(layout.object_dir(out, s.category, s.model_id))]

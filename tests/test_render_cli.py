@@ -190,3 +190,27 @@ def test_output_paths_of_the_wrong_kind_are_one_line_errors(tmp_path, capsys):
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "must end in one of .ply" in err
         assert not (tmp_path / name).exists()
+
+
+def test_a_second_writer_into_the_same_output_stops_at_once(tmp_path, capsys):
+    """render and dataset make hold a lock on their output folder; a second run says who holds it."""
+    import fcntl
+    import os
+
+    from render.atomic import LOCK_FILE
+
+    out = tmp_path / "out"
+    out.mkdir()
+    fd = os.open(out / LOCK_FILE, os.O_RDWR | os.O_CREAT)
+    os.write(fd, b"3d43d render (pid 12345)")
+    fcntl.flock(fd, fcntl.LOCK_EX)
+    try:
+        rc, text = _render_error(tmp_path, capsys, "--out", str(out))
+        assert rc == 2 and "3d43d render (pid 12345) is writing into this folder" in text
+        assert main(["dataset", "make", "--out", str(out), "--categories", "chair", "--per-category", "1"]) == 2
+        assert "is writing into this folder" in capsys.readouterr().err
+    finally:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
+    rc, _ = _render_error(tmp_path, capsys, "--out", str(out))
+    assert rc == 0 and list(out.glob("*/*/cameras.json"))
