@@ -39,7 +39,7 @@ import numpy as np
 import torch
 
 from render.configs import add_arguments as add_config_arguments
-from render.configs import apply_overrides, overrides_from_args
+from render.configs import add_alias, apply_overrides, overrides_from_args
 from render.errors import InputError
 from render.observations import camera_arrays, check_camera_sees_object, read_camera_json
 
@@ -67,6 +67,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--depths", nargs="+", metavar="DEPTH",
                         help="for --refine: z-depth per image (.npz, key 'depth', 0 = none), e.g. from an RGB-D camera")
     add_config_arguments(parser, ExtractionConfig, prefix="extraction.")
+    add_alias(parser, "--faces", "extraction.simplify_faces")
     add_config_arguments(parser, RefineConfig, prefix="refine.")
 
 
@@ -183,6 +184,11 @@ def run(args: argparse.Namespace) -> int:
         mesh.export(tmp)
     print(f"wrote {output}: {len(mesh.vertices):,d} vertices, {len(mesh.faces):,d} faces, "
           f"from {len(images)} views at {info['image_size']} px, {result.n_queries:,d} queries, {seconds:.1f} s")
+    if config.simplify_faces and result.extracted_faces > len(result.mesh.faces):
+        print(f"simplified from {result.extracted_faces:,d} marching-cubes faces to the budget of {config.simplify_faces:,d}")
+    elif not config.simplify_faces and len(mesh.faces) > 20_000:
+        print(f"a {info['image_size']}-px model rarely carries {len(mesh.faces):,d} faces of detail: "
+              "--faces N simplifies the mesh to N faces")
     return 0
 
 

@@ -83,6 +83,8 @@ class ExtractionResult:
     """Number of points at which the field was evaluated."""
     logits: np.ndarray
     """(cells+1, cells+1, cells+1) float32 logits of the final grid (MISE: partly interpolated)."""
+    extracted_faces: int = 0
+    """Faces of the marching-cubes mesh before simplification (``simplify_faces``)."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -285,8 +287,9 @@ def extract_mesh(field: Field, config: ExtractionConfig | None = None) -> Extrac
     if config.refinement_steps:
         with torch.enable_grad():
             mesh = refine_mesh(mesh, field, config.threshold, config.refinement_steps)
+    extracted = len(mesh.faces)
     mesh = simplify_mesh(mesh, config.simplify_faces)
-    return ExtractionResult(mesh=mesh, n_queries=n_queries, logits=grid)
+    return ExtractionResult(mesh=mesh, n_queries=n_queries, logits=grid, extracted_faces=extracted)
 
 
 def dense_config(config: ExtractionConfig) -> ExtractionConfig:

@@ -259,6 +259,9 @@ def test_reconstruct_resizes_images_and_scales_K(monkeypatch, tmp_path, capsys):
     np.testing.assert_allclose(K[0, 1].numpy(), [[50 * 16 / 40, 0, 8], [0, 50 * 16 / 30, 8], [0, 0, 1]], rtol=1e-6)
     mesh = trimesh.load(tmp_path / "mesh.ply")
     assert len(mesh.faces) > 0 and "wrote" in capsys.readouterr().out
+    assert _reconstruct(monkeypatch, tmp_path, model, files, cameras, "--faces", "100") == 0
+    assert len(trimesh.load(tmp_path / "mesh.ply").faces) <= 110
+    assert "to the budget of 100" in capsys.readouterr().out
 
 
 def test_reconstruct_masks_the_background(monkeypatch, tmp_path):
