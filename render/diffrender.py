@@ -73,6 +73,10 @@ class DiffRenderer:
 
         self.dr = dr
         variant_lib.set_thread_count(threads)
+        # Simplified and marching-cubes meshes often have a few non-manifold vertices; Mitsuba warns
+        # about each one when it builds the edges the projective integrator samples. Those edges are
+        # still sampled, so the warnings only drown the progress bars.
+        mi.set_log_level(mi.LogLevel.Error)
         props = mi.Properties()
         props["bsdf"] = mi.load_dict({"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.0}})
         props["emitter"] = mi.load_dict({"type": "area", "radiance": {"type": "rgb", "value": 1.0}})
