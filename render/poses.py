@@ -47,9 +47,13 @@ def correct(T: np.ndarray, omega: np.ndarray, tau: np.ndarray) -> np.ndarray:
 
 
 def rotation_error_deg(T_a: np.ndarray, T_b: np.ndarray) -> float:
-    """Angle (degrees) of the relative rotation between the cameras ``T_a`` and ``T_b`` (3, 4)."""
-    relative = T_a[:, :3] @ T_b[:, :3].T
-    return float(np.degrees(np.arccos(np.clip((np.trace(relative) - 1) / 2, -1.0, 1.0))))
+    """Angle (degrees) of the relative rotation between the cameras ``T_a`` and ``T_b`` (3, 4).
+
+    From ``||R_a - R_b||_F = 2 sqrt(2) sin(angle / 2)``, which stays accurate near 0 (the arccos of
+    the trace turns float32 rounding of R into hundredths of a degree there).
+    """
+    chord = np.linalg.norm(np.asarray(T_a, np.float64)[:, :3] - np.asarray(T_b, np.float64)[:, :3])
+    return float(np.degrees(2.0 * np.arcsin(min(1.0, chord / (2.0 * np.sqrt(2.0))))))
 
 
 def centre_error(T_a: np.ndarray, T_b: np.ndarray) -> float:

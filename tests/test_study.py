@@ -241,3 +241,25 @@ def test_a_failed_run_leaves_no_report_that_looks_current(finished, tmp_path, mo
     monkeypatch.undo()
     run_study(again, workers=1, progress=False)
     assert (folder / "report.md").is_file() and not (folder / "stale").exists()
+
+
+def test_camera_noise_regime_with_pose_refinement(finished, tmp_path):
+    """The pose-noise study's path: noisy input cameras (views 1..), refinement with pose correction,
+    the cameras' rotation error before and after in the records."""
+    tmp, plan, _ = finished
+    text = TINY.replace('name = "tiny"', 'name = "tiny-poses"').replace("views = [1, 2]", "views = [2]").replace(
+        "[evaluation.extraction]", 'viewpoints = ["all+noise:4:0.01"]\n\n[evaluation.extraction]').replace(
+        "[scope]", '[evaluation.refine]\nvariants = ["sil+depth+poses"]\n\n'
+        "[evaluation.refine.settings]\niterations = 4\ncheck_every = 4\n\n"
+        "[evaluation.refine.settings.poses]\niterations_before = 4\n\n[scope]")
+    text = text.replace("qualitative_per_category = 1", "qualitative_per_category = 0").replace(
+        'models = ["3d43d", "occnet"]', 'models = ["3d43d"]')
+    noisy = plan_study(load_study(_write(tmp_path, text, "poses.toml")), tmp_path / "out", plan.cache)
+    records = run_study(noisy, workers=1, progress=False)["records"]
+    assert {r["model"] for r in records} == {"3d43d", "3d43d+refine-sil+depth+poses"}
+    for r in records:
+        assert r["viewpoints"] == "all+noise:4:0.01"
+        assert r["pose_error_deg"] == pytest.approx(4.0 / 2, abs=1e-6)  # view 1 of 2 is off by 4 degrees
+        if "+refine-" in r["model"]:
+            assert r["pose_error_after_deg"] >= 0.0
+    assert "pose error" in (noisy.folder / "report.md").read_text()
