@@ -233,19 +233,12 @@ def observed_views(args: argparse.Namespace, native: list):
 def refine_prediction(mesh, views, cfg, output: Path):
     """The predicted mesh refined against ``views`` (the guard may keep it as it is); prints what happened."""
     import trimesh
-    from tqdm import tqdm
 
     from render.atomic import write_json
+    from render.cli_refine import refine_with_progress
     from render.observations import views_json
-    from render.refine import refine_mesh
 
-    total = cfg.iterations + (cfg.poses.iterations_before if cfg.poses.enabled else 0)
-    with tqdm(total=total, desc="refine", unit="it") as bar:
-        def on_iteration(i: int, loss: float) -> None:
-            bar.set_postfix_str(f"loss {loss:.4f}")
-            bar.update()
-
-        result = refine_mesh(mesh.vertices, mesh.faces, views, cfg, on_iteration=on_iteration)
+    result = refine_with_progress(mesh.vertices, mesh.faces, views, cfg)
     after = result.after.mask_iou if result.after else float("nan")
     print(f"refinement: {result.reason}; mask IoU {result.before.mask_iou:.3f} -> {after:.3f} "
           f"({result.iterations} iterations, {result.seconds:.1f} s)")

@@ -150,23 +150,28 @@ def refine_config(args: argparse.Namespace):
     return configs.apply_overrides(cfg, overrides)
 
 
-def run_refine(args: argparse.Namespace) -> int:
+def refine_with_progress(vertices: np.ndarray, faces: np.ndarray, views, cfg, progress: bool = True):
+    """:func:`render.refine.refine_mesh` with a progress bar over iterations showing the loss."""
     from tqdm import tqdm
 
     from render.refine import refine_mesh
 
+    total = cfg.iterations + (cfg.poses.iterations_before if cfg.poses.enabled else 0)
+    with tqdm(total=total, desc="refine", unit="it", disable=not progress) as bar:
+        def on_iteration(i: int, loss: float) -> None:
+            bar.set_postfix_str(f"loss {loss:.4f}")
+            bar.update()
+
+        return refine_mesh(vertices, faces, views, cfg, on_iteration=on_iteration)
+
+
+def run_refine(args: argparse.Namespace) -> int:
     if args.output.suffix.lower() not in MESH_SUFFIXES:
         raise InputError(f"output must end in {', '.join(MESH_SUFFIXES)}", args.output)
     cfg = refine_config(args)
     vertices, faces = load_mesh(args.mesh)
     views = load_views(args)
-    total = cfg.iterations + (cfg.poses.iterations_before if cfg.poses.enabled else 0)
-    with tqdm(total=total, desc="refine", unit="it", disable=args.no_progress) as bar:
-        def on_iteration(i: int, loss: float) -> None:
-            bar.set_postfix_str(f"loss {loss:.4f}")
-            bar.update()
-
-        result = refine_mesh(vertices, faces, views, cfg, on_iteration=on_iteration)
+    result = refine_with_progress(vertices, faces, views, cfg, progress=not args.no_progress)
     write_refined(result, args, views, cfg)
     before, after = result.before, result.after
     print(f"{'kept the refined mesh' if result.accepted else 'kept the input mesh'}: {result.reason}")
