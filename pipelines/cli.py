@@ -31,6 +31,7 @@ COMMANDS: dict[str, str] = {
     "score": "render.cli_score",
     "refine": "render.cli_refine",
     "study": "pipelines.cli_study",
+    "sweep": "pipelines.cli_sweep",
     "report": "pipelines.cli_report",
     "demo": "pipelines.cli_demo",
 }

@@ -47,6 +47,14 @@ def parse_overrides(items: list[str]) -> dict[str, Any]:
     return out
 
 
+def command_line() -> str:
+    """The command as the user typed it (program name shortened to ``3d43d``)."""
+    import shlex
+    import sys
+
+    return " ".join(["3d43d"] + [shlex.quote(a) for a in sys.argv[1:]])
+
+
 def run_study_file(path: Path, args: argparse.Namespace) -> int:
     from pipelines.cli_report import headline_text
     from pipelines.report import headline
@@ -58,7 +66,8 @@ def run_study_file(path: Path, args: argparse.Namespace) -> int:
     print(describe_plan(plan))
     if args.dry_run:
         return 0
-    results = run_study(plan, workers=args.workers, progress=not args.quiet, until=args.until)
+    results = run_study(plan, workers=args.workers, progress=not args.quiet, until=args.until,
+                        command=command_line())
     if "stopped_after" in results:
         done = results.get("runs") or results.get("datasets")
         print(f"stopped after the {results['stopped_after']} stages as asked (--until): {done}")

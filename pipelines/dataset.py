@@ -64,6 +64,9 @@ class DatasetConfig:
     """Viewpoint sampler (see render.viewpoints); r2n2 = 3D-R2N2's azimuth/elevation/distance ranges."""
     distance: float = 2.0
     """Camera distance for the sphere, ring and band samplers (r2n2 draws its own)."""
+    r2n2_framing: Literal["object", "fixed"] = "object"
+    """r2n2 distances relative to each object's bounding-box diagonal ("object", as R2N2 on
+    ShapeNet) or to the constant sqrt(3) of generator 2 ("fixed": most objects smaller)."""
     elevation_deg: float = 30.0
     """Elevation of the ring sampler, degrees."""
     elevation_range: tuple[float, float] = (-10.0, 40.0)
@@ -114,7 +117,8 @@ class Outcome:
 #: bumped whenever the code changes what a config builds (shapes, renderer, samplers, ground
 #: truth), so cached data sets of an older generator are not mistaken for current ones.
 #: 2: r2n2 distances relative to the sqrt(3) diagonal; NaN-free renders.
-GENERATOR_VERSION = 2
+#: 3: r2n2 distances relative to each object's diagonal by default (``r2n2_framing``).
+GENERATOR_VERSION = 3
 
 
 def dataset_id(cfg: DatasetConfig) -> str:
@@ -125,7 +129,8 @@ def dataset_id(cfg: DatasetConfig) -> str:
 def render_config(cfg: DatasetConfig, threads: int = 0) -> RenderConfig:
     """The renderer settings of ``cfg``."""
     views = ViewpointConfig(kind=cfg.sampler, count=cfg.views, distance=cfg.distance,
-                            elevation_deg=cfg.elevation_deg, elevation_range=cfg.elevation_range)
+                            elevation_deg=cfg.elevation_deg, elevation_range=cfg.elevation_range,
+                            r2n2_framing=cfg.r2n2_framing)
     return RenderConfig(width=cfg.resolution, height=cfg.resolution, spp=cfg.spp, fov_deg=cfg.fov_deg,
                         scene=cfg.scene, seed=cfg.seed, threads=threads, views=views)
 
@@ -303,7 +308,7 @@ def _make(cfg: DatasetConfig, root: Path, tasks: list, workers: int, progress: b
         old = json.loads(meta_path.read_text()).get("id")
         if old != ident:
             raise InputError(f"folder holds another data set (id {old}, this config {ident}); choose another --out", root)
-    write_json(meta_path, {"id": ident, "config": to_dict(cfg)})
+    write_json(meta_path, {"id": ident, "generator": GENERATOR_VERSION, "config": to_dict(cfg)})
     for category in sorted({t.category for t in tasks}):
         remove_stale_temporaries(root / category)
     todo = [t for t in tasks if not object_complete(layout.object_dir(root, t.category, t.model_id))]

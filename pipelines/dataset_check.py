@@ -183,7 +183,7 @@ def check_dataset(root: str | Path, progress: bool = True) -> dict[str, list[str
             if not lst.is_file():
                 top.append(f"missing {category}/{split}.lst")
                 continue
-            for model_id in lst.read_text().split():
+            for model_id in layout.read_split(lst):
                 if not (root / category / model_id).is_dir():
                     top.append(f"{category}/{split}.lst lists {model_id}, which has no folder")
     if top:
@@ -210,16 +210,31 @@ def dataset_info(root: str | Path) -> dict[str, Any]:
         row = {"name": names.get(category, category), "objects": sum(c == category for c, _, _ in objects)}
         for split in SPLITS:
             lst = root / category / f"{split}.lst"
-            row[split] = len(lst.read_text().split()) if lst.is_file() else 0
+            row[split] = len(layout.read_split(lst)) if lst.is_file() else 0
         categories[category] = row
     if not meta and not objects:
         raise InputError(f"not a data set: no {DATASET_FILE} and no object folders (make one with 3d43d dataset make)", root)
     first = next((f for _, _, f in objects if (f / "cameras.json").is_file()), None)
     cams = json.loads((first / "cameras.json").read_text()) if first else {}
     size = sum(p.stat().st_size for p in root.rglob("*") if p.is_file())
+    coverage = np.asarray(layout.mask_coverage([f for _, _, f in objects]))
+    config = meta.get("config", {})
     return {"id": meta.get("id"), "categories": categories, "objects": len(objects),
             "image_size": cams.get("image_size"), "views": len(cams.get("views", [])) or None, "disk_bytes": size,
-            "incomplete": _incompleteness(root, meta.get("config", {}), len(objects))}
+            "coverage": {"median": float(np.median(coverage)), "p10": float(np.percentile(coverage, 10)),
+                         "views": int(coverage.size)} if coverage.size else None,
+            "framing": _framing(meta, cams),
+            "incomplete": _incompleteness(root, config, len(objects))}
+
+
+def _framing(meta: dict[str, Any], cams: dict[str, Any]) -> str | None:
+    """How the r2n2 sampler framed the objects: per-object diagonal or the constant, or None."""
+    sampler = cams.get("sampler") or {}
+    if sampler.get("kind") != "r2n2":
+        return None
+    if sampler.get("r2n2_framing", "fixed") == "fixed":  # generator 2 knew only the constant
+        return f"r2n2 distances relative to the constant diagonal {sampler.get('r2n2_diagonal', 3 ** 0.5):.3f}"
+    return "r2n2 distances relative to each object's bounding-box diagonal"
 
 
 def _incompleteness(root: Path, config: dict[str, Any], found: int) -> str | None:
@@ -246,5 +261,11 @@ def format_info(info: dict[str, Any]) -> str:
     size = info["image_size"]
     lines.append(f"{info['objects']} objects, {info['views']} views at {size[0]}x{size[1]}" if size else
                  f"{info['objects']} objects")
+    coverage = info.get("coverage")
+    if coverage:
+        lines.append(f"coverage: the object covers a median {100 * coverage['median']:.1f}% of the image "
+                     f"(10th percentile {100 * coverage['p10']:.1f}%) over {coverage['views']} views")
+    if info.get("framing"):
+        lines.append(f"framing: {info['framing']}")
     lines.append(f"disk {info['disk_bytes'] / 2**20:.1f} MiB, id {info['id']}")
     return "\n".join(lines)

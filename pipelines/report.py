@@ -285,6 +285,7 @@ def build_report(study_dir: str | Path) -> dict[str, Path]:
         "Empty or failed predictions count with OccNet's worst-case values.",
         "",
     ]
+    md += provenance_lines(results.get("provenance"))
     failures = failure_counts(records)
     if failures:
         md += ["Failed/empty predictions (counted with OccNet's worst-case values): "
@@ -306,6 +307,22 @@ def build_report(study_dir: str | Path) -> dict[str, Path]:
     write_text(study_dir / "report.md", md_text)
     write_text(study_dir / "report.html", markdown_to_html(md_text, study_dir, title=f"Study {results.get('study', '')}"))
     return {"md": study_dir / "report.md", "html": study_dir / "report.html"}
+
+
+def provenance_lines(provenance: dict[str, Any] | None) -> list[str]:
+    """Machine, code commit, command and wall time per stage, as report lines (none for old results)."""
+    if not provenance:
+        return []
+    from pipelines.provenance import machine_line
+
+    lines = [f"{machine_line({**provenance['machine'], 'commit': provenance.get('commit')})}. "
+             f"Command: `{provenance.get('command') or '?'}`.", ""]
+    stages = provenance.get("stages") or []
+    if stages:
+        lines += ["Wall time per stage (a stage cached from an earlier run shows when it finished): "
+                  + "; ".join(f"{s['kind']} {s['name']} {s['seconds'] / 60:.1f} min ({s['finished'][:16]})"
+                              for s in stages if s.get("seconds") is not None) + ".", ""]
+    return lines
 
 
 def reprojection_section(records: list[dict]) -> list[str]:

@@ -273,7 +273,8 @@ def _set_aside_old_report(folder: Path) -> None:
 UNTIL_CHOICES = ("dataset", "train", "all")
 
 
-def run_study(plan: StudyPlan, workers: int = 2, progress: bool = True, until: str = "all") -> dict[str, Any]:
+def run_study(plan: StudyPlan, workers: int = 2, progress: bool = True, until: str = "all",
+              command: str = "") -> dict[str, Any]:
     """Run every stage not yet cached, then write results.json and the report.
 
     ``until``: ``dataset`` or ``train`` stops after those stages (e.g. train on one machine, then
@@ -284,6 +285,7 @@ def run_study(plan: StudyPlan, workers: int = 2, progress: bool = True, until: s
     if until == "all":
         _set_aside_old_report(plan.folder)
     from pipelines.figures import qualitative_figures
+    from pipelines.provenance import code_commit, machine, stage_times
     from pipelines.report import build_report
 
     cfg = plan.cfg
@@ -311,6 +313,8 @@ def run_study(plan: StudyPlan, workers: int = 2, progress: bool = True, until: s
         "runs": {m: {"run_dir": str(d), "stage": plan.trains[m].stage.id} for m, d in run_dirs.items()},
         "records": records,
         "qualitative": qualitative,
+        "provenance": {"machine": machine(), "commit": code_commit(), "command": command,
+                       "stages": stage_times(plan.stages())},
     }
     write_json(plan.folder / "results.json", results)
     paths = build_report(plan.folder)

@@ -28,6 +28,7 @@ import yaml
 from PIL import Image
 
 from recon.config import DataConfig
+from render import layout
 from render.configs import config_id
 from render.errors import InputError
 
@@ -227,12 +228,11 @@ def list_objects(root: str | Path, categories: tuple[str, ...], split: str) -> l
         lst = root / cat / f"{split}.lst"
         if not lst.is_file():
             raise InputError(f"no {split}.lst split file", lst)
-        for model_id in (line.strip() for line in lst.read_text().splitlines()):
-            if model_id:
-                path = root / cat / model_id
-                if not path.is_dir():
-                    raise InputError(f"object {model_id!r} listed in {lst.name} has no folder", path)
-                records.append(ObjectRecord(cat, model_id, path))
+        for model_id in layout.read_split(lst):
+            path = root / cat / model_id
+            if not path.is_dir():
+                raise InputError(f"object {model_id!r} listed in {lst.name} has no folder", path)
+            records.append(ObjectRecord(cat, model_id, path))
     return records
 
 

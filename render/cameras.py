@@ -146,6 +146,18 @@ def pose_problem(K: np.ndarray, T: np.ndarray, size: tuple[int, int], radius: fl
     return None
 
 
+def fit_distance(K: np.ndarray, size: tuple[int, int], radius: float) -> float:
+    """Smallest distance from which a sphere of ``radius`` centred on the optical axis lies inside an
+    image ``size`` (W, H) of intrinsics ``K`` (3, 3): ``radius / sin(a)``, with ``a`` the smallest
+    angle from the principal point to an image edge."""
+    K = _check("K", K, (3, 3))
+    (fx, _, cx), (_, fy, cy) = K[0], K[1]
+    half_angle = min(np.arctan(min(cx, size[0] - cx) / fx), np.arctan(min(cy, size[1] - cy) / fy))
+    if not half_angle > 0:
+        raise ValueError(f"the principal point ({cx:g}, {cy:g}) is not inside the {size[0]}x{size[1]} image")
+    return float(radius / np.sin(half_angle))
+
+
 def _sphere_probe(radius: float, n: int = 256) -> np.ndarray:
     """The centre and ``n`` Fibonacci points on each of the spheres of radius ``radius`` and ``radius / 2``."""
     k = np.arange(n) + 0.5

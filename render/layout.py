@@ -58,6 +58,27 @@ def is_complete(object_folder: str | Path, required: tuple[str, ...] = ()) -> bo
     return all(p.is_file() for p in render_files(folder, n)) and all((folder / r).is_file() for r in required)
 
 
+def read_split(path: str | Path) -> list[str]:
+    """Model ids of a split file (``<category>/<split>.lst``): one id per line, kept whole (ids may
+    hold spaces); blank lines and surrounding whitespace ignored."""
+    return [line.strip() for line in Path(path).read_text(encoding="utf-8").splitlines() if line.strip()]
+
+
+def mask_coverage(object_folders: list[Path]) -> list[float]:
+    """Fraction of the image the object covers, per view of each of ``object_folders`` (from mask/)."""
+    import numpy as np
+    from PIL import Image
+
+    fractions = []
+    for folder in object_folders:
+        for k in range(num_views(folder) or 0):
+            path = view_paths(folder, k)["mask"]
+            if path.is_file():
+                with Image.open(path) as image:
+                    fractions.append(float((np.asarray(image) > 127).mean()))
+    return fractions
+
+
 def list_objects(root: str | Path) -> list[tuple[str, str, Path]]:
     """``(category, model_id, folder)`` of every object folder under ``root`` (temporaries skipped), sorted."""
     root = Path(root)

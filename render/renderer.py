@@ -269,6 +269,23 @@ class Renderer:
         mask, depth, normal = self.aov_pass(K, T)
         return rgb, mask, depth, normal
 
+    def sample_views(
+        self, prepared: PreparedMesh, seed: int, K: np.ndarray | None = None,
+    ) -> tuple[Viewpoints, dict[str, Any]]:
+        """The configured viewpoints of one object and the sampler record of its ``cameras.json``.
+
+        The r2n2 sampler is framed by the object's bounding-box diagonal (``views.r2n2_framing``)
+        and never nearer than the distance at which its bounding sphere fits in the image of ``K``
+        (None: the configured fov); the record holds the diagonal used.
+        """
+        sampler = to_dict(self.config.views)
+        diagonal = bounding_box_diagonal(prepared.vertices)
+        first_K = self.default_K if K is None else np.asarray(K, float).reshape(-1, 3, 3)[0]
+        fit = cameras.fit_distance(first_K, (self.config.width, self.config.height), 0.5 * diagonal)
+        if sampler["kind"] == "r2n2":
+            sampler["object_diagonal"] = diagonal
+        return sample_viewpoints(self.config.views, seed, object_diagonal=diagonal, fit_distance=fit), sampler
+
     def render(
         self, mesh: Any, views: Viewpoints | None = None, seed: int | None = None, K: np.ndarray | None = None,
         on_view: Callable[[int], None] | None = None,
@@ -283,8 +300,10 @@ class Renderer:
         """
         seed = self.config.seed if seed is None else int(seed)
         prepared = self.prepare(mesh)
-        sampler = to_dict(self.config.views) if views is None else {"kind": "explicit"}
-        views = sample_viewpoints(self.config.views, seed) if views is None else views
+        if views is None:
+            views, sampler = self.sample_views(prepared, seed, K)
+        else:
+            sampler = {"kind": "explicit"}
         n = len(views)
         K_all = np.broadcast_to(self.default_K if K is None else np.asarray(K, float), (n, 3, 3)).copy()
         radius = float(np.linalg.norm(prepared.vertices, axis=1).max())
@@ -308,6 +327,11 @@ class Renderer:
             loc=prepared.loc, scale=prepared.scale, seed=seed, sampler=sampler,
             source=prepared.source,
         )
+
+
+def bounding_box_diagonal(vertices: np.ndarray) -> float:
+    """Length of the diagonal of the axis-aligned bounding box of ``vertices`` (N, 3)."""
+    return float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0)))
 
 
 def render_views(

@@ -6,9 +6,13 @@ One typed config (:class:`ViewpointConfig`) with a ``kind``:
 * ``ring``: ``count`` azimuths evenly spaced (from a seeded random start when ``random_start``)
   at the fixed elevation ``elevation_deg``;
 * ``r2n2``: the 3D-R2N2 scheme (Choy et al. 2016): azimuth U[0, 360), elevation U[25, 30] deg,
-  distance U[0.65, 0.95] x 1.75 x ``r2n2_diagonal``. Choy et al.'s distances are relative to
-  ShapeNet's normalization (bounding-box diagonal 1); ours makes the largest *edge* 1, so the
-  diagonal is up to sqrt(3) and the distances are scaled by that (default) so no object is cropped;
+  distance U[0.65, 0.95] x 1.75 x D. Choy et al.'s distances are relative to ShapeNet's
+  normalization (bounding-box diagonal 1). Ours makes the largest *edge* 1, so by default
+  (``r2n2_framing = "object"``) D is each object's own bounding-box diagonal, which frames every
+  object as R2N2 frames ShapeNet's, and a draw nearer than the distance at which the bounding
+  sphere (diameter D) fits in the image is moved out to it (at 49.13 deg: ratios below 0.687
+  of R2N2's 0.65-0.95, about 12% of the draws); ``"fixed"`` uses the constant ``r2n2_diagonal`` (sqrt(3), the
+  largest possible diagonal, generator 2) for every object, which leaves most objects small;
 * ``band``: directions uniform on the sphere between elevations ``elevation_range`` (lo, hi)
   (held-out-viewpoint studies);
 * ``poses``: an explicit list read from the JSON file ``poses_file``: a list of objects, each
@@ -51,9 +55,12 @@ class ViewpointConfig:
     """Start the ring at a seeded random azimuth instead of 0 (kind=ring)."""
     elevation_range: tuple[float, float] = (-10.0, 40.0)
     """Elevation band (lo, hi) in degrees (kind=band)."""
+    r2n2_framing: Literal["object", "fixed"] = "object"
+    """What the r2n2 distances are relative to: "object" = each object's bounding-box diagonal (as
+    R2N2 on ShapeNet's diagonal-1 objects), "fixed" = the constant ``r2n2_diagonal`` for all."""
     r2n2_diagonal: float = 3.0 ** 0.5
-    """Unit of the r2n2 distances: the bounding-box diagonal they are relative to (ShapeNet: 1;
-    our unit-largest-edge objects: up to sqrt(3), the default, so no view crops the object)."""
+    """The constant diagonal of ``r2n2_framing = "fixed"`` (sqrt(3): the largest diagonal of our
+    unit-largest-edge objects, so no view crops any object)."""
     poses_file: str = ""
     """JSON file of explicit poses (kind=poses)."""
 
@@ -166,10 +173,35 @@ def check_viewpoint_config(config: ViewpointConfig) -> None:
                          "objects reach 0.5 from the origin): use a distance above ~1")
     if config.kind == "poses" and not config.poses_file:
         raise InputError("views.kind=poses needs views.poses_file")
+    if config.r2n2_framing not in ("object", "fixed"):
+        raise InputError(f"views.r2n2_framing must be 'object' or 'fixed', got {config.r2n2_framing!r}")
+    if config.kind == "r2n2" and config.r2n2_framing == "fixed" and not config.r2n2_diagonal > 0:
+        raise InputError(f"views.r2n2_diagonal must be > 0, got {config.r2n2_diagonal}")
 
 
-def sample_viewpoints(config: ViewpointConfig, seed: int) -> Viewpoints:
-    """The viewpoints of ``config``, reproducible given ``seed``."""
+def r2n2_unit(config: ViewpointConfig, object_diagonal: float | None) -> float:
+    """The length the r2n2 distances are relative to: the object's diagonal or the constant."""
+    if config.r2n2_framing == "fixed":
+        return config.r2n2_diagonal
+    if config.r2n2_framing != "object":
+        raise InputError(f"views.r2n2_framing must be 'object' or 'fixed', got {config.r2n2_framing!r}")
+    if object_diagonal is None or not np.isfinite(object_diagonal) or object_diagonal <= 0:
+        raise ValueError(f"r2n2 framing 'object' needs the object's bounding-box diagonal > 0, got {object_diagonal}")
+    return float(object_diagonal)
+
+
+def sample_viewpoints(
+    config: ViewpointConfig, seed: int, object_diagonal: float | None = None, fit_distance: float = 0.0,
+) -> Viewpoints:
+    """The viewpoints of ``config``, reproducible given ``seed``.
+
+    Args:
+        object_diagonal: bounding-box diagonal of the normalized object (needed by the r2n2
+            sampler with ``r2n2_framing = "object"``; ignored otherwise).
+        fit_distance: with ``r2n2_framing = "object"``, the distance from which the object's
+            bounding sphere fits in the image (:func:`render.cameras.fit_distance`); nearer r2n2
+            draws are moved out to it, so no view crops the object.
+    """
     n = config.count
     if config.kind != "poses" and n < 1:
         raise InputError(f"views.count must be >= 1, got {n}")
@@ -187,7 +219,9 @@ def sample_viewpoints(config: ViewpointConfig, seed: int) -> Viewpoints:
     if config.kind == "r2n2":
         az = rng.uniform(0.0, 360.0, n)
         el = rng.uniform(*R2N2_ELEVATION_DEG, n)
-        d = rng.uniform(*R2N2_DISTANCE_RATIO, n) * R2N2_DISTANCE_SCALE * config.r2n2_diagonal
+        d = rng.uniform(*R2N2_DISTANCE_RATIO, n) * R2N2_DISTANCE_SCALE * r2n2_unit(config, object_diagonal)
+        if config.r2n2_framing == "object":
+            d = np.maximum(d, fit_distance)
         return from_spherical(az, el, d)
     if config.kind == "poses":
         if not config.poses_file:

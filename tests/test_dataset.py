@@ -255,3 +255,42 @@ def test_splits_ids_and_config_checks():
         list_tasks(tiny_config(categories=("giraffe",)))
     with pytest.raises(InputError, match="needs path"):
         list_tasks(tiny_config(source="meshes", path=""))
+
+
+def test_old_constant_framing_data_set_still_reads_checks_and_evaluates(tmp_path):
+    """A data set of generator 2 (r2n2 at the constant sqrt(3) diagonal, no framing key anywhere)."""
+    from helpers_eval import SphereModel, stand_in_loader
+    from recon.data import list_objects, load_views
+    from recon.evaluate import EvaluationConfig, evaluate_runs
+    from recon.extraction import ExtractionConfig
+    from recon.metrics import MetricsConfig
+
+    root = tmp_path / "data"
+    make_tiny_dataset(root, categories=("car",), per_category=3, views=3, sampler="r2n2", r2n2_framing="fixed",
+                      splits=(0.0, 0.0, 1.0))
+    meta = json.loads((root / "dataset.json").read_text())
+    del meta["generator"], meta["config"]["r2n2_framing"]
+    (root / "dataset.json").write_text(json.dumps(meta))
+    for _, _, folder in layout.list_objects(root):  # as generator 2 wrote cameras.json
+        cams = json.loads((folder / "cameras.json").read_text())
+        assert cams["sampler"]["r2n2_framing"] == "fixed"
+        for key in ("r2n2_framing", "object_diagonal"):
+            cams["sampler"].pop(key, None)
+        (folder / "cameras.json").write_text(json.dumps(cams))
+
+    assert check_dataset(root, progress=False) == {}
+    info = dataset_info(root)
+    assert "constant diagonal 1.732" in info["framing"]
+    assert "coverage: the object covers a median" in format_info(info)
+    records = list_objects(root, ("car",), "test")
+    views = load_views(records[0].path, [0, 1], 16)
+    assert views["images"].shape[:2] == (2, 3)
+    run = tmp_path / "runs" / "sphere"
+    run.mkdir(parents=True)
+    (run / "best.pt").write_bytes(b"weights")
+    config = EvaluationConfig(views=(1,), extraction=ExtractionConfig(resolution_0=8, upsampling_steps=1),
+                              metrics=MetricsConfig(n_surface_points=1000), categories=("car",), reprojection=False)
+    summary = evaluate_runs([run], root, tmp_path / "eval", config,
+                            load_model=stand_in_loader({"sphere": SphereModel()}), progress=False)
+    cell = summary["results"]["sphere"]["1-views/all"]
+    assert cell["objects"] == 3 and cell["failed"] == 0 and cell["mean"]["iou"] > 0

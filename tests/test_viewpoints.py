@@ -44,7 +44,7 @@ def test_ring():
 
 
 def test_r2n2_ranges():
-    v = sample_viewpoints(ViewpointConfig(kind="r2n2", count=5000), seed=3)
+    v = sample_viewpoints(ViewpointConfig(kind="r2n2", count=5000, r2n2_framing="fixed"), seed=3)
     lo, hi = (r * R2N2_DISTANCE_SCALE * 3.0 ** 0.5 for r in R2N2_DISTANCE_RATIO)
     assert 25.0 <= v.elevation_deg.min() < 25.1 and 29.9 < v.elevation_deg.max() <= 30.0
     assert lo <= v.distance.min() < lo + 0.01 and hi - 0.01 < v.distance.max() <= hi
@@ -65,7 +65,7 @@ def test_band_is_uniform_on_the_band():
 @pytest.mark.parametrize("kind", ["sphere", "band", "r2n2", "ring"])
 def test_reproducible_by_seed(kind):
     cfg = ViewpointConfig(kind=kind, count=10, random_start=True)
-    a, b, c = (sample_viewpoints(cfg, s) for s in (7, 7, 8))
+    a, b, c = (sample_viewpoints(cfg, s, object_diagonal=1.3) for s in (7, 7, 8))
     np.testing.assert_array_equal(a.T, b.T)
     assert not np.allclose(a.T, c.T)
 
@@ -97,3 +97,14 @@ def test_bad_poses_and_config(tmp_path):
         sample_viewpoints(ViewpointConfig(count=0), seed=0)
     with pytest.raises(ValueError, match="positive"):
         from_spherical([0.0], [0.0], [-1.0])
+
+
+def test_r2n2_object_framing_scales_the_fixed_draws_by_the_diagonal():
+    fixed = sample_viewpoints(ViewpointConfig(kind="r2n2", count=200, r2n2_framing="fixed"), seed=3)
+    framed = sample_viewpoints(ViewpointConfig(kind="r2n2", count=200), seed=3, object_diagonal=1.2)
+    np.testing.assert_allclose(framed.azimuth_deg, fixed.azimuth_deg)
+    np.testing.assert_allclose(framed.distance, fixed.distance * 1.2 / 3.0 ** 0.5)
+    floor = sample_viewpoints(ViewpointConfig(kind="r2n2", count=200), seed=3, object_diagonal=1.2, fit_distance=1.5)
+    np.testing.assert_allclose(floor.distance, np.maximum(framed.distance, 1.5))
+    with pytest.raises(ValueError, match="diagonal"):
+        sample_viewpoints(ViewpointConfig(kind="r2n2"), seed=0)

@@ -1,0 +1,217 @@
+"""One factor at a time: a sweep runs a base study once per variant and tabulates the headline.
+
+A sweep file (TOML, ``studies/gap.toml``) names a base study and the variants, each a set of
+dotted overrides of that study (the first variant is the baseline the others are compared with)::
+
+    name = "gap"
+    study = "unseen-categories.toml"       # relative to this file
+    set = { models = ["3d43d", "occnet"] }  # applied to every variant
+
+    [[variants]]
+    name = "baseline"
+
+    [[variants]]
+    name = "res-96"
+    factor = "input resolution"
+    set = { "dataset.resolution" = 96, train = { "data.image_size" = 96 } }
+
+Each variant is an ordinary study named ``<sweep>-<variant>`` (its own folder, report and cache
+entries: data sets and trained runs are shared with every other study of the same config), run one
+after another; a finished variant is never recomputed, so an interrupted sweep resumes where it
+stopped.  After each variant the sweep writes ``<out>/<sweep>/report.md`` and ``results.json``: per
+variant and model, mean unseen IoU and F-score per view count, the difference from the baseline,
+and the wall time of each stage.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pipelines.study_config import StudyConfig, load_study
+from render.atomic import write_json, write_text
+from render.configs import from_dict, load_toml
+from render.errors import InputError
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SweepVariant:
+    """One variant: the base study with some settings changed."""
+
+    name: str
+    """Short name (folder suffix), e.g. ``res-96``."""
+    factor: str = "baseline"
+    """The factor this variant changes (rows of one factor are grouped in the report)."""
+    description: str = ""
+    """What changed, in words (shown in the report)."""
+    set: dict[str, Any] = field(default_factory=dict)
+    """Dotted overrides of the base study (dict values of ``train`` / ``eval_dataset`` merge with the common ``set``)."""
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """A sweep: a base study and its variants."""
+
+    name: str = "sweep"
+    """Name of the sweep (its folder under --out, and the prefix of every variant's study)."""
+    description: str = ""
+    """One line saying what the sweep asks."""
+    study: str = ""
+    """Base study file, relative to the sweep file."""
+    set: dict[str, Any] = field(default_factory=dict)
+    """Dotted overrides of the base study applied to every variant."""
+    variants: tuple[SweepVariant, ...] = ()
+    """The variants; the first is the baseline."""
+
+
+def _merge(common: dict[str, Any], own: dict[str, Any]) -> dict[str, Any]:
+    """``common`` updated with ``own``; dict values (``train``, ``eval_dataset``) merge key by key."""
+    out = dict(common)
+    for key, value in own.items():
+        out[key] = {**out[key], **value} if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+def load_sweep(path: str | Path) -> tuple[SweepConfig, dict[str, StudyConfig]]:
+    """Read a sweep file and the study of every variant (all checked before any work)."""
+    from pipelines.study import plan_study
+
+    path = Path(path)
+    try:
+        cfg = from_dict(SweepConfig, load_toml(path))
+    except InputError as exc:
+        raise InputError(exc.message, path) from None
+    if not cfg.study:
+        raise InputError("a sweep needs study = \"<base study file>\"", path)
+    if not cfg.variants:
+        raise InputError("a sweep needs at least one [[variants]] table", path)
+    names = [v.name for v in cfg.variants]
+    if len(set(names)) != len(names) or not all(names):
+        raise InputError(f"variant names must be non-empty and distinct, got {names}", path)
+    base = (path.parent / cfg.study).resolve()
+    studies = {}
+    for variant in cfg.variants:
+        overrides = _merge(cfg.set, variant.set)
+        overrides["name"] = f"{cfg.name}-{variant.name}"
+        try:
+            studies[variant.name] = load_study(base, overrides)
+            plan_study(studies[variant.name], Path("."), Path("."))  # training configs resolve (no disk access)
+        except InputError as exc:
+            raise InputError(f"variant {variant.name!r}: {exc.message}", path) from None
+    return cfg, studies
+
+
+# --------------------------------------------------------------------------------------------
+# The sweep report
+# --------------------------------------------------------------------------------------------
+
+
+def variant_summary(results: dict[str, Any]) -> dict[str, Any]:
+    """Mean unseen IoU / F-score per model and view count of one study's results, and its stage times."""
+    from pipelines.report import category_means, cells, ordered_models
+
+    out: dict[str, Any] = {"metrics": {}, "stages": results.get("provenance", {}).get("stages", [])}
+    records = results["records"]
+    for metric in ("iou", "fscore"):
+        for cell in cells(records):
+            table = category_means(records, metric, cell, False)
+            key = f"{metric}@{cell.views}v" + ("" if cell.viewpoints in ("all", "default") else f"/{cell.viewpoints}")
+            for model in ordered_models({m for t in table.values() for m in t}):
+                values = [t[model] for t in table.values() if model in t]
+                out["metrics"].setdefault(model, {})[key] = sum(values) / len(values)
+    return out
+
+
+def _fmt(value: float | None, baseline: float | None = None) -> str:
+    if value is None or value != value:
+        return "—"
+    if baseline is None or baseline != baseline:
+        return f"{value:.3f}"
+    return f"{value:.3f} ({value - baseline:+.3f})"
+
+
+def sweep_table(cfg: SweepConfig, summaries: dict[str, dict[str, Any]]) -> str:
+    """Markdown: one row per variant, per model mean unseen IoU and F-score per cell (Δ vs baseline)."""
+    from pipelines.report import model_label, ordered_models
+
+    models = ordered_models({m for s in summaries.values() for m in s["metrics"]})
+    keys = sorted({k for s in summaries.values() for m in s["metrics"].values() for k in m},
+                  key=lambda k: (not k.startswith("iou"), k))
+    base = summaries.get(cfg.variants[0].name)
+    names = {"iou": "IoU", "fscore": "F@1%"}
+    header = ["factor", "variant"] + [f"{model_label(m)} {names[k.split('@')[0]]} {k.split('@')[1]}"
+                                      for m in models for k in keys]
+    lines = ["| " + " | ".join(header) + " | train min |", "|" + "---|" * 2 + "---:|" * (len(header) - 1)]
+    for variant in cfg.variants:
+        summary = summaries.get(variant.name)
+        cells = [variant.factor, f"`{variant.name}`"]
+        if summary is None:
+            cells += ["not run yet"] * (len(header) - 2) + [""]
+        else:
+            for m in models:
+                for k in keys:
+                    ref = None if summary is base or base is None else base["metrics"].get(m, {}).get(k)
+                    cells.append(_fmt(summary["metrics"].get(m, {}).get(k), ref))
+            minutes = [f"{s['name']} {s['seconds'] / 60:.0f}" for s in summary["stages"] if s["kind"] == "train"]
+            cells.append(", ".join(minutes))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def write_sweep_report(cfg: SweepConfig, folder: Path, summaries: dict[str, dict[str, Any]],
+                       errors: dict[str, str], command: str) -> Path:
+    """``folder/report.md`` and ``folder/results.json`` of the variants done so far."""
+    from pipelines.provenance import machine_line
+
+    described = "\n".join(f"* `{v.name}` ({v.factor}): {v.description or 'as the base study'}"
+                          + (f" — `{v.set}`" if v.set else "") for v in cfg.variants)
+    failed = "".join(f"\n* `{name}` failed: {error}" for name, error in errors.items())
+    text = (f"# Sweep `{cfg.name}`\n\n{cfg.description}\n\n"
+            f"Command: `{command}`. {machine_line()}. Written "
+            f"{_dt.datetime.now(_dt.timezone.utc).isoformat(timespec='seconds')}; "
+            f"{len(summaries)} of {len(cfg.variants)} variants done.\n\n"
+            f"Base study `{cfg.study}`; every number is the mean over the unseen categories of the "
+            "per-category means (as the study reports); in brackets the difference from the baseline "
+            f"`{cfg.variants[0].name}`. Each variant's full report is in its study folder.\n\n"
+            f"{sweep_table(cfg, summaries)}\n\n## Variants\n\n{described}{failed}\n")
+    write_json(folder / "results.json", {"sweep": cfg.name, "variants": summaries, "errors": errors})
+    write_text(folder / "report.md", text)
+    return folder / "report.md"
+
+
+def run_sweep(
+    cfg: SweepConfig, studies: dict[str, StudyConfig], out: Path, cache: Path, only: tuple[str, ...] = (),
+    workers: int = 2, progress: bool = True, command: str = "",
+) -> dict[str, Any]:
+    """Run the variants (``only``: a subset, by name) one after another; a failing variant is
+    reported and the next one runs.  Returns ``{"summaries", "errors", "report"}``."""
+    from pipelines.report import load_results
+    from pipelines.study import plan_study, run_study
+
+    unknown = [name for name in only if name not in studies]
+    if unknown:
+        raise InputError(f"--only names unknown variants {unknown} (choose from {', '.join(studies)})")
+    plans = {name: plan_study(study, out, cache) for name, study in studies.items()}  # every plan checked first
+    folder = Path(out) / cfg.name
+    summaries: dict[str, dict[str, Any]] = {}
+    errors: dict[str, str] = {}
+    for name, plan in plans.items():
+        if (plan.folder / "results.json").is_file() and not (plan.folder / "stale").exists():
+            summaries[name] = variant_summary(load_results(plan.folder))
+    for name, plan in plans.items():
+        if name in summaries or (only and name not in only):
+            continue
+        log.info("sweep %s: variant %s (%d of %d)", cfg.name, name, list(plans).index(name) + 1, len(plans))
+        try:
+            summaries[name] = variant_summary(run_study(plan, workers=workers, progress=progress))
+        except InputError as exc:
+            errors[name] = str(exc)
+            log.error("variant %s failed: %s", name, exc)
+        write_sweep_report(cfg, folder, {n: summaries[n] for n in plans if n in summaries}, errors, command)
+    report = write_sweep_report(cfg, folder, {n: summaries[n] for n in plans if n in summaries}, errors, command)
+    return {"summaries": summaries, "errors": errors, "report": report}

@@ -1,0 +1,75 @@
+"""Sweeps: one study per variant, one table, resumable; bad sweep files fail before any work."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from pipelines.cli import main
+from pipelines.sweep import load_sweep, run_sweep
+from render.errors import InputError
+from test_study import TINY
+
+SWEEP = """
+name = "tiny-sweep"
+description = "does a smaller evaluation grid change the headline?"
+study = "tiny.toml"
+set = { models = ["occnet"], "scope.qualitative_per_category" = 0, "evaluation.views" = [1] }
+
+[[variants]]
+name = "baseline"
+
+[[variants]]
+name = "longer"
+factor = "training length"
+description = "6 instead of 4 steps"
+set = { train = { "train.max_steps" = 6 } }
+"""
+
+
+def _write(tmp_path, sweep=SWEEP):
+    (tmp_path / "tiny.toml").write_text(TINY)
+    path = tmp_path / "sweep.toml"
+    path.write_text(sweep)
+    return path
+
+
+def test_sweep_runs_each_variant_once_and_tabulates_the_difference(tmp_path, capsys):
+    path = _write(tmp_path)
+    argv = ["sweep", str(path), "--out", str(tmp_path / "out"), "--cache", str(tmp_path / "cache"), "--quiet"]
+    assert main(argv) == 0
+    assert "2 of 2 variants done" in capsys.readouterr().out
+    folder = tmp_path / "out" / "tiny-sweep"
+    results = json.loads((folder / "results.json").read_text())
+    assert set(results["variants"]) == {"baseline", "longer"} and not results["errors"]
+    base = results["variants"]["baseline"]["metrics"]["occnet"]["iou@1v"]
+    longer = results["variants"]["longer"]["metrics"]["occnet"]["iou@1v"]
+    report = (folder / "report.md").read_text()
+    row = next(line for line in report.splitlines() if "`longer`" in line)
+    assert f"{longer:.3f} ({longer - base:+.3f})" in row and "training length" in row
+    assert "Machine:" in report and "Command: `3d43d" in report
+    # each variant is a study of its own, with its own report naming machine, commit and stage times
+    study = (tmp_path / "out" / "tiny-sweep-longer" / "report.md").read_text()
+    assert "Wall time per stage" in study and "train occnet" in study
+    # the two variants share the data set; the second run recomputes nothing
+    assert len(list((tmp_path / "cache" / "datasets").iterdir())) == 1
+    marks = {p: p.stat().st_mtime_ns for p in (tmp_path / "out").rglob("stage.json")}
+    assert main(argv) == 0
+    assert marks == {p: p.stat().st_mtime_ns for p in (tmp_path / "out").rglob("stage.json")}
+
+
+def test_bad_sweeps_fail_before_any_work(tmp_path):
+    path = _write(tmp_path, SWEEP.replace('"train.max_steps" = 6', '"train.max_stepz" = 6'))
+    with pytest.raises(InputError, match="variant 'longer'.*max_stepz"):
+        load_sweep(path)
+    for text, message in ((SWEEP.replace('study = "tiny.toml"', 'study = "nope.toml"'), "no such config file"),
+                          (SWEEP.replace('name = "longer"', 'name = "baseline"'), "distinct"),
+                          (SWEEP.split("[[variants]]")[0], "at least one"),
+                          (SWEEP.replace("factor =", "factr ="), "factr")):
+        with pytest.raises(InputError, match=message):
+            load_sweep(_write(tmp_path, text))
+    cfg, studies = load_sweep(_write(tmp_path))
+    with pytest.raises(InputError, match="unknown variants"):
+        run_sweep(cfg, studies, tmp_path / "out", tmp_path / "cache", only=("nope",))
+    assert not (tmp_path / "out").exists() and not (tmp_path / "cache").exists()
