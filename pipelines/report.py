@@ -26,15 +26,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable
 
+from recon.config import MODEL_DISPLAY_NAMES
 from render.atomic import atomic_path, write_text
 from render.errors import InputError
 
 #: axis labels of the plotted metrics
 METRIC_LABELS: dict[str, str] = {"iou": "IoU", "fscore": "F-score@1%"}
 
-#: display names of models, in the paper's column order.
-MODEL_NAMES = {"occnet": "OccNet", "occnet-v": "OccNet-v", "p": "P", "p+c": "P+C", "3d43d": "3D43D"}
-MODEL_ORDER = ("occnet", "occnet-v", "p", "p+c", "3d43d")
+#: models in the paper's column order.
+MODEL_ORDER = tuple(MODEL_DISPLAY_NAMES)
 
 
 def load_results(study_dir: str | Path) -> dict[str, Any]:
@@ -64,7 +64,7 @@ def ordered_models(models: Iterable[str]) -> list[str]:
 def model_label(model: str) -> str:
     """Display name: "3D43D", "3D43D + refine (sil+depth)"."""
     base, refined, variant = model.partition("+refine-")
-    name = MODEL_NAMES.get(base, base)
+    name = MODEL_DISPLAY_NAMES.get(base, base)
     return f"{name} + refine ({variant})" if refined else name
 
 

@@ -15,6 +15,8 @@ from render.configs import apply_overrides, from_dict, load_toml
 
 ModelName = Literal["3d43d", "p", "p+c", "occnet", "occnet-v"]
 MODEL_NAMES: tuple[str, ...] = ("3d43d", "p", "p+c", "occnet", "occnet-v")
+#: display names of the models (tables, plots, evaluation columns), in the paper's column order.
+MODEL_DISPLAY_NAMES: dict[str, str] = {"occnet": "OccNet", "occnet-v": "OccNet-v", "p": "P", "p+c": "P+C", "3d43d": "3D43D"}
 PIXEL_ALIGNED = ("3d43d", "p", "p+c")
 GLOBAL_FEATURE = ("occnet", "occnet-v")
 

@@ -26,6 +26,7 @@ import hashlib
 import io
 import json
 import logging
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -124,7 +125,8 @@ def reconstruct(
 @dataclass
 class RunHandle:
     label: str
-    """Column name of the run (its folder name, made unique)."""
+    """Column name of the run: its model's display name, with the folder name when two runs share
+    a model (``3D43D (run-a)``), made unique."""
     run_dir: Path
     """The run folder."""
     model: torch.nn.Module
@@ -135,10 +137,16 @@ class RunHandle:
     """recon.runs.load_model's info (dataset_id, step, image_size, ...)."""
 
 
-def _labels(run_dirs: list[Path]) -> list[str]:
+def run_labels(run_dirs: list[Path], models: list[str]) -> list[str]:
+    """Column labels of runs of ``models`` (model names): the display name ("3D43D"); with the run
+    folder's name when several runs share a model ("3D43D (run-a)"); "-2", "-3" for the same folder twice."""
+    from recon.config import MODEL_DISPLAY_NAMES
+
     labels: list[str] = []
-    for run_dir in run_dirs:
-        base = Path(run_dir).resolve().name or "run"
+    for run_dir, model in zip(run_dirs, models):
+        base = MODEL_DISPLAY_NAMES.get(model, model)
+        if models.count(model) > 1:
+            base = f"{base} ({Path(run_dir).resolve().name or 'run'})"
         label, k = base, 2
         while label in labels:
             label, k = f"{base}-{k}", k + 1
@@ -146,9 +154,14 @@ def _labels(run_dirs: list[Path]) -> list[str]:
     return labels
 
 
+def label_folder(label: str) -> str:
+    """A run label as a folder name (spaces and brackets to '_')."""
+    return re.sub(r"[^A-Za-z0-9_.+-]+", "_", label).strip("_") or "run"
+
+
 def _mesh_path(out: Path, run: str, category: str, model_id: str, views: int, regime: str) -> Path:
     safe = regime.replace(":", "_")
-    return out / "meshes" / run / category / model_id / f"{views}views-{safe}.ply"
+    return out / "meshes" / label_folder(run) / category / model_id / f"{views}views-{safe}.ply"
 
 
 def evaluate_object(run: RunHandle, record, config: EvaluationConfig, out: Path, device: torch.device,
@@ -295,10 +308,9 @@ def load_runs(run_dirs: list[Path], config: EvaluationConfig, device: torch.devi
     """Load every run's model (``recon.runs.load_model`` unless a loader is given)."""
     if load_model is None:
         from recon.runs import load_model
-    return [
-        RunHandle(label, Path(run_dir), *load_model(run_dir, which=config.checkpoint, device=device))
-        for label, run_dir in zip(_labels(run_dirs), run_dirs)
-    ]
+    loaded = [load_model(run_dir, which=config.checkpoint, device=device) for run_dir in run_dirs]
+    labels = run_labels(run_dirs, [cfg.model.name for _, cfg, _ in loaded])
+    return [RunHandle(label, Path(run_dir), *run) for label, run_dir, run in zip(labels, run_dirs, loaded)]
 
 
 def evaluate_runs(
@@ -339,7 +351,7 @@ def evaluate_runs(
             fingerprint = _fingerprint(config, run)
             for record in records:
                 bar.set_postfix_str(f"{run.label} {record.category}/{record.model_id}")
-                path = out / "objects" / run.label / record.category / f"{record.model_id}.json"
+                path = out / "objects" / label_folder(run.label) / record.category / f"{record.model_id}.json"
                 cached = _cached_rows(path, fingerprint, config, out)
                 if cached is None:
                     cached = evaluate_object(run, record, config, out, device, scorer)

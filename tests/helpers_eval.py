@@ -157,13 +157,15 @@ def make_eval_dataset(root: Path, categories=("ball", "orb"), per_category: int 
     return root
 
 
-def stand_in_loader(models: dict[str, torch.nn.Module], image_size: int = 16):
-    """A ``recon.runs.load_model`` stand-in: run folder name -> (model, ExperimentConfig, info)."""
-    from recon.config import ExperimentConfig
+def stand_in_loader(models: dict[str, torch.nn.Module], image_size: int = 16, model_names: dict[str, str] | None = None):
+    """A ``recon.runs.load_model`` stand-in: run folder name -> (model, ExperimentConfig, info);
+    ``model_names``: run folder name -> the model name its config reports (default 3d43d)."""
+    from recon.config import ExperimentConfig, ModelConfig
 
     def load_model(run_dir, which="best", device="cpu"):
         name = Path(run_dir).name
         info = {"dataset_id": "tiny-spheres:train", "step": 1, "image_size": image_size, "checkpoint": str(Path(run_dir) / f"{which}.pt")}
-        return models[name].to(device).eval(), ExperimentConfig(), info
+        config = ExperimentConfig(model=ModelConfig(name=(model_names or {}).get(name, "3d43d")))
+        return models[name].to(device).eval(), config, info
 
     return load_model

@@ -292,5 +292,5 @@ def test_old_constant_framing_data_set_still_reads_checks_and_evaluates(tmp_path
                               metrics=MetricsConfig(n_surface_points=1000), categories=("car",), reprojection=False)
     summary = evaluate_runs([run], root, tmp_path / "eval", config,
                             load_model=stand_in_loader({"sphere": SphereModel()}), progress=False)
-    cell = summary["results"]["sphere"]["1-views/all"]
+    cell = summary["results"]["3D43D"]["1-views/all"]
     assert cell["objects"] == 3 and cell["failed"] == 0 and cell["mean"]["iou"] > 0

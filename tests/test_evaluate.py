@@ -1,6 +1,7 @@
 import csv
 import importlib.util
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -42,6 +43,16 @@ def test_choose_views_is_seeded_distinct_and_respects_regimes():
         choose_views(T, 3, "within:1", seed=0, key="cat/obj")
 
 
+def test_run_labels_name_the_model_and_the_folder_only_when_needed():
+    from recon.evaluate import label_folder, run_labels
+
+    assert run_labels([Path("a/run"), Path("b/run")], ["3d43d", "occnet"]) == ["3D43D", "OccNet"]
+    assert run_labels([Path("a/x"), Path("b/y"), Path("c/run")], ["3d43d", "3d43d", "p+c"]) == [
+        "3D43D (x)", "3D43D (y)", "P+C"]
+    assert run_labels([Path("a/x"), Path("a/x")], ["occnet"] * 2) == ["OccNet (x)", "OccNet (x)-2"]
+    assert label_folder("3D43D (x)-2") == "3D43D_x_-2" and label_folder("P+C") == "P+C"
+
+
 @pytest.mark.parametrize("spec", ["some", "elevation:10", "elevation:30:10", "within:-3", "within:x"])
 def test_bad_regimes_are_input_errors(spec):
     with pytest.raises(InputError, match="viewpoint regime"):
@@ -56,7 +67,8 @@ def test_evaluate_two_runs_end_to_end_and_resume(tmp_path):
     for r in runs:
         r.mkdir(parents=True)
         (r / "best.pt").write_bytes(b"weights v1")  # what the stand-in loader names as checkpoint
-    loader = stand_in_loader({"good": SphereModel(), "empty": SphereModel(empty=True)})
+    loader = stand_in_loader({"good": SphereModel(), "empty": SphereModel(empty=True)},
+                             model_names={"good": "3d43d", "empty": "occnet"})
     config = EvaluationConfig(views=(1, 2), viewpoints=("all", "elevation:20:60"), save_meshes=True, **SMALL)
     out = tmp_path / "eval"
     summary = evaluate_runs(runs, root, out, config, load_model=loader, progress=False)
@@ -64,8 +76,8 @@ def test_evaluate_two_runs_end_to_end_and_resume(tmp_path):
     with open(out / "objects.csv") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 2 * 4 * 2 * 2  # runs x objects x view counts x regimes
-    good = [r for r in rows if r["run"] == "good"]
-    empty = [r for r in rows if r["run"] == "empty"]
+    good = [r for r in rows if r["run"] == "3D43D"]
+    empty = [r for r in rows if r["run"] == "OccNet"]
     assert all(r["status"] == "ok" and float(r["iou"]) > 0.5 for r in good)
     assert all(r["status"] == "empty" and float(r["iou"]) == 0 and float(r["chamfer_l1"]) == pytest.approx(WORST_DISTANCE)
                for r in empty)
@@ -75,28 +87,28 @@ def test_evaluate_two_runs_end_to_end_and_resume(tmp_path):
     # the brighter views give the good model a larger sphere: metrics depend on the chosen views
     assert len({round(float(r["iou"]), 4) for r in good}) > 1
 
-    cell = summary["results"]["empty"]["1-views/all"]
+    cell = summary["results"]["OccNet"]["1-views/all"]
     assert cell["empty"] == 4 and cell["objects"] == 4 and cell["failed"] == 0
-    assert summary["results"]["good"]["2-views/all"]["mean"]["iou"] > 0.5
+    assert summary["results"]["3D43D"]["2-views/all"]["mean"]["iou"] > 0.5
     assert summary["dataset_id"].startswith("tiny-spheres:")
     on_disk = json.loads((out / "summary.json").read_text())
-    assert on_disk["runs"]["good"]["info"]["dataset_id"] == "tiny-spheres:train"
-    assert "model" in on_disk["runs"]["good"]["config"]
+    assert on_disk["runs"]["3D43D"]["info"]["dataset_id"] == "tiny-spheres:train"
+    assert "model" in on_disk["runs"]["3D43D"]["config"]
 
     table = (out / "table.md").read_text()
-    assert table.count("## ") == 4 and "Chamfer-L1 ↓ (×10: 1 = max edge/10) · good" in table
+    assert table.count("## ") == 4 and "Chamfer-L1 ↓ (×10: 1 = max edge/10) · 3D43D" in table
     section = table.split("## 2 views, viewpoints `all`")[1].split("##")[0]
     body = [line for line in section.splitlines() if line.startswith("| ")][1:]
     assert [line.split(" | ")[0] for line in body] == ["| Ball", "| Orb", "| **mean**"]
-    assert "empty: 4 empty" in section
-    assert list((out / "meshes" / "good").rglob("*.ply")) and not (out / "meshes" / "empty").exists()
+    assert "OccNet: 4 empty" in section
+    assert list((out / "meshes" / "3D43D").rglob("*.ply")) and not (out / "meshes" / "OccNet").exists()
 
     # resume: everything reused; a cached object is not recomputed (its stored value comes back)
-    cached = out / "objects" / "good" / "ball" / "ball-00000.json"
+    cached = out / "objects" / "3D43D" / "ball" / "ball-00000.json"
     stored = json.loads(cached.read_text())
     stored["rows"][0]["iou"] = 0.125
     cached.write_text(json.dumps(stored))
-    (out / "objects" / "good" / "orb" / "orb-00001.json").unlink()
+    (out / "objects" / "3D43D" / "orb" / "orb-00001.json").unlink()
     again = evaluate_runs(runs, root, out, config, load_model=loader, progress=False)
     assert again["reused_objects"] == 7
     with open(out / "objects.csv") as f:
@@ -116,7 +128,7 @@ def test_failed_prediction_counts_as_worst_case(tmp_path):
     config = EvaluationConfig(views=(2,), viewpoints=("elevation:80:90",), **SMALL)  # no view that high
     summary = evaluate_runs([tmp_path / "r"], root, tmp_path / "out", config,
                             load_model=stand_in_loader({"r": SphereModel()}), progress=False)
-    cell = summary["results"]["r"]["2-views/elevation:80:90"]
+    cell = summary["results"]["3D43D"]["2-views/elevation:80:90"]
     assert cell["failed"] == 1 and cell["mean"]["iou"] == 0.0
     with open(tmp_path / "out" / "objects.csv") as f:
         row = next(csv.DictReader(f))
@@ -143,7 +155,7 @@ def test_object_with_nan_ground_truth_is_named_failed_and_the_evaluation_goes_on
     (tmp_path / "r").mkdir()
     summary = evaluate_runs([tmp_path / "r"], root, tmp_path / "out", EvaluationConfig(views=(1,), **SMALL),
                             load_model=stand_in_loader({"r": SphereModel()}), progress=False)
-    cell = summary["results"]["r"]["1-views/all"]
+    cell = summary["results"]["3D43D"]["1-views/all"]
     assert cell["objects"] == 2 and cell["failed"] == 1
     with open(tmp_path / "out" / "objects.csv") as f:
         rows = {r["model_id"]: r for r in csv.DictReader(f)}
@@ -176,11 +188,12 @@ def test_evaluate_command_on_a_smoke_run(tmp_path, capsys):
             "--extraction.resolution_0", "8", "--extraction.upsampling_steps", "1", "--metrics.n_surface_points", "1000"]
     assert main(argv) == 0
     printed = capsys.readouterr().out
-    assert "smoke  2 views" in printed and "smoke-2  2 views" in printed  # two columns, same run twice
+    # two columns, same run twice: the model's name with the run folder, made unique
+    assert "3D43D (smoke)  2 views" in printed and "3D43D (smoke)-2  2 views" in printed
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["runs"]["smoke"]["info"]["step"] == 2
+    assert summary["runs"]["3D43D (smoke)"]["info"]["step"] == 2
     cells = summary["results"]
-    assert cells["smoke"]["2-views/within:120"]["mean"] == cells["smoke-2"]["2-views/within:120"]["mean"]
+    assert cells["3D43D (smoke)"]["2-views/within:120"]["mean"] == cells["3D43D (smoke)-2"]["2-views/within:120"]["mean"]
     bad = list(argv)
     bad[2] = str(tmp_path / "runs" / "nope")
     assert main(bad) == 2
