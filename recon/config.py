@@ -26,7 +26,8 @@ class ModelConfig:
     name: ModelName = "3d43d"
     """Which model: 3d43d (P+C+V, the full model), p, p+c (the paper's ablations), occnet, occnet-v."""
     backbone: str = "resnet50"
-    """ResNet of the U-Net encoder of the pixel-aligned models (a segmentation_models_pytorch name)."""
+    """Encoder of the pixel-aligned models' U-Net: a segmentation_models_pytorch encoder name
+    (resnet18/34/50 as the paper; mobilenet_v2 for small smoke runs)."""
     unet_decoder_channels: tuple[int, ...] = (256, 128, 64, 32, 16)
     """Widths of the U-Net decoder stages (one per encoder stage, 5 for a ResNet)."""
     feature_channels: int = 256
@@ -40,8 +41,9 @@ class ModelConfig:
     variance: Literal["elementwise", "norm"] = "elementwise"
     """3D43D's ĝ: element-wise variance over views (default), or the paper's Eq. 2, the mean over
     views of ||ḡ - g_i||₂ (one number per point)."""
-    global_backbone: Literal["resnet18", "resnet34", "resnet50"] = "resnet18"
-    """ResNet of OccNet's global image encoder."""
+    global_backbone: Literal["resnet18", "resnet34", "resnet50", "mobilenet_v3_small"] = "resnet18"
+    """OccNet's global image encoder: a torchvision ResNet (OccNet: resnet18), or
+    mobilenet_v3_small for small smoke runs."""
     global_dim: int = 256
     """Size of OccNet's global image feature."""
     global_norm: Literal["batch", "group"] = "batch"
@@ -140,8 +142,9 @@ PRESETS: dict[str, dict[str, Any]] = {
         "train.checkpoint_every": 250,
         "train.log_every": 10,
     },
-    "smoke": {
-        "model.backbone": "resnet18",
+    "smoke": {  # small enough to run anywhere: about 10 MB of weights per run
+        "model.backbone": "mobilenet_v2",
+        "model.global_backbone": "mobilenet_v3_small",
         "model.unet_decoder_channels": (16, 16, 16, 16, 16),
         "model.feature_channels": 16,
         "model.hidden_dim": 32,

@@ -119,7 +119,8 @@ class GlobalEncoder(nn.Module):
     """OccNet's image encoder: a ResNet whose pooled 512/2048-d feature maps to ``out_dim``.
 
     Args:
-        backbone: resnet18, resnet34 or resnet50 (torchvision).
+        backbone: resnet18, resnet34 or resnet50 (torchvision), or mobilenet_v3_small (a 1M-parameter
+            encoder for smoke runs; its pooled 576-d feature maps to ``out_dim``).
         out_dim: size of the global feature.
         weights: optional local file with (batch-norm) ResNet weights.
         norm: 'batch' (torchvision's ResNet) or 'group' (GroupNorm in place of every batch norm).
@@ -128,7 +129,7 @@ class GlobalEncoder(nn.Module):
     def __init__(self, backbone: str, out_dim: int, weights: str = "", norm: str = "batch"):
         super().__init__()
         factories = {"resnet18": torchvision.models.resnet18, "resnet34": torchvision.models.resnet34,
-                     "resnet50": torchvision.models.resnet50}
+                     "resnet50": torchvision.models.resnet50, "mobilenet_v3_small": torchvision.models.mobilenet_v3_small}
         if backbone not in factories:
             raise InputError(f"global encoder must be one of {sorted(factories)}, got {backbone!r}")
         if norm not in ("batch", "group"):
@@ -138,7 +139,10 @@ class GlobalEncoder(nn.Module):
         self.net = factories[backbone](weights=None, norm_layer=group_norm if norm == "group" else None)
         if weights:
             load_encoder_weights(self.net, weights)
-        self.net.fc = nn.Linear(self.net.fc.in_features, out_dim)
+        if backbone.startswith("mobilenet"):  # the classifier head becomes one linear map
+            self.net.classifier = nn.Linear(self.net.classifier[0].in_features, out_dim)
+        else:
+            self.net.fc = nn.Linear(self.net.fc.in_features, out_dim)
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         """(N, 3, H, W) in [0, 1] → (N, out_dim)."""

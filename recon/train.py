@@ -184,12 +184,17 @@ class Trainer:
         return float(torch.cat(scores).mean())
 
     # -- bookkeeping -------------------------------------------------------------------------
-    def checkpoint_state(self) -> dict[str, Any]:
-        return {
-            "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
+    def checkpoint_state(self, optimizer: bool = True) -> dict[str, Any]:
+        """What a checkpoint holds; the optimizer state (twice the model's size with Adam) only
+        where training resumes from it (``last``), not in ``best``."""
+        state = {
+            "model": self.model.state_dict(),
             "step": self.state.step, "config": json.dumps(to_dict(self.cfg)), "dataset_id": self.dataset_id,
             "categories": self.categories, "best_iou": self.state.best_iou, "best_step": self.state.best_step,
         }
+        if optimizer:
+            state["optimizer"] = self.optimizer.state_dict()
+        return state
 
     def record(self, entry: dict[str, Any], writer: Any) -> None:
         self.metrics.append(entry)
@@ -237,14 +242,14 @@ class Trainer:
                 self.record({"step": step, "split": "val", "iou": score}, writer)
                 if score > self.state.best_iou:
                     self.state.best_iou, self.state.best_step = score, step
-                    runs.save_checkpoint(runs.checkpoint_path(self.run_dir, "best"), self.checkpoint_state())
+                    runs.save_checkpoint(runs.checkpoint_path(self.run_dir, "best"), self.checkpoint_state(optimizer=False))
             if step % t.checkpoint_every == 0 or step == self.total_steps:
                 runs.save_checkpoint(runs.checkpoint_path(self.run_dir, "last"), self.checkpoint_state())
         bar.close()
         if writer is not None:
             writer.close()
         if self.val_set is None and self.state.step > 0:  # no validation: the last state is the best
-            runs.save_checkpoint(runs.checkpoint_path(self.run_dir, "best"), self.checkpoint_state())
+            runs.save_checkpoint(runs.checkpoint_path(self.run_dir, "best"), self.checkpoint_state(optimizer=False))
         summary = {
             "model": self.cfg.model.name, "steps": self.state.step, "dataset_id": self.dataset_id,
             "train_objects": len(self.train_set), "val_objects": len(self.val_set) if self.val_set else 0,

@@ -175,6 +175,9 @@ def test_group_norm_global_encoder_is_independent_of_the_batch():
     alone = encoder(images[:1])  # one image in train mode: impossible with batch norm at 32²
     torch.testing.assert_close(encoder(images)[:1], alone, rtol=1e-4, atol=1e-5)
     torch.testing.assert_close(encoder.eval()(images[:1]), alone)
+    small = GlobalEncoder("mobilenet_v3_small", 8, norm="group").train()
+    assert small(torch.rand(1, 3, 32, 32)).shape == (1, 8)
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in small.modules())
     batch_norm = GlobalEncoder("resnet18", 8).train()
     assert not torch.allclose(batch_norm(images)[:1], batch_norm(images[:2])[:1])
     with pytest.raises(ValueError, match="'batch' or 'group'"):

@@ -197,7 +197,8 @@ def test_cli_encoder_weights_initialize_the_encoder(data_root, tmp_path):
     save_file({k: v.contiguous() for k, v in source.state_dict().items() if not k.startswith("fc.")}, str(weights))
     out = tmp_path / "run"
     assert main(["train", "--preset", "smoke", "--model", "occnet", "--data", str(data_root), "--out", str(out),
-                 "--no-progress", "--encoder-weights", str(weights), "--train.max_steps", "1", "--train.lr", "1e-12"]) == 0
+                 "--no-progress", "--encoder-weights", str(weights), "--model.global_backbone", "resnet18",
+                 "--train.max_steps", "1", "--train.lr", "1e-12"]) == 0
     assert runs.read_config(out).model.encoder_weights == str(weights)
     model, _, _ = runs.load_model(out, "last")
     torch.testing.assert_close(model.encoder.net.conv1.weight, source.conv1.weight, atol=1e-6, rtol=0)
@@ -294,3 +295,15 @@ def test_foreign_or_malicious_checkpoints_are_refused_in_one_line(tmp_path, caps
         assert "\n" not in message and "not a checkpoint written by 3d43d" in message and "not loaded" in message
         assert "weights_only=False" not in message
     assert "payload ran" not in capsys.readouterr().out
+
+
+def test_a_smoke_run_is_small(data_root, tmp_path):
+    """The smoke preset runs anywhere: small encoders, and ``best`` holds no optimizer state."""
+    sizes = {}
+    for name in ("3d43d", "occnet"):
+        cfg = resolve_config("smoke", name, overrides={"data.root": str(data_root), "train.max_steps": 2})
+        Trainer(cfg, tmp_path / name, progress=False).run()
+        sizes[name] = sum(p.stat().st_size for p in (tmp_path / name).rglob("*") if p.is_file())
+        assert "optimizer" not in runs.read_checkpoint(runs.checkpoint_path(tmp_path / name, "best"))
+        assert "optimizer" in runs.read_checkpoint(runs.checkpoint_path(tmp_path / name, "last"))
+    assert sizes["3d43d"] < 50 * 2**20 and sizes["occnet"] < 20 * 2**20, sizes
