@@ -219,6 +219,25 @@ def test_bad_mesh_is_named_skipped_listed(tmp_path, capsys):
     assert "broken.obj" in captured.out + captured.err  # named on the console too
 
 
+def test_model_ids_with_spaces_and_non_ascii_are_kept_whole(tmp_path, capsys):
+    import trimesh
+
+    from recon.data import list_objects
+
+    meshes = tmp_path / "things"
+    meshes.mkdir()
+    trimesh.creation.icosphere(subdivisions=2).export(meshes / "my ball é.ply")
+    trimesh.creation.box().export(meshes / "box.ply")
+    root = tmp_path / "data"
+    assert main(["dataset", "make", "--out", str(root), "--meshes", str(meshes), "--views", "2", "--res", "16",
+                 "--spp", "1", "--sampler", "sphere", "--ground_truth.n_uniform", "512", "--ground_truth.n_training", "512",
+                 "--ground_truth.n_pointcloud", "512", "--splits", "1,0,0"]) == 0
+    assert layout.read_split(root / "things" / "train.lst") == sorted(["box", "my ball é"])
+    assert check_dataset(root, progress=False) == {}
+    assert dataset_info(root)["categories"]["things"]["train"] == 2
+    assert [r.model_id for r in list_objects(root, ("things",), "train")] == sorted(["box", "my ball é"])
+
+
 def test_shapenet_layouts_and_category_names(tmp_path):
     import trimesh
 
