@@ -6,7 +6,7 @@ Each subcommand lives in its own module exposing
 * ``add_arguments(parser)``: its flags (usually generated from its config dataclass);
 * ``run(args) -> int``: does the work, returns the exit status (0 ok, 1 some objects failed).
 
-:func:`main` turns :class:`render.errors.InputError` into ``error: <path>: <message>`` and exit
+:func:`main` turns :class:`core.errors.InputError` into ``error: <path>: <message>`` and exit
 status 2, and Ctrl-C into status 130, so every command behaves the same way.
 """
 
@@ -17,7 +17,7 @@ import importlib
 import logging
 import sys
 
-from render.errors import InputError
+from core.errors import InputError
 
 #: subcommand name -> module implementing it (imported lazily, so ``--help`` stays fast).
 COMMANDS: dict[str, str] = {

@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from render import configs
+from core import configs
 
 HELP = "build (make), verify (check) and summarize (info) data sets of renders + occupancy ground truth"
 
@@ -74,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
             for problem in problems:
                 print(f"{name}: {problem}")
         if args.json:
-            from render.atomic import write_json
+            from core.atomic import write_json
 
             write_json(args.json, report)
         bad = sum(1 for k in report if k != "ROOT")

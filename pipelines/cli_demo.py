@@ -17,7 +17,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from render.errors import InputError
+    from core.errors import InputError
 
     if not DEMO_STUDY.is_file():
         raise InputError("the demo study file is missing from this checkout", DEMO_STUDY)

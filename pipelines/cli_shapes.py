@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from render import configs
-from render.errors import InputError
+from core import configs
+from core.errors import InputError
 
 #: Mesh formats ``shapes export`` writes (trimesh's exporters, chosen by the suffix).
 EXPORT_SUFFIXES = (".ply", ".obj", ".off", ".stl", ".glb")
@@ -106,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"{SYNSETS[name]}  {name}")
         return 0
     if args.shapes_command == "export":
-        from render.atomic import atomic_path
+        from core.atomic import atomic_path
         from render.groundtruth import normalize_mesh
 
         if args.out.suffix.lower() not in EXPORT_SUFFIXES:
@@ -120,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     from PIL import Image
 
-    from render.atomic import atomic_path
+    from core.atomic import atomic_path
 
     cfg = configs.apply_overrides(GalleryConfig(), configs.overrides_from_args(args))
     image = render_gallery(cfg)

@@ -33,7 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def parse_overrides(items: list[str]) -> dict[str, Any]:
-    from render.errors import InputError
+    from core.errors import InputError
 
     out: dict[str, Any] = {}
     for item in items:

@@ -25,15 +25,15 @@ import numpy as np
 import yaml
 
 from render import layout
-from render.atomic import atomic_dir, output_lock, remove_stale_temporaries, write_json, write_text
-from render.configs import config_id, to_dict
-from render.errors import InputError
+from core.atomic import atomic_dir, output_lock, remove_stale_temporaries, write_json, write_text
+from core.configs import config_id, to_dict
+from core.errors import InputError
 from render.groundtruth import GROUND_TRUTH_FILES, GroundTruthConfig, ground_truth_normalized, write_ground_truth
 from render.meshes import MESH_SUFFIXES
 from render.renderer import RenderConfig, object_seed
 from render.shapes import CATEGORIES, SYNSETS, generate
 from render.viewpoints import ViewpointConfig
-from render.workers import run_in_workers
+from core.workers import run_in_workers
 
 log = logging.getLogger(__name__)
 

@@ -17,7 +17,7 @@ import yaml
 
 from pipelines.dataset import DATASET_FILE, METADATA_FILE, SPLITS
 from render import layout
-from render.errors import InputError
+from core.errors import InputError
 from render.groundtruth import GROUND_TRUTH_FILES
 
 #: Plausible fraction of inside points among the uniform points of points.npz.
@@ -244,7 +244,7 @@ def _incompleteness(root: Path, config: dict[str, Any], found: int) -> str | Non
         return f"{' and '.join(missing)} missing"
     if config.get("source", "procedural") == "procedural":
         from pipelines.dataset import DatasetConfig, _category_names
-        from render.configs import from_dict
+        from core.configs import from_dict
 
         expected = len(_category_names(from_dict(DatasetConfig, config))) * int(config.get("per_category", 0))
         failed = len(json.loads((root / "failures.json").read_text())) if (root / "failures.json").is_file() else 0

@@ -13,8 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from render.atomic import atomic_path
-from render.configs import config_id
+from core.atomic import atomic_path
+from core.configs import config_id
 
 TILE = 96
 ORBIT_VIEWS = 5

@@ -27,8 +27,8 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from recon.config import MODEL_DISPLAY_NAMES
-from render.atomic import atomic_path, write_text
-from render.errors import InputError
+from core.atomic import atomic_path, write_text
+from core.errors import InputError
 
 #: axis labels of the plotted metrics
 METRIC_LABELS: dict[str, str] = {"iou": "IoU", "fscore": "F-score@1%"}

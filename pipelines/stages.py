@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from render.atomic import write_json
-from render.configs import config_id
+from core.atomic import write_json
+from core.configs import config_id
 
 MARKER = "stage.json"
 

@@ -26,9 +26,9 @@ from typing import Any
 
 from pipelines.stages import Stage
 from pipelines.study_config import StudyConfig
-from render.atomic import write_json
-from render.configs import apply_overrides, to_dict
-from render.errors import InputError
+from core.atomic import write_json
+from core.configs import apply_overrides, to_dict
+from core.errors import InputError
 
 log = logging.getLogger(__name__)
 

@@ -24,8 +24,8 @@ from typing import Any
 from pipelines.dataset import DatasetConfig
 from recon.config import MODEL_NAMES, PRESETS
 from recon.evaluate import EvaluationConfig
-from render.configs import apply_overrides, from_dict, load_toml
-from render.errors import InputError
+from core.configs import apply_overrides, from_dict, load_toml
+from core.errors import InputError
 
 
 @dataclass(frozen=True)

@@ -32,9 +32,9 @@ from pathlib import Path
 from typing import Any
 
 from pipelines.study_config import StudyConfig, load_study
-from render.atomic import write_json, write_text
-from render.configs import from_dict, load_toml
-from render.errors import InputError
+from core.atomic import write_json, write_text
+from core.configs import from_dict, load_toml
+from core.errors import InputError
 
 log = logging.getLogger(__name__)
 

@@ -13,8 +13,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from render.configs import add_arguments as add_config_arguments
-from render.configs import apply_overrides, overrides_from_args
+from core.configs import add_arguments as add_config_arguments
+from core.configs import apply_overrides, overrides_from_args
 
 HELP = "evaluate trained runs with OccNet's metrics (IoU, Chamfer-L1, normal consistency, F-score)"
 

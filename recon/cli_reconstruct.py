@@ -38,9 +38,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from render.configs import add_arguments as add_config_arguments
-from render.configs import add_alias, apply_overrides, overrides_from_args
-from render.errors import InputError
+from core.configs import add_arguments as add_config_arguments
+from core.configs import add_alias, apply_overrides, overrides_from_args
+from core.errors import InputError
 from render.observations import camera_arrays, check_camera_sees_object, read_camera_json
 
 HELP = "reconstruct a mesh from your own posed images with a trained run"
@@ -157,7 +157,7 @@ def run(args: argparse.Namespace) -> int:
     from recon.evaluate import reconstruct, resolve_device
     from recon.extraction import ExtractionConfig
     from recon.runs import load_model
-    from render.atomic import atomic_path
+    from core.atomic import atomic_path
 
     output = Path(args.output)
     if output.suffix.lower() not in (".ply", ".obj", ".off", ".stl"):
@@ -234,7 +234,7 @@ def refine_prediction(mesh, views, cfg, output: Path):
     """The predicted mesh refined against ``views`` (the guard may keep it as it is); prints what happened."""
     import trimesh
 
-    from render.atomic import write_json
+    from core.atomic import write_json
     from render.cli_refine import refine_with_progress
     from render.observations import views_json
 

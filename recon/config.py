@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from render.configs import apply_overrides, from_dict, load_toml
+from core.configs import apply_overrides, from_dict, load_toml
 
 ModelName = Literal["3d43d", "p", "p+c", "occnet", "occnet-v"]
 MODEL_NAMES: tuple[str, ...] = ("3d43d", "p", "p+c", "occnet", "occnet-v")
@@ -180,7 +180,7 @@ def resolve_config(
     overrides: dict[str, Any] | None = None,
 ) -> ExperimentConfig:
     """Base → preset → model choice → TOML file → explicit overrides, each a layer of overrides."""
-    from render.errors import InputError
+    from core.errors import InputError
 
     if preset not in PRESETS:
         raise InputError(f"unknown preset {preset!r} (choose from {', '.join(PRESETS)})")
@@ -211,7 +211,7 @@ def uses_only_group_norm(m: ModelConfig) -> bool:
 
 def check_config(cfg: ExperimentConfig) -> None:
     """Value checks that types alone cannot express; InputError names the key."""
-    from render.errors import InputError
+    from core.errors import InputError
 
     m, d, t = cfg.model, cfg.data, cfg.train
     stride = 2 ** len(m.unet_decoder_channels)

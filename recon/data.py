@@ -29,8 +29,8 @@ from PIL import Image
 
 from recon.config import DataConfig
 from render import layout
-from render.configs import config_id
-from render.errors import InputError
+from core.configs import config_id
+from core.errors import InputError
 
 IMAGE_FOLDERS = ("img", "img_choy2016")
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")

@@ -13,7 +13,7 @@ import torch
 import torch.nn as nn
 import torchvision
 
-from render.errors import InputError
+from core.errors import InputError
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)

@@ -40,9 +40,9 @@ from recon.extraction import ExtractionConfig, ExtractionResult, extract_mesh
 from recon.metrics import CHAMFER_L1_TABLE_SCALE, MetricsConfig, MeshMetrics, evaluate_mesh, fscore_column, load_ground_truth, worst_case_metrics
 from recon.refinement import RefineEvaluation, Scorer
 from recon.views import camera_noise, choose_views, parse_regime, stored_extrinsics
-from render.atomic import atomic_path, write_json, write_text
-from render.configs import config_id, to_dict
-from render.errors import InputError
+from core.atomic import atomic_path, write_json, write_text
+from core.configs import config_id, to_dict
+from core.errors import InputError
 
 logger = logging.getLogger(__name__)
 

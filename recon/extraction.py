@@ -25,7 +25,7 @@ import numpy as np
 import torch
 import trimesh
 
-from render.errors import InputError
+from core.errors import InputError
 
 #: points (N, 3) world frame -> occupancy logits (N,)
 Field = Callable[[torch.Tensor], torch.Tensor]

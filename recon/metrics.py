@@ -29,7 +29,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-from render.errors import InputError
+from core.errors import InputError
 
 #: Chamfer-L1 in OccNet's table unit (1/10 of the max bounding-box edge = 0.1 normalized units)
 CHAMFER_L1_TABLE_SCALE = 10.0

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from render.errors import InputError
+from core.errors import InputError
 from render.refine import RefineConfig
 
 logger = logging.getLogger(__name__)

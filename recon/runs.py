@@ -25,9 +25,9 @@ import torch.nn as nn
 
 from recon.config import ExperimentConfig, config_from_dict
 from recon.models import build_model
-from render.atomic import atomic_path, write_text
-from render.configs import load_toml, to_dict
-from render.errors import InputError
+from core.atomic import atomic_path, write_text
+from core.configs import load_toml, to_dict
+from core.errors import InputError
 
 CHECKPOINTS = ("best", "last")
 

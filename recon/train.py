@@ -24,9 +24,9 @@ from recon import runs
 from recon.config import ExperimentConfig, uses_only_group_norm
 from recon.data import OccupancyDataset, collate, color_jiggle, dataset_id, list_objects
 from recon.models import build_model
-from render.atomic import write_json, write_text
-from render.configs import to_dict
-from render.errors import InputError
+from core.atomic import write_json, write_text
+from core.configs import to_dict
+from core.errors import InputError
 
 log = logging.getLogger(__name__)
 

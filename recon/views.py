@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from render.cameras import position_to_spherical
-from render.errors import InputError
+from core.errors import InputError
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""3d43d's base layer: conventions, Mitsuba rendering, shared infrastructure.
+"""3d43d's rendering layer: conventions (cameras, layout, viewpoints), Mitsuba rendering, differentiable rendering.
 
 ``import render`` stays light (no Mitsuba, no torch); the notebook API is loaded on first use::
 
@@ -28,7 +28,7 @@ _LAZY = {
     "write_object_folder": "render.writer",
     "write_render_outputs": "render.writer",
     "is_complete": "render.layout",
-    "InputError": "render.errors",
+    "InputError": "core.errors",
 }
 
 __all__ = sorted(_LAZY)

@@ -17,12 +17,13 @@ from functools import partial
 from pathlib import Path
 from typing import Callable
 
-from render import configs, layout, variant
-from render.atomic import output_lock, remove_stale_temporaries
-from render.errors import InputError
+from core import configs
+from render import layout, variant
+from core.atomic import output_lock, remove_stale_temporaries
+from core.errors import InputError
 from render.meshes import MeshSource, find_meshes
 from render.renderer import RenderConfig, object_seed
-from render.workers import run_in_workers
+from core.workers import run_in_workers
 
 HELP = "render posed RGB, masks, depth and normals of meshes into OccNet-style object folders"
 log = logging.getLogger(__name__)
@@ -121,7 +122,7 @@ def render_parallel(cfg: RenderConfig, todo: list[MeshSource], out: Path, worker
                     report: Callable[[Outcome], None]) -> None:
     """Render in ``workers`` spawned processes, each recycled after ``recycle`` objects (0: never).
 
-    A crashed process fails its object and is replaced (see :func:`render.workers.run_in_workers`).
+    A crashed process fails its object and is replaced (see :func:`core.workers.run_in_workers`).
     """
     from render.renderer import Renderer
 

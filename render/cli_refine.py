@@ -24,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from render import configs
-from render.errors import InputError
+from core import configs
+from core.errors import InputError
 
 SCORE_HELP = "score a mesh against posed views (mask IoU, depth error) with no ground truth"
 REFINE_HELP = "refine a mesh (and camera poses) against posed views with Mitsuba's differentiable renderer"
@@ -103,7 +103,7 @@ def add_score_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run_score(args: argparse.Namespace) -> int:
-    from render.atomic import write_json
+    from core.atomic import write_json
     from render.diffrender import DiffRenderer
     from render.score import score_mesh
 
@@ -187,7 +187,7 @@ def write_refined(result, args: argparse.Namespace, views, cfg) -> None:
     """The kept mesh, the report and (with pose refinement) the corrected cameras, each atomically."""
     import trimesh
 
-    from render.atomic import atomic_path, write_json
+    from core.atomic import atomic_path, write_json
     from render.observations import read_camera_json, views_json
     from render.writer import transforms_doc
 

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from render import cameras, variant as variant_lib
-from render.errors import InputError
+from core.errors import InputError
 
 #: Name of the mesh inside the scene (its parameters are ``object.vertex_positions`` / ``object.faces``).
 MESH_KEY = "object"

@@ -26,8 +26,8 @@ import igl
 import numpy as np
 import trimesh
 
-from render.atomic import write_npz
-from render.errors import InputError
+from core.atomic import write_npz
+from core.errors import InputError
 
 #: Longest triangle edge (normalized units) of the copy of a mesh that the winding number is taken on.
 WINDING_MAX_EDGE = 0.1

@@ -94,7 +94,7 @@ def list_objects(root: str | Path) -> list[tuple[str, str, Path]]:
 def update_failures(root: str | Path, failures: list[dict], clear: bool) -> None:
     """Write ``<root>/failures.json`` (sorted by category, model id) when there are failures;
     remove a stale one when ``clear`` (every object of this run is now done)."""
-    from render.atomic import write_json
+    from core.atomic import write_json
 
     path = Path(root) / FAILURES_FILE
     if failures:

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from render.errors import InputError
+from core.errors import InputError
 
 #: Mesh file extensions read through trimesh.
 MESH_SUFFIXES = (".obj", ".ply", ".stl", ".glb", ".gltf", ".off")

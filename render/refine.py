@@ -33,7 +33,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from render.errors import InputError
+from core.errors import InputError
 from render.observations import ObservedViews
 from render.score import Score, score_mesh
 

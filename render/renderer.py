@@ -23,8 +23,8 @@ from typing import Any, Callable
 import numpy as np
 
 from render import cameras, scene as scene_lib, variant
-from render.configs import to_dict
-from render.errors import InputError
+from core.configs import to_dict
+from core.errors import InputError
 from render.meshes import PreparedMesh, prepare_mesh, srgb_to_linear
 from render.viewpoints import ViewpointConfig, Viewpoints, sample_viewpoints
 

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from render.cameras import spherical_to_position
-from render.errors import InputError
+from core.errors import InputError
 from render.meshes import PreparedMesh
 
 #: Folder of the built-in scene templates.

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
 
-from render.errors import InputError
+from core.errors import InputError
 
 log = logging.getLogger(__name__)
 

@@ -31,7 +31,7 @@ from typing import Literal
 import numpy as np
 
 from render import cameras
-from render.errors import InputError
+from core.errors import InputError
 
 #: 3D-R2N2 ranges (Choy et al. 2016).
 R2N2_ELEVATION_DEG = (25.0, 30.0)

@@ -5,7 +5,7 @@ Layout of ``<object>/``: ``img/kkk.png`` (RGB or RGBA), ``mask/kkk.png`` (0/255)
 world-frame normals), ``img/cameras.npz`` (OccNet keys over the ORIGINAL mesh coordinates),
 ``cameras.json`` (OpenCV, normalized frame) and ``transforms.json`` (nerfstudio, OpenGL poses).
 
-:func:`write_object_folder` writes a whole folder atomically (``render.atomic.atomic_dir``);
+:func:`write_object_folder` writes a whole folder atomically (``core.atomic.atomic_dir``);
 :func:`write_render_outputs` writes into a folder the caller made (e.g. its own atomic folder
 that also receives ground truth).
 """
@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from render import cameras, layout
-from render.atomic import atomic_dir, write_json, write_npz
+from core.atomic import atomic_dir, write_json, write_npz
 from render.renderer import RenderResult
 
 
@@ -109,7 +109,7 @@ def write_view(folder: Path, result: RenderResult, k: int) -> None:
 def write_render_outputs(result: RenderResult, folder: str | Path) -> None:
     """Write every render output of ``result`` into the existing (typically temporary) ``folder``.
 
-    Not atomic by itself: call it inside ``render.atomic.atomic_dir`` (as :func:`write_object_folder`
+    Not atomic by itself: call it inside ``core.atomic.atomic_dir`` (as :func:`write_object_folder`
     does), so a killed run never leaves a folder that looks complete.
     """
     folder = Path(folder)

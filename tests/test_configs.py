@@ -9,9 +9,9 @@ from typing import Literal
 
 import pytest
 
-from render import configs
-from render.atomic import atomic_dir, atomic_path, remove_stale_temporaries, write_json
-from render.errors import InputError
+from core import configs
+from core.atomic import atomic_dir, atomic_path, remove_stale_temporaries, write_json
+from core.errors import InputError
 
 
 @dataclass
@@ -138,7 +138,7 @@ def test_atomic_writes_get_the_umask_mode_not_the_temporary_one(tmp_path):
     import os
     import stat
 
-    from render.atomic import atomic_dir, write_json, write_npz
+    from core.atomic import atomic_dir, write_json, write_npz
 
     old = os.umask(0o022)
     try:

@@ -21,7 +21,7 @@ from pipelines.cli import main
 from pipelines.dataset import dataset_id, list_tasks, make_dataset, split_of
 from pipelines.dataset_check import check_dataset, dataset_info, format_info
 from render import layout
-from render.errors import InputError
+from core.errors import InputError
 
 REPO = Path(__file__).resolve().parents[1]
 

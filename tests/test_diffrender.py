@@ -8,7 +8,7 @@ import trimesh
 
 from helpers_refine import SIZE, blob, five_cameras, observe, procedural, renderer
 from render import cameras
-from render.errors import InputError
+from core.errors import InputError
 from render.score import score_mesh
 
 

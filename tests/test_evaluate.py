@@ -13,7 +13,7 @@ from recon.evaluate import EvaluationConfig, evaluate_runs, reconstruct
 from recon.views import choose_views, parse_regime, view_directions
 from recon.extraction import ExtractionConfig, dense_config
 from recon.metrics import WORST_DISTANCE, MetricsConfig, iou, mesh_occupancy
-from render.errors import InputError
+from core.errors import InputError
 
 SMALL = dict(
     extraction=ExtractionConfig(resolution_0=8, upsampling_steps=1),

@@ -16,7 +16,7 @@ from recon.extraction import (
     world_to_grid,
 )
 from recon.metrics import iou, mesh_occupancy
-from render.errors import InputError
+from core.errors import InputError
 
 
 def test_grid_world_round_trip_and_corners():

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from render.errors import InputError
+from core.errors import InputError
 from render.groundtruth import (
     GroundTruthConfig, compute_ground_truth, load_points, normalization, occupancy, sample_near_surface,
     sample_surface, sample_uniform, winding_numbers, write_ground_truth,

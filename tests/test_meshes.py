@@ -8,7 +8,7 @@ import trimesh
 from PIL import Image
 
 from helpers_render import lumpy_mesh, write_nan_obj
-from render.errors import InputError
+from core.errors import InputError
 from render.meshes import DEFAULT_CATEGORY, find_meshes, occnet_normalization, prepare_mesh, srgb_to_linear
 
 

@@ -17,7 +17,7 @@ from recon.metrics import (
     nearest_neighbors_brute,
     point_cloud_metrics,
 )
-from render.errors import InputError
+from core.errors import InputError
 
 FEW = MetricsConfig(n_surface_points=20_000)
 

@@ -12,7 +12,7 @@ from recon.decoders import ConditionalBatchNorm1d, ConditionalOccupancyDecoder, 
 from recon.encoders import GlobalEncoder, UNetFeatureEncoder, load_encoder_weights, normalize_imagenet
 from recon.geometry import world_to_camera
 from recon.models import aggregate_views, build_model
-from render.errors import InputError
+from core.errors import InputError
 
 SIZE = 32
 

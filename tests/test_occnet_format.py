@@ -8,7 +8,7 @@ from helpers_recon import LOC, SCALE, intrinsics, look_at, make_recon_dataset
 from recon.config import resolve_config
 from recon.data import OccupancyDataset, list_objects, load_views, normalized_extrinsics
 from recon.geometry import project_to_pixels, world_to_camera
-from render.errors import InputError
+from core.errors import InputError
 
 
 @pytest.fixture(scope="module")

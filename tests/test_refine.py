@@ -10,7 +10,7 @@ import trimesh
 
 from helpers_refine import blob, chair, chamfer_l1, five_cameras, observe, renderer, voxel_iou
 from render import poses
-from render.errors import InputError
+from core.errors import InputError
 from render.observations import ObservedViews
 from render.refine import PoseConfig, RefineConfig, prepare_mesh, refine_mesh
 

@@ -197,7 +197,7 @@ def test_a_second_writer_into_the_same_output_stops_at_once(tmp_path, capsys):
     import fcntl
     import os
 
-    from render.atomic import LOCK_FILE
+    from core.atomic import LOCK_FILE
 
     out = tmp_path / "out"
     out.mkdir()

@@ -160,7 +160,7 @@ def test_background_transparency_and_colours():
 
 
 def test_unknown_scene_template():
-    from render.errors import InputError
+    from core.errors import InputError
 
     with pytest.raises(InputError, match="unknown scene template"):
         Renderer(small_config(scene="nope"))
@@ -287,7 +287,7 @@ def test_scalar_fallback_variant_matches_llvm(renderer, tmp_path):
 @pytest.mark.parametrize("change,message", [({"width": 0}, "width and height"), ({"spp": 0}, "spp"),
                                             ({"fov_deg": 190.0}, "fov_deg"), ({"background": (2.0, 0.0, 0.0)}, "background")])
 def test_bad_render_settings(change, message):
-    from render.errors import InputError
+    from core.errors import InputError
 
     with pytest.raises(InputError, match=message):
         Renderer(small_config(**change))
@@ -310,7 +310,7 @@ def test_is_complete_needs_every_file(folder, tmp_path):
 
 
 def test_scene_template_without_an_integrator_names_the_missing_key(tmp_path):
-    from render.errors import InputError
+    from core.errors import InputError
     from render.scene import load_template
 
     path = tmp_path / "mine.json"

@@ -9,7 +9,7 @@ import pytest
 
 from pipelines import report
 from pipelines.cli import main
-from render.errors import InputError
+from core.errors import InputError
 
 
 def _records():

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from render.errors import InputError
+from core.errors import InputError
 from render.groundtruth import normalize_mesh
 from render.shapes import CATEGORIES, SYNSETS, generate
 from render.shapes import primitives as P

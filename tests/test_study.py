@@ -10,7 +10,7 @@ from pipelines import study as study_mod
 from pipelines.cli import main
 from pipelines.study import describe_plan, plan_study, run_study
 from pipelines.study_config import load_study
-from render.errors import InputError
+from core.errors import InputError
 
 TINY = """
 name = "tiny"

@@ -8,7 +8,7 @@ import pytest
 
 from pipelines.cli import main
 from pipelines.sweep import load_sweep, run_sweep
-from render.errors import InputError
+from core.errors import InputError
 from test_study import TINY
 
 SWEEP = """

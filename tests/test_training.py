@@ -11,8 +11,8 @@ from pipelines.cli import main
 from recon import runs
 from recon.config import MODEL_NAMES, PRESETS, ExperimentConfig, resolve_config
 from recon.train import Trainer, iou, occupancy_loss
-from render.configs import apply_overrides
-from render.errors import InputError
+from core.configs import apply_overrides
+from core.errors import InputError
 
 #: overfitting one object seen from all its 6 views: tiny networks, 32² images, 512 points.
 OVERFIT = {

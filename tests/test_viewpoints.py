@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from render import cameras
-from render.errors import InputError
+from core.errors import InputError
 from render.viewpoints import (
     R2N2_DISTANCE_RATIO, R2N2_DISTANCE_SCALE, ViewpointConfig, from_spherical, load_poses, sample_viewpoints,
 )

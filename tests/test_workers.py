@@ -1,4 +1,4 @@
-"""render.workers: every item's result, a dying worker fails exactly its item, recycling, broken set-ups."""
+"""core.workers: every item's result, a dying worker fails exactly its item, recycling, broken set-ups."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from functools import partial
 
 import pytest
 
-from render.workers import run_in_workers
+from core.workers import run_in_workers
 
 
 # Work of the spawned processes: top-level, so picklable.

@@ -17,7 +17,7 @@ from typing import Callable
 import numpy as np
 import trimesh
 
-from render.errors import InputError
+from core.errors import InputError
 from render.shapes.electronics import display, lamp, loudspeaker, telephone
 from render.shapes.furniture import cabinet, table
 from render.shapes.primitives import Assembly

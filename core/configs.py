@@ -36,7 +36,7 @@ import typing
 from pathlib import Path
 from typing import Any, Literal, TypeVar, get_args, get_origin
 
-from render.errors import InputError
+from core.errors import InputError
 
 T = TypeVar("T")
 

@@ -104,7 +104,7 @@ def output_lock(root: str | Path, command: str) -> Iterator[None]:
     """
     import fcntl
 
-    from render.errors import InputError
+    from core.errors import InputError
 
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
