@@ -73,7 +73,7 @@ def run_study_file(path: Path, args: argparse.Namespace) -> int:
         print(f"stopped after the {results['stopped_after']} stages as asked (--until): {done}")
         return 0
     print()
-    print(f"Unseen categories (mean over categories):")
+    print("Unseen categories (mean over categories):")
     print(headline_text(headline(results["records"], seen=False)))
     if any(r["seen"] for r in results["records"]):
         print("Seen categories:")

@@ -63,7 +63,8 @@ def qualitative_figures(plan: Any, run_dirs: dict[str, Path], data_root: Path, c
     from tqdm import tqdm
 
     from recon.data import list_objects, load_views
-    from recon.evaluate import category_names, reconstruct, resolve_device
+    from core.devices import resolve_device
+    from recon.evaluate import category_names, reconstruct
     from recon.views import choose_views, stored_extrinsics
     from recon.runs import load_model
     from render.renderer import Renderer, RenderConfig

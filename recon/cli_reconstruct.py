@@ -41,6 +41,7 @@ import torch
 from core.configs import add_arguments as add_config_arguments
 from core.configs import add_alias, apply_overrides, overrides_from_args
 from core.errors import InputError
+from render import cameras
 from render.observations import camera_arrays, check_camera_sees_object, read_camera_json
 
 HELP = "reconstruct a mesh from your own posed images with a trained run"
@@ -132,19 +133,19 @@ def load_inputs(args: argparse.Namespace, size: int, native: list | None = None)
         background = np.zeros(0)
     if background.shape != (3,) or not ((0 <= background) & (background <= 1)).all():
         raise InputError(f"--background must be R,G,B in [0, 1], got {args.background!r}")
-    cameras = Path(args.cameras)
-    K, T, camera_size = read_camera_file(cameras, images)
+    camera_file = Path(args.cameras)
+    K, T, camera_size = read_camera_file(camera_file, images)
     tensors, Ks = [], []
     for image, mask, K_i, T_i in zip(images, masks, K, T):
         tensor, original = read_input_image(image, mask, background, size)
         K_i = K_i.copy()
         if camera_size is not None and camera_size != original:  # K given for another resolution
-            K_i = np.diag([original[0] / camera_size[0], original[1] / camera_size[1], 1.0]) @ K_i
-        check_camera_sees_object(K_i, T_i, original, image.name, cameras)
+            K_i = cameras.resize_intrinsics(K_i, camera_size, original)
+        check_camera_sees_object(K_i, T_i, original, image.name, camera_file)
         if native is not None:
             native.append((K_i, T_i, original))
         tensors.append(tensor)
-        Ks.append(np.diag([size / original[0], size / original[1], 1.0]) @ K_i)
+        Ks.append(cameras.resize_intrinsics(K_i, original, (size, size)))
     return torch.stack(tensors), torch.from_numpy(np.stack(Ks)).float(), torch.from_numpy(T).float()
 
 
@@ -154,7 +155,8 @@ def load_inputs(args: argparse.Namespace, size: int, native: list | None = None)
 
 
 def run(args: argparse.Namespace) -> int:
-    from recon.evaluate import reconstruct, resolve_device
+    from core.devices import resolve_device
+    from recon.evaluate import reconstruct
     from recon.extraction import ExtractionConfig
     from recon.runs import load_model
     from core.atomic import atomic_path
@@ -165,7 +167,7 @@ def run(args: argparse.Namespace) -> int:
     overrides = {k.removeprefix("extraction."): v for k, v in overrides_from_args(args).items()
                  if k.startswith("extraction.")}
     config = apply_overrides(ExtractionConfig(), overrides, where="extraction")
-    device = resolve_device(args.device)
+    device = resolve_device(args.device, "--device")
     refine_cfg = refine_config(args)
     model, _, info = load_model(args.run, which=args.checkpoint, device=device)
     native: list = []

@@ -28,7 +28,8 @@ import yaml
 from PIL import Image
 
 from recon.config import DataConfig
-from render import layout
+from render import cameras, layout
+from render.groundtruth import read_points
 from core.configs import config_id
 from core.errors import InputError
 
@@ -59,39 +60,6 @@ def list_view_files(folder: Path) -> list[Path]:
     return files
 
 
-def read_points(path: Path) -> dict[str, np.ndarray]:
-    """``points`` float16/32 (N, 3), ``occupancies`` packed uint8 (unpacked here to bool (N,)),
-    ``loc`` (3,), ``scale`` ()."""
-    try:
-        with np.load(path) as f:
-            points = np.asarray(f["points"])
-            packed = np.asarray(f["occupancies"])
-            loc = np.asarray(f["loc"], np.float64) if "loc" in f else np.zeros(3)
-            scale = float(f["scale"]) if "scale" in f else 1.0
-    except FileNotFoundError:
-        raise InputError("missing point file", path) from None
-    except Exception as exc:  # noqa: BLE001 - corrupt archive, missing key
-        raise InputError(f"corrupted point file: {exc}", path) from None
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise InputError(f"points must be (N, 3), got {points.shape}", path)
-    if not np.isfinite(points).all() or not np.isfinite(loc).all() or not np.isfinite(scale) or scale <= 0:
-        raise InputError("non-finite point coordinates or normalization (NaN/inf): regenerate this object", path)
-    n = points.shape[0]
-    if packed.dtype == np.uint8 and packed.size == (n + 7) // 8 and packed.size != n:
-        occ = np.unpackbits(packed)[:n].astype(bool)  # np.packbits'd, as OccNet stores them
-    else:
-        occ = packed.reshape(-1).astype(bool)
-    if occ.shape != (n,):
-        raise InputError(f"occupancies do not match {n} points", path)
-    return {"points": points, "occupancies": occ, "loc": loc, "scale": np.float64(scale)}
-
-
-def normalized_extrinsics(world_mat: np.ndarray, loc: np.ndarray, scale: float) -> np.ndarray:
-    """im2mesh's fix_Rt_camera: (…, 3, 4) original-frame world_mat → normalized-frame T."""
-    R, t = world_mat[..., :3], world_mat[..., 3]
-    return np.concatenate([R * scale, (t + R @ loc)[..., None]], axis=-1)
-
-
 def read_cameras(object_dir: Path, folder: Path, image_size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """Pixel K (n, 3, 3) at the stored image size and normalized-frame T (n, 3, 4) of every view.
 
@@ -118,7 +86,7 @@ def read_cameras(object_dir: Path, folder: Path, image_size: tuple[int, int]) ->
         except Exception as exc:  # noqa: BLE001
             raise InputError(f"corrupted camera file: {exc}", npz) from None
         pts = read_points(object_dir / "points.npz")
-        T = normalized_extrinsics(world, pts["loc"], float(pts["scale"]))
+        T = cameras.normalized_from_world_mat(world, pts["loc"], float(pts["scale"]))
     if K.shape != (n, 3, 3) or T.shape != (n, 3, 4):
         raise InputError(f"expected cameras for {n} views, got K {K.shape} and T {T.shape}", object_dir)
     if not np.isfinite(K).all() or not np.isfinite(T).all():
@@ -147,11 +115,6 @@ def read_image(path: Path, size: int) -> np.ndarray:
         raise InputError(f"corrupted image: {exc}", path) from None
 
 
-def _scale_K(K: np.ndarray, old: tuple[int, int], size: int) -> np.ndarray:
-    S = np.diag([size / old[0], size / old[1], 1.0])
-    return S @ K
-
-
 def load_views(
     object_dir: str | Path, view_ids: list[int] | tuple[int, ...], image_size: int, image_folder: str = "img"
 ) -> dict[str, torch.Tensor]:
@@ -173,7 +136,7 @@ def load_views(
     images = np.stack([read_image(files[v], image_size) for v in ids])
     return {
         "images": torch.from_numpy(images).permute(0, 3, 1, 2).float() / 255.0,
-        "K": torch.from_numpy(_scale_K(K[ids], stored, image_size)).float(),
+        "K": torch.from_numpy(cameras.resize_intrinsics(K[ids], stored, (image_size, image_size))).float(),
         "T": torch.from_numpy(T[ids]).float(),
     }
 
@@ -275,7 +238,7 @@ def load_object(record: ObjectRecord, cfg: DataConfig) -> LoadedObject:
     surface = read_points(record.path / "points_surface.npz") if cfg.surface_fraction > 0 else None
     return LoadedObject(
         images=np.stack([read_image(f, cfg.image_size) for f in files]),
-        K=_scale_K(K, stored, cfg.image_size).astype(np.float32), T=T.astype(np.float32),
+        K=cameras.resize_intrinsics(K, stored, (cfg.image_size, cfg.image_size)).astype(np.float32), T=T.astype(np.float32),
         points=pts["points"], occupancies=pts["occupancies"],
         surface_points=None if surface is None else surface["points"],
         surface_occupancies=None if surface is None else surface["occupancies"],

@@ -42,6 +42,7 @@ from recon.refinement import RefineEvaluation, Scorer
 from recon.views import camera_noise, choose_views, parse_regime, stored_extrinsics
 from core.atomic import atomic_path, write_json, write_text
 from core.configs import config_id, to_dict
+from core.devices import resolve_device
 from core.errors import InputError
 
 logger = logging.getLogger(__name__)
@@ -90,13 +91,6 @@ class EvaluationConfig:
 # ---------------------------------------------------------------------------------------------
 # One prediction
 # ---------------------------------------------------------------------------------------------
-
-
-def resolve_device(device: str) -> torch.device:
-    """'auto' -> CUDA when available, else CPU; anything else as torch reads it."""
-    if device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(device)
 
 
 def reconstruct(
@@ -341,7 +335,7 @@ def evaluate_runs(
     if not records:
         raise InputError(f"no objects in split {config.split!r}", data_root)
     check_view_counts(records, config, image_folder="auto")
-    device = resolve_device(config.device)
+    device = resolve_device(config.device, "evaluation.device")
     runs = load_runs([Path(r) for r in run_dirs], config, device, load_model)
     scorer = Scorer(config.refine.settings.variant)
     rows: list[dict[str, Any]] = []

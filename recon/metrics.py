@@ -246,8 +246,8 @@ def evaluate_mesh(mesh: trimesh.Trimesh | None, truth: GroundTruth, config: Metr
 
 
 def load_ground_truth(object_dir: str | Path) -> GroundTruth:
-    """Read ``points.npz`` (via :func:`recon.data.read_points`) and ``pointcloud.npz`` of an object."""
-    from recon.data import read_points
+    """Read ``points.npz`` (via :func:`render.groundtruth.read_points`) and ``pointcloud.npz`` of an object."""
+    from render.groundtruth import read_points
 
     object_dir = Path(object_dir)
     uniform = read_points(object_dir / "points.npz")

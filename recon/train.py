@@ -26,6 +26,7 @@ from recon.data import OccupancyDataset, collate, color_jiggle, dataset_id, list
 from recon.models import build_model
 from core.atomic import write_json, write_text
 from core.configs import to_dict
+from core.devices import resolve_device
 from core.errors import InputError
 
 log = logging.getLogger(__name__)
@@ -34,11 +35,6 @@ log = logging.getLogger(__name__)
 RESUMABLE_CHANGES = ("train.max_steps", "train.epochs", "train.val_every", "train.checkpoint_every",
                      "train.log_every", "train.device", "train.tensorboard", "data.root")
 
-
-def select_device(choice: str) -> torch.device:
-    if choice == "cuda" and not torch.cuda.is_available():
-        raise InputError("train.device is 'cuda' but no CUDA device is available")
-    return torch.device("cuda" if choice in ("auto", "cuda") and torch.cuda.is_available() else "cpu")
 
 
 def occupancy_loss(logits: torch.Tensor, occupancies: torch.Tensor) -> torch.Tensor:
@@ -94,7 +90,7 @@ class Trainer:
         if not cfg.data.root:
             raise InputError("no data set given (--data ROOT)")
         self.cfg = cfg
-        self.device = select_device(cfg.train.device)
+        self.device = resolve_device(cfg.train.device, "train.device")
         d = cfg.data
         train_records = list_objects(d.root, d.categories, d.train_split)
         val_records = list_objects(d.root, d.categories, d.val_split)[: d.val_objects] if d.val_objects else []

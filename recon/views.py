@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from render import cameras
 from render.cameras import position_to_spherical
 from core.errors import InputError
 
@@ -85,7 +86,7 @@ def camera_noise(T: np.ndarray, regime: str, seed: int, key: str) -> np.ndarray:
 
 def view_directions(T: np.ndarray) -> np.ndarray:
     """Unit directions (V, 3) from the origin to the camera centres ``C = -R^T t`` of T (V, 3, 4)."""
-    centres = -np.einsum("vji,vj->vi", T[:, :, :3], T[:, :, 3])
+    centres = cameras.camera_center(T)
     return centres / np.linalg.norm(centres, axis=1, keepdims=True)
 
 

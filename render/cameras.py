@@ -103,10 +103,31 @@ def position_to_spherical(position: np.ndarray) -> tuple[np.ndarray, np.ndarray,
     return az, el, d
 
 
+def _check_last(name: str, array: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """``array`` as float64 when its trailing dimensions are ``shape`` (any leading batch shape)."""
+    array = np.asarray(array, dtype=np.float64)
+    if array.ndim < len(shape) or array.shape[array.ndim - len(shape):] != shape:
+        want = "(..., " + ", ".join(map(str, shape)) + ")"
+        raise ValueError(f"{name} must have shape {want}, got {array.shape}")
+    return array
+
+
 def camera_center(T: np.ndarray) -> np.ndarray:
-    """Camera centre in the world, ``C = -R^T t``, of ``T`` (3, 4) -> (3,)."""
-    T = _check("T", T, (3, 4))
-    return -T[:, :3].T @ T[:, 3]
+    """Camera centre in the world, ``C = -R^T t``, of ``T`` (..., 3, 4) -> (..., 3).
+
+    The torch twin is :func:`recon.geometry.camera_centres` (tested against this one)."""
+    T = _check_last("T", T, (3, 4))
+    return -np.einsum("...ji,...j->...i", T[..., :3], T[..., 3])
+
+
+def resize_intrinsics(K: np.ndarray, old_size: tuple[int, int], new_size: tuple[int, int]) -> np.ndarray:
+    """Intrinsics (..., 3, 3) of an image resized from ``old_size`` to ``new_size`` (both (W, H)).
+
+    Pixel edges at 0 and W (docs/conventions.md), so resizing scales u and v: ``K' = diag(sx, sy, 1) K``.
+    The torch twin is :func:`recon.geometry.resize_intrinsics`."""
+    K = _check_last("K", K, (3, 3))
+    S = np.diag([new_size[0] / old_size[0], new_size[1] / old_size[1], 1.0])
+    return S @ K
 
 
 def pose_problem(K: np.ndarray, T: np.ndarray, size: tuple[int, int], radius: float = 0.5 * 3 ** 0.5) -> str | None:
@@ -276,7 +297,8 @@ def world_mat_from_normalized(T: np.ndarray, loc: np.ndarray, scale: float) -> n
 
 
 def normalized_from_world_mat(world_mat: np.ndarray, loc: np.ndarray, scale: float) -> np.ndarray:
-    """Normalized-frame ``T`` (3, 4) recovered as OccNet's ``fix_Rt_camera``: ``R' = R s``, ``t' = t + R loc``."""
-    world_mat, loc = _check("world_mat", world_mat, (3, 4)), _check("loc", loc, (3,))
-    R, t = world_mat[:, :3], world_mat[:, 3]
-    return np.concatenate([R * scale, (t + R @ loc)[:, None]], axis=1)
+    """Normalized-frame ``T`` (..., 3, 4) recovered as OccNet's ``fix_Rt_camera`` from its
+    ``world_mat`` (..., 3, 4): ``R' = R s``, ``t' = t + R loc``."""
+    world_mat, loc = _check_last("world_mat", world_mat, (3, 4)), _check("loc", loc, (3,))
+    R, t = world_mat[..., :3], world_mat[..., 3]
+    return np.concatenate([R * scale, (t + R @ loc)[..., None]], axis=-1)

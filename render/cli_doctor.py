@@ -12,14 +12,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def torch_device() -> str:
-    """``cuda:0 (<name>)``, ``mps`` or ``cpu``: the device torch code will use."""
-    import torch
+    """The device training and evaluation use with ``device = "auto"`` (core.devices)."""
+    from core.devices import describe_device, resolve_device
 
-    if torch.cuda.is_available():
-        return f"cuda:0 ({torch.cuda.get_device_name(0)})"
-    if getattr(torch.backends, "mps", None) is not None and torch.backends.mps.is_available():
-        return "mps"
-    return "cpu"
+    return describe_device(resolve_device("auto"))
 
 
 def run(args: argparse.Namespace) -> int:

@@ -22,12 +22,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import igl
 import numpy as np
 import trimesh
 
 from core.atomic import write_npz
 from core.errors import InputError
+from render.meshes import occnet_normalization
 
 #: Longest triangle edge (normalized units) of the copy of a mesh that the winding number is taken on.
 WINDING_MAX_EDGE = 0.1
@@ -99,11 +99,10 @@ def normalization(mesh: trimesh.Trimesh) -> tuple[np.ndarray, float]:
     """OccNet's ``(loc (3,), scale)``: bounding-box centre and largest bounding-box edge."""
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
     _check_mesh(vertices, np.asarray(mesh.faces))
-    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
-    scale = float((hi - lo).max())
+    loc, scale = occnet_normalization(vertices)
     if scale <= 0:
         raise InputError("mesh is a single point (zero bounding box)")
-    return (lo + hi) / 2, scale
+    return loc, scale
 
 
 def normalize_mesh(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, np.ndarray, float]:
@@ -124,6 +123,8 @@ def winding_numbers(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray)
         raise InputError(f"points must be (N, 3), got {points.shape}")
     if len(points) == 0:
         return np.zeros(0)
+    import igl
+
     return igl.fast_winding_number(vertices, faces, points)
 
 
@@ -206,13 +207,29 @@ def write_ground_truth(folder: str | Path, gt: GroundTruth) -> None:
     write_npz(folder / "pointcloud.npz", points=gt.surface_points, normals=gt.surface_normals, **common)
 
 
-def load_points(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """Read a ``points.npz``-style file as OccNet does: points (N, 3) float32, occupancies (N,) bool."""
+def read_points(path: str | Path) -> dict[str, np.ndarray]:
+    """``points`` float16/32 (N, 3), ``occupancies`` packed uint8 (unpacked here to bool (N,)),
+    ``loc`` (3,), ``scale`` ()."""
     path = Path(path)
     try:
-        with np.load(path) as data:
-            points = data["points"].astype(np.float32)
-            occupancies = np.unpackbits(data["occupancies"])[: len(points)].astype(bool)
-    except (OSError, KeyError, ValueError) as exc:
-        raise InputError(f"not a readable points file: {exc}", path) from None
-    return points, occupancies
+        with np.load(path) as f:
+            points = np.asarray(f["points"])
+            packed = np.asarray(f["occupancies"])
+            loc = np.asarray(f["loc"], np.float64) if "loc" in f else np.zeros(3)
+            scale = float(f["scale"]) if "scale" in f else 1.0
+    except FileNotFoundError:
+        raise InputError("missing point file", path) from None
+    except Exception as exc:  # noqa: BLE001 - corrupt archive, missing key
+        raise InputError(f"corrupted point file: {exc}", path) from None
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise InputError(f"points must be (N, 3), got {points.shape}", path)
+    if not np.isfinite(points).all() or not np.isfinite(loc).all() or not np.isfinite(scale) or scale <= 0:
+        raise InputError("non-finite point coordinates or normalization (NaN/inf): regenerate this object", path)
+    n = points.shape[0]
+    if packed.dtype == np.uint8 and packed.size == (n + 7) // 8 and packed.size != n:
+        occ = np.unpackbits(packed)[:n].astype(bool)  # np.packbits'd, as OccNet stores them
+    else:
+        occ = packed.reshape(-1).astype(bool)
+    if occ.shape != (n,):
+        raise InputError(f"occupancies do not match {n} points", path)
+    return {"points": points, "occupancies": occ, "loc": loc, "scale": np.float64(scale)}

@@ -133,7 +133,7 @@ def test_occnet_world_mat_roundtrip():
 
 
 def test_shape_and_value_errors():
-    with pytest.raises(ValueError, match=r"T must have shape \(3, 4\)"):
+    with pytest.raises(ValueError, match=r"T must have shape \(\.\.\., 3, 4\)"):
         cameras.camera_center(np.eye(4))
     with pytest.raises(ValueError, match="points must have shape"):
         cameras.project(np.zeros((5, 2)), np.eye(3), np.eye(3, 4))

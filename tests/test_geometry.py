@@ -124,3 +124,28 @@ def test_shape_errors():
         project_to_pixels(torch.zeros(1, 1, 4, 3), torch.zeros(1, 1, 3, 4))
     with pytest.raises(ValueError, match="feature_maps"):
         sample_features(torch.zeros(2, 3, 8, 8), torch.zeros(1, 1, 4, 2), torch.ones(1, 1, 4, dtype=torch.bool))
+
+
+def test_torch_twins_agree_with_the_numpy_conventions():
+    """recon.geometry's torch formulas are the twins of render.cameras' numpy ones."""
+    import numpy as np
+
+    from recon.geometry import camera_centres, resize_intrinsics
+    from render import cameras
+
+    rng = np.random.default_rng(0)
+    eyes = rng.normal(size=(5, 3)) * 2.0
+    T = cameras.look_at_batch(eyes)
+    np.testing.assert_allclose(cameras.camera_center(T), eyes, atol=1e-12)
+    np.testing.assert_allclose(camera_centres(torch.from_numpy(T)).numpy(), cameras.camera_center(T), atol=1e-12)
+    np.testing.assert_allclose(cameras.camera_center(T[2]), eyes[2], atol=1e-12)  # unbatched too
+    K = cameras.intrinsics_from_fov(40.0, 96, 64)
+    ours = cameras.resize_intrinsics(K, (96, 64), (48, 48))
+    np.testing.assert_allclose(resize_intrinsics(torch.from_numpy(K), (96, 64), (48, 48)).numpy(), ours)
+    np.testing.assert_allclose(cameras.resize_intrinsics(np.stack([K, K]), (96, 64), (48, 48)), [ours, ours])
+    # a pixel centre keeps its relative position when the image is resized
+    u = np.array([10.5, 20.5, 1.0])
+    moved = ours @ np.linalg.inv(K) @ u
+    np.testing.assert_allclose(moved[:2], [10.5 * 48 / 96, 20.5 * 48 / 64])
+    with pytest.raises(ValueError, match=r"\(\.\.\., 3, 3\)"):
+        cameras.resize_intrinsics(np.eye(4), (1, 1), (1, 1))

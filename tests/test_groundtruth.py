@@ -9,7 +9,7 @@ import trimesh
 
 from core.errors import InputError
 from render.groundtruth import (
-    GroundTruthConfig, compute_ground_truth, load_points, normalization, occupancy, sample_near_surface,
+    GroundTruthConfig, compute_ground_truth, normalization, read_points, occupancy, sample_near_surface,
     sample_surface, sample_uniform, winding_numbers, write_ground_truth,
 )
 from render.shapes import generate
@@ -39,14 +39,12 @@ def test_files_have_occnet_keys_dtypes_shapes(tmp_path):
         assert set(f.files) == {"points", "normals", "loc", "scale"}
         assert f["points"].dtype == np.float16 and f["points"].shape == (SMALL.n_pointcloud, 3)
         assert f["normals"].dtype == np.float16 and f["normals"].shape == (SMALL.n_pointcloud, 3)
-    points, occ = load_points(tmp_path / "points.npz")
-    assert points.dtype == np.float32 and np.abs(points).max() <= 0.55
-    np.testing.assert_array_equal(occ, gt.occupancies)
+    data = read_points(tmp_path / "points.npz")
+    assert np.abs(data["points"]).max() <= 0.55
+    np.testing.assert_array_equal(data["occupancies"], gt.occupancies)
 
 
-def test_recon_reader_agrees(tmp_path):
-    from recon.data import read_points
-
+def test_reader_returns_the_normalization(tmp_path):
     gt = compute_ground_truth(generate("chair", 0), SMALL, np.random.default_rng(1))
     write_ground_truth(tmp_path, gt)
     data = read_points(tmp_path / "points.npz")

@@ -6,7 +6,8 @@ import torch
 
 from helpers_recon import LOC, SCALE, intrinsics, look_at, make_recon_dataset
 from recon.config import resolve_config
-from recon.data import OccupancyDataset, list_objects, load_views, normalized_extrinsics
+from recon.data import OccupancyDataset, list_objects, load_views
+from render.cameras import normalized_from_world_mat
 from recon.geometry import project_to_pixels, world_to_camera
 from core.errors import InputError
 
@@ -21,7 +22,7 @@ def test_fix_rt_camera_known_answer():
     T = look_at(30.0, 20.0, 1.5)
     R_o = T[:, :3] / SCALE
     world_mat = np.concatenate([R_o, (T[:, 3] - R_o @ LOC)[:, None]], 1)
-    np.testing.assert_allclose(normalized_extrinsics(world_mat, LOC, SCALE), T, atol=1e-12)
+    np.testing.assert_allclose(normalized_from_world_mat(world_mat, LOC, SCALE), T, atol=1e-12)
     # both map the same physical point to the same camera point
     x_n = np.array([0.1, -0.2, 0.3])
     np.testing.assert_allclose(world_mat[:, :3] @ (x_n * SCALE + LOC) + world_mat[:, 3], T[:, :3] @ x_n + T[:, 3])
