@@ -23,7 +23,7 @@ import trimesh
 
 from render.cli import render_parallel, render_serial
 from render.meshes import MeshSource
-from render.renderer import Renderer, RenderConfig, object_seed
+from render.renderer import RenderConfig, Renderer, object_seed
 from render.viewpoints import ViewpointConfig, sample_viewpoints
 
 

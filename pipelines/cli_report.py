@@ -24,11 +24,12 @@ def run(args: argparse.Namespace) -> int:
 
 def headline_text(table: dict[str, dict[str, float]], metric: str = "IoU") -> str:
     """A small terminal table: rows = evaluation cells, columns = models."""
-    from pipelines.report import MODEL_NAMES, ordered_models
+    from pipelines.report import model_label, ordered_models
 
     models = ordered_models({m for row in table.values() for m in row})
     width = max([len(k) for k in table] + [10])
-    lines = [f"{'mean ' + metric:<{width}}  " + "  ".join(f"{MODEL_NAMES.get(m, m):>8}" for m in models)]
+    cols = [max(8, len(model_label(m))) for m in models]
+    lines = [f"{'mean ' + metric:<{width}}  " + "  ".join(f"{model_label(m):>{c}}" for m, c in zip(models, cols))]
     for label, row in table.items():
-        lines.append(f"{label:<{width}}  " + "  ".join(f"{row.get(m, float('nan')):8.3f}" for m in models))
+        lines.append(f"{label:<{width}}  " + "  ".join(f"{row.get(m, float('nan')):{c}.3f}" for m, c in zip(models, cols)))
     return "\n".join(lines)

@@ -24,22 +24,19 @@ from typing import Any, Callable, Literal
 import numpy as np
 import yaml
 
-from render import layout
 from core.atomic import atomic_dir, output_lock, remove_stale_temporaries, write_json, write_text
 from core.configs import config_id, to_dict
 from core.errors import InputError
+from core.workers import run_in_workers
+from render import layout
 from render.groundtruth import GROUND_TRUTH_FILES, GroundTruthConfig, ground_truth_normalized, write_ground_truth
+from render.layout import DATASET_FILE, METADATA_FILE, SPLITS
 from render.meshes import MESH_SUFFIXES
 from render.renderer import RenderConfig, object_seed
 from render.shapes import CATEGORIES, SYNSETS, generate
 from render.viewpoints import ViewpointConfig
-from core.workers import run_in_workers
 
 log = logging.getLogger(__name__)
-
-SPLITS = ("train", "val", "test")
-DATASET_FILE = "dataset.json"
-METADATA_FILE = "metadata.yaml"
 
 
 @dataclass(frozen=True)

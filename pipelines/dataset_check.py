@@ -13,12 +13,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
-from pipelines.dataset import DATASET_FILE, METADATA_FILE, SPLITS
-from render import layout
 from core.errors import InputError
+from render import layout
 from render.groundtruth import GROUND_TRUTH_FILES
+from render.layout import DATASET_FILE, METADATA_FILE, SPLITS
 
 #: Plausible fraction of inside points among the uniform points of points.npz.
 OCCUPANCY_RANGE = (1e-4, 0.8)
@@ -156,13 +155,7 @@ def _check_view_files(folder: Path, n_views: int, width: int, height: int) -> li
 
 
 def _dataset_meta(root: Path) -> dict[str, Any]:
-    path = root / DATASET_FILE
-    if not path.is_file():
-        return {}
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError:
-        raise InputError("not valid JSON", path) from None
+    return layout.read_dataset_meta(root)
 
 
 def check_dataset(root: str | Path, progress: bool = True) -> dict[str, list[str]]:
@@ -201,9 +194,7 @@ def dataset_info(root: str | Path) -> dict[str, Any]:
     if not root.is_dir():
         raise InputError("no such data set folder", root)
     meta = _dataset_meta(root)
-    names = {}
-    if (root / METADATA_FILE).is_file():
-        names = {k: v.get("name", k) for k, v in (yaml.safe_load((root / METADATA_FILE).read_text()) or {}).items()}
+    names = layout.category_names(root)
     objects = layout.list_objects(root)
     categories = {}
     for category in sorted({c for c, _, _ in objects} | set(names)):
@@ -243,8 +234,8 @@ def _incompleteness(root: Path, config: dict[str, Any], found: int) -> str | Non
     if missing:
         return f"{' and '.join(missing)} missing"
     if config.get("source", "procedural") == "procedural":
-        from pipelines.dataset import DatasetConfig, _category_names
         from core.configs import from_dict
+        from pipelines.dataset import DatasetConfig, _category_names
 
         expected = len(_category_names(from_dict(DatasetConfig, config))) * int(config.get("per_category", 0))
         failed = len(json.loads((root / "failures.json").read_text())) if (root / "failures.json").is_file() else 0

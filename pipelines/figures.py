@@ -62,12 +62,13 @@ def qualitative_figures(plan: Any, run_dirs: dict[str, Path], data_root: Path, c
     import torch
     from tqdm import tqdm
 
-    from recon.data import list_objects, load_views
     from core.devices import resolve_device
-    from recon.evaluate import category_names, reconstruct
-    from recon.views import choose_views, stored_extrinsics
+    from recon.data import list_objects, load_views
+    from recon.evaluate import reconstruct
     from recon.runs import load_model
-    from render.renderer import Renderer, RenderConfig
+    from recon.views import choose_views, stored_extrinsics
+    from render import layout
+    from render.renderer import RenderConfig, Renderer
 
     per_category = plan.cfg.scope.qualitative_per_category
     if per_category <= 0:
@@ -80,7 +81,7 @@ def qualitative_figures(plan: Any, run_dirs: dict[str, Path], data_root: Path, c
     device = resolve_device(ev.device)
     models = {m: load_model(d, which=ev.checkpoint, device=device) for m, d in run_dirs.items()}
     renderer = Renderer(RenderConfig(width=TILE, height=TILE, spp=16, scene="studio"))
-    names = category_names(data_root)
+    names = layout.category_names(data_root)
     key = config_id({"runs": {m: plan.trains[m].stage.id for m in run_dirs}, "views": views, "regime": regime,
                      "seed": ev.seed, "extraction": ev.extraction}, 8)
     index = []

@@ -26,9 +26,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable
 
-from recon.config import MODEL_DISPLAY_NAMES
 from core.atomic import atomic_path, write_text
 from core.errors import InputError
+from recon.config import MODEL_DISPLAY_NAMES
 
 #: axis labels of the plotted metrics
 METRIC_LABELS: dict[str, str] = {"iou": "IoU", "fscore": "F-score@1%"}
@@ -123,7 +123,8 @@ def paper_table(records: list[dict], cell: Cell, seen: bool | None) -> str:
     The mean row averages the per-category means (the paper's convention: every category counts
     once, whatever its number of objects); Chamfer-L1 is shown in OccNet's table unit.
     """
-    from recon.tables import METRIC_GROUPS, MetricGroup, paper_table as format_table
+    from recon.tables import METRIC_GROUPS, MetricGroup
+    from recon.tables import paper_table as format_table
 
     groups = METRIC_GROUPS + (MetricGroup("fscore", "F-score@1% ↑"),)
     models = ordered_models({r["model"] for r in records})

@@ -24,11 +24,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from pipelines.stages import Stage
-from pipelines.study_config import StudyConfig
 from core.atomic import write_json
 from core.configs import apply_overrides, to_dict
 from core.errors import InputError
+from pipelines.stages import Stage
+from pipelines.study_config import StudyConfig
 
 log = logging.getLogger(__name__)
 
@@ -182,9 +182,9 @@ def _categories(cfg: StudyConfig, data_root: Path) -> tuple[list[str], set[str]]
     The evaluation data set may hold only unseen categories (a separate, cheaper rendering).
     """
     from recon.data import resolve_categories
-    from recon.evaluate import category_names
+    from render import layout
 
-    names = category_names(data_root)
+    names = layout.category_names(data_root)
     folders = resolve_categories(data_root, ())
     seen = {f for f in folders if f in cfg.train_categories or names.get(f) in cfg.train_categories}
     unseen = (resolve_categories(data_root, cfg.test_categories) if cfg.test_categories
@@ -225,9 +225,9 @@ def _number(value: str) -> float:
 
 def collect_records(plan: StudyPlan, data_root: Path, seen: set[str]) -> list[dict[str, Any]]:
     """Per-object rows of every evaluation stage, as results.json records."""
-    from recon.evaluate import category_names
+    from render import layout
 
-    names = category_names(data_root)
+    names = layout.category_names(data_root)
     records = []
     for ev in plan.evals:
         for row in _read_rows(ev.stage.folder(plan.folder)):

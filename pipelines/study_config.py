@@ -21,11 +21,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from core.configs import apply_overrides, from_dict, load_toml
+from core.errors import InputError
 from pipelines.dataset import DatasetConfig
 from recon.config import MODEL_NAMES, PRESETS
 from recon.evaluate import EvaluationConfig
-from core.configs import apply_overrides, from_dict, load_toml
-from core.errors import InputError
 
 
 @dataclass(frozen=True)

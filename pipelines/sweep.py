@@ -31,10 +31,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from pipelines.study_config import StudyConfig, load_study
 from core.atomic import write_json, write_text
 from core.configs import from_dict, load_toml
 from core.errors import InputError
+from pipelines.study_config import StudyConfig, load_study
 
 log = logging.getLogger(__name__)
 

@@ -38,8 +38,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from core.configs import add_alias
 from core.configs import add_arguments as add_config_arguments
-from core.configs import add_alias, apply_overrides, overrides_from_args
+from core.configs import apply_overrides, overrides_from_args
 from core.errors import InputError
 from render import cameras
 from render.observations import camera_arrays, check_camera_sees_object, read_camera_json
@@ -155,11 +156,11 @@ def load_inputs(args: argparse.Namespace, size: int, native: list | None = None)
 
 
 def run(args: argparse.Namespace) -> int:
+    from core.atomic import atomic_path
     from core.devices import resolve_device
     from recon.evaluate import reconstruct
     from recon.extraction import ExtractionConfig
     from recon.runs import load_model
-    from core.atomic import atomic_path
 
     output = Path(args.output)
     if output.suffix.lower() not in (".ply", ".obj", ".off", ".stl"):
@@ -208,7 +209,7 @@ def refine_config(args: argparse.Namespace):
 def observed_views(args: argparse.Namespace, native: list):
     """The evidence refinement compares against: each image's mask (and depth) with its camera."""
     from render.cli_refine import parse_colour
-    from render.observations import MASK_HINT, ObservedViews, read_depth, read_image, check_cameras, mask_from_image
+    from render.observations import MASK_HINT, ObservedViews, check_cameras, mask_from_image, read_depth, read_image
 
     background = parse_colour(args.mask_background, "--mask-background")
     if args.depths and len(args.depths) != len(args.images):

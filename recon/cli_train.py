@@ -14,10 +14,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from recon.config import MODEL_NAMES, PRESETS, ExperimentConfig, check_config, resolve_config
 from core.configs import add_arguments as add_config_arguments
 from core.configs import apply_overrides, load_toml, overrides_from_args
 from core.errors import InputError
+from recon.config import MODEL_NAMES, PRESETS, ExperimentConfig, check_config, resolve_config
 
 HELP = "train 3D43D, its ablations (p, p+c) or OccNet baselines on a posed multi-view data set"
 

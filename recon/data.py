@@ -24,14 +24,13 @@ from typing import Any
 
 import numpy as np
 import torch
-import yaml
 from PIL import Image
 
+from core.configs import config_id
+from core.errors import InputError
 from recon.config import DataConfig
 from render import cameras, layout
 from render.groundtruth import read_points
-from core.configs import config_id
-from core.errors import InputError
 
 IMAGE_FOLDERS = ("img", "img_choy2016")
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
@@ -160,16 +159,7 @@ def resolve_categories(root: Path, wanted: tuple[str, ...]) -> list[str]:
     if not root.is_dir():
         raise InputError("no such data set folder", root)
     folders = sorted(p.name for p in root.iterdir() if p.is_dir() and not p.name.startswith("."))
-    names: dict[str, str] = {}
-    meta = root / "metadata.yaml"
-    if meta.is_file():
-        try:
-            for folder, info in (yaml.safe_load(meta.read_text()) or {}).items():
-                for name in str((info or {}).get("name", "")).split(","):
-                    if name.strip():
-                        names[name.strip()] = str(folder)
-        except yaml.YAMLError as exc:
-            raise InputError(f"not valid YAML: {exc}", meta) from None
+    names = {name: folder for folder, aliases in layout.read_metadata(root).items() for name in aliases}
     if not wanted:
         if not folders:
             raise InputError("data set has no category folders", root)
@@ -188,7 +178,7 @@ def list_objects(root: str | Path, categories: tuple[str, ...], split: str) -> l
     root = Path(root)
     records = []
     for cat in resolve_categories(root, categories):
-        lst = root / cat / f"{split}.lst"
+        lst = root / cat / f"{split}.lst"  # one of layout.SPLITS, or a split file of the user's
         if not lst.is_file():
             raise InputError(f"no {split}.lst split file", lst)
         for model_id in layout.read_split(lst):
@@ -202,14 +192,8 @@ def list_objects(root: str | Path, categories: tuple[str, ...], split: str) -> l
 def dataset_id(root: str | Path, records: list[ObjectRecord]) -> str:
     """The data set's content id (dataset.json 'id') joined with a hash of the objects used."""
     root = Path(root)
-    base = root.name
-    js = root / "dataset.json"
-    if js.is_file():
-        try:
-            meta = json.loads(js.read_text())
-            base = str(meta.get("id") or meta.get("content_id") or base)
-        except json.JSONDecodeError:
-            raise InputError("not valid JSON", js) from None
+    meta = layout.read_dataset_meta(root)
+    base = str(meta.get("id") or meta.get("content_id") or root.name)
     return f"{base}:{config_id([[r.category, r.model_id] for r in records], 8)}"
 
 

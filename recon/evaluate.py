@@ -34,16 +34,24 @@ from typing import Any, Callable
 
 import numpy as np
 import torch
-import yaml
 
-from recon.extraction import ExtractionConfig, ExtractionResult, extract_mesh
-from recon.metrics import CHAMFER_L1_TABLE_SCALE, MetricsConfig, MeshMetrics, evaluate_mesh, fscore_column, load_ground_truth, worst_case_metrics
-from recon.refinement import RefineEvaluation, Scorer
-from recon.views import camera_noise, choose_views, parse_regime, stored_extrinsics
 from core.atomic import atomic_path, write_json, write_text
 from core.configs import config_id, to_dict
 from core.devices import resolve_device
 from core.errors import InputError
+from recon.extraction import ExtractionConfig, ExtractionResult, extract_mesh
+from recon.metrics import (
+    CHAMFER_L1_TABLE_SCALE,
+    MeshMetrics,
+    MetricsConfig,
+    evaluate_mesh,
+    fscore_column,
+    load_ground_truth,
+    worst_case_metrics,
+)
+from recon.refinement import RefineEvaluation, Scorer
+from recon.views import camera_noise, choose_views, parse_regime, stored_extrinsics
+from render import layout
 
 logger = logging.getLogger(__name__)
 
@@ -354,7 +362,7 @@ def evaluate_runs(
                     reused += 1
                 rows.extend(cached)
                 bar.update()
-    names = category_names(data_root)
+    names = layout.category_names(data_root)
     summary = summarize(rows, runs, config, dataset_id(data_root, records), names)
     summary["reused_objects"] = reused
     write_text(out / "objects.csv", rows_to_csv(rows))
@@ -440,18 +448,6 @@ def rows_to_csv(rows: list[dict[str, Any]]) -> str:
         writer.writeheader()
         writer.writerows(rows)
     return buffer.getvalue()
-
-
-def category_names(root: Path) -> dict[str, str]:
-    """Category folder -> display name (first name in metadata.yaml; the folder otherwise)."""
-    meta = Path(root) / "metadata.yaml"
-    if not meta.is_file():
-        return {}
-    try:
-        data = yaml.safe_load(meta.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise InputError(f"not valid YAML: {exc}", meta) from None
-    return {str(k): str((v or {}).get("name", k)).split(",")[0].strip() for k, v in data.items()}
 
 
 def markdown_tables(summary: dict[str, Any], config: EvaluationConfig, names: dict[str, str]) -> str:

@@ -23,11 +23,11 @@ import tomli_w
 import torch
 import torch.nn as nn
 
-from recon.config import ExperimentConfig, config_from_dict
-from recon.models import build_model
 from core.atomic import atomic_path, write_text
 from core.configs import load_toml, to_dict
 from core.errors import InputError
+from recon.config import ExperimentConfig, config_from_dict
+from recon.models import build_model
 
 CHECKPOINTS = ("best", "last")
 

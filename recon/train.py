@@ -20,14 +20,14 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from recon import runs
-from recon.config import ExperimentConfig, uses_only_group_norm
-from recon.data import OccupancyDataset, collate, color_jiggle, dataset_id, list_objects
-from recon.models import build_model
 from core.atomic import write_json, write_text
 from core.configs import to_dict
 from core.devices import resolve_device
 from core.errors import InputError
+from recon import runs
+from recon.config import ExperimentConfig, uses_only_group_norm
+from recon.data import OccupancyDataset, collate, color_jiggle, dataset_id, list_objects
+from recon.models import build_model
 
 log = logging.getLogger(__name__)
 

@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
+from core.errors import InputError
 from render import cameras
 from render.cameras import position_to_spherical
-from core.errors import InputError
 
 
 @dataclass(frozen=True)

@@ -18,12 +18,12 @@ from pathlib import Path
 from typing import Callable
 
 from core import configs
-from render import layout, variant
 from core.atomic import output_lock, remove_stale_temporaries
 from core.errors import InputError
+from core.workers import run_in_workers
+from render import layout, variant
 from render.meshes import MeshSource, find_meshes
 from render.renderer import RenderConfig, object_seed
-from core.workers import run_in_workers
 
 HELP = "render posed RGB, masks, depth and normals of meshes into OccNet-style object folders"
 log = logging.getLogger(__name__)

@@ -28,8 +28,9 @@ from typing import Any
 
 import numpy as np
 
-from render import cameras, variant as variant_lib
 from core.errors import InputError
+from render import cameras
+from render import variant as variant_lib
 
 #: Name of the mesh inside the scene (its parameters are ``object.vertex_positions`` / ``object.faces``).
 MESH_KEY = "object"

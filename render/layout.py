@@ -14,6 +14,12 @@ VIEW_FILES = {"img": ".png", "mask": ".png", "depth": ".npz", "normal": ".npz"}
 CAMERA_FILES = ("img/cameras.npz", "cameras.json", "transforms.json")
 #: Written at a data set root when some objects failed.
 FAILURES_FILE = "failures.json"
+#: A data set root's config and content id (``{"id", "generator", "config"}``).
+DATASET_FILE = "dataset.json"
+#: A data set root's category names, as OccNet: ``{folder: {id: folder, name: "name[,alias...]"}}``.
+METADATA_FILE = "metadata.yaml"
+#: Split names; ``<category>/<split>.lst`` lists one model id per line.
+SPLITS = ("train", "val", "test")
 
 
 def view_name(index: int) -> str:
@@ -56,6 +62,47 @@ def is_complete(object_folder: str | Path, required: tuple[str, ...] = ()) -> bo
     if n is None:
         return False
     return all(p.is_file() for p in render_files(folder, n)) and all((folder / r).is_file() for r in required)
+
+
+def read_metadata(root: str | Path) -> dict[str, list[str]]:
+    """Category folder -> its names (``metadata.yaml``, comma-separated; the first is the display
+    name); empty when the file is absent; InputError when it is not valid YAML."""
+    import yaml
+
+    from core.errors import InputError
+
+    path = Path(root) / METADATA_FILE
+    if not path.is_file():
+        return {}
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+    except yaml.YAMLError as exc:
+        raise InputError(f"not valid YAML: {exc}", path) from None
+    if not isinstance(data, dict):
+        raise InputError("metadata.yaml must map category folders to {id, name}", path)
+    out = {}
+    for folder, info in data.items():
+        names = [n.strip() for n in str((info or {}).get("name", "") if isinstance(info, dict) else "").split(",")]
+        out[str(folder)] = [n for n in names if n] or [str(folder)]
+    return out
+
+
+def category_names(root: str | Path) -> dict[str, str]:
+    """Category folder -> display name (the first name in ``metadata.yaml``)."""
+    return {folder: names[0] for folder, names in read_metadata(root).items()}
+
+
+def read_dataset_meta(root: str | Path) -> dict:
+    """``dataset.json`` of a data set root (empty when absent); InputError when not valid JSON."""
+    from core.errors import InputError
+
+    path = Path(root) / DATASET_FILE
+    if not path.is_file():
+        return {}
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        raise InputError("not valid JSON", path) from None
 
 
 def read_split(path: str | Path) -> list[str]:

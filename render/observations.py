@@ -24,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from render import cameras, layout
 from core.errors import InputError
+from render import cameras, layout
 
 #: How to give masks, said by every error about missing masks.
 MASK_HINT = ("give masks with --masks M1.png ..., a 'mask_path' per view in the camera file, images with an "

@@ -22,9 +22,11 @@ from typing import Any, Callable
 
 import numpy as np
 
-from render import cameras, scene as scene_lib, variant
 from core.configs import to_dict
 from core.errors import InputError
+from render import cameras
+from render import scene as scene_lib
+from render import variant
 from render.meshes import PreparedMesh, prepare_mesh, srgb_to_linear
 from render.viewpoints import ViewpointConfig, Viewpoints, sample_viewpoints
 

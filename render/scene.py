@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from render.cameras import spherical_to_position
 from core.errors import InputError
+from render.cameras import spherical_to_position
 from render.meshes import PreparedMesh
 
 #: Folder of the built-in scene templates.

@@ -30,8 +30,8 @@ from typing import Literal
 
 import numpy as np
 
-from render import cameras
 from core.errors import InputError
+from render import cameras
 
 #: 3D-R2N2 ranges (Choy et al. 2016).
 R2N2_ELEVATION_DEG = (25.0, 30.0)

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from render import cameras, layout
 from core.atomic import atomic_dir, write_json, write_npz
+from render import cameras, layout
 from render.renderer import RenderResult
 
 

@@ -18,12 +18,12 @@ import numpy as np
 import trimesh
 
 from core.errors import InputError
+from render.shapes.aircraft import airplane
 from render.shapes.electronics import display, lamp, loudspeaker, telephone
 from render.shapes.furniture import cabinet, table
 from render.shapes.primitives import Assembly
-from render.shapes.seating import bench, chair, sofa
-from render.shapes.aircraft import airplane
 from render.shapes.rifle import rifle
+from render.shapes.seating import bench, chair, sofa
 from render.shapes.vehicles import car, vessel
 
 #: Category name -> generator of its parts.

@@ -5,7 +5,15 @@ from __future__ import annotations
 import numpy as np
 
 from render.shapes.primitives import (
-    Assembly, affine, box, cone, cylinder, ellipsoid, extrusion, lathe, pick_colour,
+    Assembly,
+    affine,
+    box,
+    cone,
+    cylinder,
+    ellipsoid,
+    extrusion,
+    lathe,
+    pick_colour,
 )
 
 

@@ -5,8 +5,20 @@ from __future__ import annotations
 import numpy as np
 
 from render.shapes.primitives import (
-    Assembly, bevelled_box, box, capsule, cone, cylinder, ellipsoid, extrusion, hull, lathe,
-    pick_colour, sphere, sweep, torus,
+    Assembly,
+    bevelled_box,
+    box,
+    capsule,
+    cone,
+    cylinder,
+    ellipsoid,
+    extrusion,
+    hull,
+    lathe,
+    pick_colour,
+    sphere,
+    sweep,
+    torus,
 )
 
 

@@ -5,7 +5,14 @@ from __future__ import annotations
 import numpy as np
 
 from render.shapes.primitives import (
-    Assembly, bevelled_box, box, capsule, cone, cylinder, pick_colour, sphere,
+    Assembly,
+    bevelled_box,
+    box,
+    capsule,
+    cone,
+    cylinder,
+    pick_colour,
+    sphere,
 )
 
 

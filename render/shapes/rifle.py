@@ -5,7 +5,15 @@ from __future__ import annotations
 import numpy as np
 
 from render.shapes.primitives import (
-    Assembly, bevelled_box, box, capsule, cone, cylinder, extrusion, pick_colour, sweep,
+    Assembly,
+    bevelled_box,
+    box,
+    capsule,
+    cone,
+    cylinder,
+    extrusion,
+    pick_colour,
+    sweep,
 )
 
 

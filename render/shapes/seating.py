@@ -5,7 +5,16 @@ from __future__ import annotations
 import numpy as np
 
 from render.shapes.primitives import (
-    Assembly, affine, bevelled_box, box, capsule, cone, cylinder, extrusion, pick_colour, sphere,
+    Assembly,
+    affine,
+    bevelled_box,
+    box,
+    capsule,
+    cone,
+    cylinder,
+    extrusion,
+    pick_colour,
+    sphere,
     sweep,
 )
 

@@ -5,7 +5,15 @@ from __future__ import annotations
 import numpy as np
 
 from render.shapes.primitives import (
-    Assembly, CrossSection, Manifold, bevelled_box, box, cone, cylinder, extrusion, hull,
+    Assembly,
+    CrossSection,
+    Manifold,
+    bevelled_box,
+    box,
+    cone,
+    cylinder,
+    extrusion,
+    hull,
     pick_colour,
 )
 
