@@ -59,14 +59,13 @@ def render_mesh_orbit(mesh: Any, renderer: Any) -> list[np.ndarray]:
 def qualitative_figures(plan: Any, run_dirs: dict[str, Path], data_root: Path, categories: list[str],
                         seen: set[str], progress: bool = True) -> list[dict[str, Any]]:
     """Write the figures of a study (cached by the runs and objects they show); return their index."""
-    import torch
     from tqdm import tqdm
 
     from core.devices import resolve_device
-    from recon.data import list_objects, load_views
-    from recon.evaluate import reconstruct
+    from recon.data import list_objects, read_stored_views
+    from recon.predict import predict_stored
     from recon.runs import load_model
-    from recon.views import choose_views, stored_extrinsics
+    from recon.views import choose_views
     from render import layout
     from render.renderer import RenderConfig, Renderer
 
@@ -93,17 +92,17 @@ def qualitative_figures(plan: Any, run_dirs: dict[str, Path], data_root: Path, c
         index.append(entry)
         if path.is_file():
             continue
-        T_all = stored_extrinsics(record.path, "auto")
-        ids = choose_views(T_all, views, regime, ev.seed, f"{record.category}/{record.model_id}")
+        stored = {}  # per image folder setting, as evaluate reads them (cameras and images alike)
         rows: list[tuple[str, list[np.ndarray]]] = []
-        inputs = None
         for model, (net, cfg, info) in models.items():
-            loaded = load_views(record.path, ids, int(info["image_size"]), image_folder=cfg.data.image_folder)
-            if inputs is None:
-                inputs = [(img.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8) for img in loaded["images"]]
-                rows.append(("input", inputs))
-            with torch.no_grad():
-                result = reconstruct(net, loaded["images"], loaded["K"], loaded["T"], ev.extraction, device)
+            folder = cfg.data.image_folder
+            if folder not in stored:
+                stored[folder] = read_stored_views(record.path, folder)
+            ids = choose_views(stored[folder].T, views, regime, ev.seed, f"{record.category}/{record.model_id}")
+            result, inputs = predict_stored(net, stored[folder], ids, int(info["image_size"]), ev.extraction, device)
+            if not rows:
+                rows.append(("input", [(img.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
+                                       for img in inputs["images"]]))
             rows.append((model, render_mesh_orbit(result.mesh, renderer)))
         from PIL import Image
 

@@ -225,9 +225,11 @@ def _number(value: str) -> float:
 
 def collect_records(plan: StudyPlan, data_root: Path, seen: set[str]) -> list[dict[str, Any]]:
     """Per-object rows of every evaluation stage, as results.json records."""
+    from recon.metrics import HEADLINE_FSCORE, fscore_column
     from render import layout
 
     names = layout.category_names(data_root)
+    headline_column = fscore_column(plan.cfg.evaluation.metrics.fscore_thresholds[0])
     records = []
     for ev in plan.evals:
         for row in _read_rows(ev.stage.folder(plan.folder)):
@@ -241,16 +243,12 @@ def collect_records(plan: StudyPlan, data_root: Path, seen: set[str]) -> list[di
             for key, value in row.items():
                 if key in METRIC_KEYS or key.startswith("fscore"):
                     rec[key] = _number(value)
-            rec["fscore"] = rec.get("fscore", _first_fscore(rec))
+            if HEADLINE_FSCORE not in rec:  # rows of older code: the same rule, the first threshold
+                rec[HEADLINE_FSCORE] = rec.get(headline_column, float("nan"))
             if refined:
                 rec["refine_accepted"] = row.get("refine_accepted") == "True"
             records.append(rec)
     return records
-
-
-def _first_fscore(rec: dict[str, Any]) -> float:
-    keys = sorted(k for k in rec if k.startswith("fscore"))
-    return rec[keys[0]] if keys else float("nan")
 
 
 #: Where a study's previous report waits while it runs again: a run that fails leaves no report

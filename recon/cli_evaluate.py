@@ -53,8 +53,9 @@ def config_from_args(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
-    from recon.evaluate import cell_key, evaluate_runs
+    from recon.evaluate import evaluate_runs
     from recon.metrics import CHAMFER_L1_TABLE_SCALE
+    from recon.tables import cell_key
 
     config = config_from_args(args)
     summary = evaluate_runs(args.run, args.data, args.out, config, progress=not args.no_progress)

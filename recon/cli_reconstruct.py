@@ -158,8 +158,8 @@ def load_inputs(args: argparse.Namespace, size: int, native: list | None = None)
 def run(args: argparse.Namespace) -> int:
     from core.atomic import atomic_path
     from core.devices import resolve_device
-    from recon.evaluate import reconstruct
     from recon.extraction import ExtractionConfig
+    from recon.predict import reconstruct
     from recon.runs import load_model
 
     output = Path(args.output)

@@ -114,30 +114,61 @@ def read_image(path: Path, size: int) -> np.ndarray:
         raise InputError(f"corrupted image: {exc}", path) from None
 
 
-def load_views(
-    object_dir: str | Path, view_ids: list[int] | tuple[int, ...], image_size: int, image_folder: str = "img"
-) -> dict[str, torch.Tensor]:
-    """Posed views of one object, resized to ``image_size`` (K follows).
+@dataclass(frozen=True)
+class StoredViews:
+    """Every stored view of one object, its cameras read once: pick inputs with :meth:`select`."""
 
-    Returns: ``images`` (V, 3, H, W) float32 in [0, 1], ``K`` (V, 3, 3) pixel intrinsics at
-    ``image_size``, ``T`` (V, 3, 4) world (normalized object frame) → camera.
-    """
+    object_dir: Path
+    """The object folder."""
+    folder: Path
+    """Its image folder (``img`` or ``img_choy2016``)."""
+    files: tuple[Path, ...]
+    """The V image files, in view order."""
+    K: np.ndarray
+    """(V, 3, 3) pixel intrinsics at the stored image size."""
+    T: np.ndarray
+    """(V, 3, 4) world (normalized object frame) → camera."""
+    size: tuple[int, int]
+    """Stored image size (W, H)."""
+
+    def __len__(self) -> int:
+        return len(self.files)
+
+    def select(self, view_ids: list[int] | tuple[int, ...], image_size: int) -> dict[str, torch.Tensor]:
+        """Views ``view_ids`` resized to ``image_size`` (K follows): ``images`` (V, 3, H, W) float32 in
+        [0, 1], ``K`` (V, 3, 3) pixel intrinsics at ``image_size``, ``T`` (V, 3, 4)."""
+        ids = list(view_ids)
+        bad = [v for v in ids if not 0 <= v < len(self.files)]
+        if bad:
+            raise InputError(f"no views {bad}; the object has {len(self.files)}", self.folder)
+        images = np.stack([read_image(self.files[v], image_size) for v in ids])
+        return {
+            "images": torch.from_numpy(images).permute(0, 3, 1, 2).float() / 255.0,
+            "K": torch.from_numpy(cameras.resize_intrinsics(self.K[ids], self.size, (image_size, image_size))).float(),
+            "T": torch.from_numpy(self.T[ids]).float(),
+        }
+
+
+def read_stored_views(object_dir: str | Path, image_folder: str = "img") -> StoredViews:
+    """The image files and cameras of every stored view of an object (``image_folder``: img,
+    img_choy2016 or auto)."""
     object_dir = Path(object_dir)
     folder = find_image_folder(object_dir, image_folder)
     files = list_view_files(folder)
-    bad = [v for v in view_ids if not 0 <= v < len(files)]
-    if bad:
-        raise InputError(f"no views {bad}; the object has {len(files)}", folder)
-    with Image.open(files[0]) as im:
-        stored = im.size
-    K, T = read_cameras(object_dir, folder, stored)
-    ids = list(view_ids)
-    images = np.stack([read_image(files[v], image_size) for v in ids])
-    return {
-        "images": torch.from_numpy(images).permute(0, 3, 1, 2).float() / 255.0,
-        "K": torch.from_numpy(cameras.resize_intrinsics(K[ids], stored, (image_size, image_size))).float(),
-        "T": torch.from_numpy(T[ids]).float(),
-    }
+    try:
+        with Image.open(files[0]) as im:
+            size = im.size
+    except Exception as exc:  # noqa: BLE001
+        raise InputError(f"corrupted image: {exc}", files[0]) from None
+    K, T = read_cameras(object_dir, folder, size)
+    return StoredViews(object_dir, folder, tuple(files), K, T, size)
+
+
+def load_views(
+    object_dir: str | Path, view_ids: list[int] | tuple[int, ...], image_size: int, image_folder: str = "img"
+) -> dict[str, torch.Tensor]:
+    """Posed views ``view_ids`` of one object, resized to ``image_size``: see :meth:`StoredViews.select`."""
+    return read_stored_views(object_dir, image_folder).select(view_ids, image_size)
 
 
 # ------------------------------------------------------------------------------------------

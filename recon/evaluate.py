@@ -20,10 +20,8 @@ With ``reprojection`` every prediction is also scored against its input views (`
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import hashlib
-import io
 import json
 import logging
 import re
@@ -39,9 +37,10 @@ from core.atomic import atomic_path, write_json, write_text
 from core.configs import config_id, to_dict
 from core.devices import resolve_device
 from core.errors import InputError
-from recon.extraction import ExtractionConfig, ExtractionResult, extract_mesh
+from recon.extraction import ExtractionConfig
 from recon.metrics import (
     CHAMFER_L1_TABLE_SCALE,
+    HEADLINE_FSCORE,
     MeshMetrics,
     MetricsConfig,
     evaluate_mesh,
@@ -50,7 +49,8 @@ from recon.metrics import (
     worst_case_metrics,
 )
 from recon.refinement import RefineEvaluation, Scorer
-from recon.views import camera_noise, choose_views, parse_regime, stored_extrinsics
+from recon.tables import cell_key, markdown_tables, rows_to_csv
+from recon.views import camera_noise, choose_views, parse_regime
 from render import layout
 
 logger = logging.getLogger(__name__)
@@ -94,29 +94,6 @@ class EvaluationConfig:
             raise InputError(f"views must be positive counts, got {self.views}")
         for spec in self.viewpoints:
             parse_regime(spec)
-
-
-# ---------------------------------------------------------------------------------------------
-# One prediction
-# ---------------------------------------------------------------------------------------------
-
-
-def reconstruct(
-    model: torch.nn.Module, images: torch.Tensor, K: torch.Tensor, T: torch.Tensor,
-    config: ExtractionConfig, device: torch.device,
-) -> ExtractionResult:
-    """Mesh of one object from its posed views: images (V, 3, H, W) in [0, 1], K (V, 3, 3), T (V, 3, 4)."""
-    if images.ndim != 4 or K.shape != (len(images), 3, 3) or T.shape != (len(images), 3, 4):
-        raise ValueError(f"expected images (V, 3, H, W), K (V, 3, 3), T (V, 3, 4); got "
-                         f"{tuple(images.shape)}, {tuple(K.shape)}, {tuple(T.shape)}")
-    model.eval()
-    with torch.no_grad():
-        code = model.encode(images[None].to(device), K[None].to(device), T[None].to(device))
-
-    def field(points: torch.Tensor) -> torch.Tensor:
-        return model.decode(code, points[None].to(device))[0].float().cpu()
-
-    return extract_mesh(field, config)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -169,7 +146,8 @@ def _mesh_path(out: Path, run: str, category: str, model_id: str, views: int, re
 def evaluate_object(run: RunHandle, record, config: EvaluationConfig, out: Path, device: torch.device,
                     scorer: Scorer | None = None) -> list[dict[str, Any]]:
     """All (view count, regime) rows of one run on one object, refinement rows included."""
-    from recon.data import load_views
+    from recon.data import read_stored_views
+    from recon.predict import predict_stored
     from recon.refinement import observed_views, refine_rows, reprojection_columns
     from render.poses import rotation_error_deg
 
@@ -177,7 +155,7 @@ def evaluate_object(run: RunHandle, record, config: EvaluationConfig, out: Path,
     key = f"{record.category}/{record.model_id}"
     try:
         truth = load_ground_truth(record.path)
-        T_all = stored_extrinsics(record.path, image_folder)
+        stored = read_stored_views(record.path, image_folder)  # cameras read once for every cell
     except InputError as exc:  # a broken object is named, counted as failed, and the evaluation goes on
         logger.warning("%s: skipped: %s", key, exc)
         return failed_rows(run.label, record, config, str(exc).splitlines()[0])
@@ -203,13 +181,12 @@ def evaluate_object(run: RunHandle, record, config: EvaluationConfig, out: Path,
             start = time.perf_counter()
             observed, T_true = None, None
             try:
-                ids = choose_views(T_all, count, regime, config.seed, key)
+                ids = choose_views(stored.T, count, regime, config.seed, key)
                 row["view_ids"] = " ".join(map(str, ids))
-                views = load_views(record.path, ids, int(run.info["image_size"]), image_folder=image_folder)
-                T_true = views["T"].double().numpy()
+                T_true = stored.T[ids]
                 T_given = camera_noise(T_true, regime, config.seed, key)
-                views["T"] = torch.from_numpy(T_given).float()
-                result = reconstruct(run.model, views["images"], views["K"], views["T"], config.extraction, device)
+                result, _ = predict_stored(run.model, stored, ids, int(run.info["image_size"]), config.extraction,
+                                           device, T_given=T_given)
                 mesh, n_queries = result.mesh, result.n_queries
                 if not np.array_equal(T_given, T_true):
                     row["pose_error_deg"] = float(np.mean([rotation_error_deg(a, b) for a, b in zip(T_given, T_true)]))
@@ -387,11 +364,7 @@ def _mean(values: list[float]) -> float:
 
 
 def metric_columns(config: MetricsConfig) -> tuple[str, ...]:
-    return METRIC_COLUMNS + tuple(fscore_column(t) for t in config.fscore_thresholds)
-
-
-def cell_key(views: int, regime: str) -> str:
-    return f"{views}-views/{regime}"
+    return METRIC_COLUMNS + (HEADLINE_FSCORE,) + tuple(fscore_column(t) for t in config.fscore_thresholds)
 
 
 def summarize(rows: list[dict[str, Any]], runs: list[RunHandle], config: EvaluationConfig, data_id: str,
@@ -437,46 +410,3 @@ def row_labels(rows: list[dict[str, Any]], runs: list[RunHandle]) -> list[str]:
         labels.append(run.label)
         labels += sorted({r["run"] for r in rows if r["run"].startswith(run.label + "+refine-")})
     return labels
-
-
-def rows_to_csv(rows: list[dict[str, Any]]) -> str:
-    """The per-object rows as CSV text (columns in the order of the first row)."""
-    buffer = io.StringIO()
-    if rows:
-        fields = list(dict.fromkeys(k for r in rows for k in r))  # refinement rows add columns
-        writer = csv.DictWriter(buffer, fieldnames=fields, lineterminator="\n", restval="")
-        writer.writeheader()
-        writer.writerows(rows)
-    return buffer.getvalue()
-
-
-def markdown_tables(summary: dict[str, Any], config: EvaluationConfig, names: dict[str, str]) -> str:
-    """One paper-style table per (view count, regime): categories as rows, metric groups × runs."""
-    from recon.tables import METRIC_GROUPS, fscore_group, paper_table
-
-    thresholds = config.metrics.fscore_thresholds[:1]
-    groups = METRIC_GROUPS + tuple(fscore_group(fscore_column(t), t) for t in thresholds)
-    runs = list(summary["results"])
-    lines = [
-        f"# Evaluation on `{summary['dataset_id']}` (split `{config.split}`)",
-        "",
-        "Means over the objects of each category; **mean** is the mean over categories (OccNet's class mean). "
-        f"Chamfer-L1 is ×{CHAMFER_L1_TABLE_SCALE:g} the normalized distance: OccNet's unit, 1/10 of the "
-        "object's largest bounding-box edge. F-score threshold in % of the unit cube. Empty or failed predictions "
-        "count with im2mesh's worst-case values.",
-        "",
-    ]
-    for count in config.views:
-        for regime in config.viewpoints:
-            key = cell_key(count, regime)
-            cells = {run: summary["results"][run][key] for run in runs}
-            categories = sorted({c for cell in cells.values() for c in cell["per_category"]}, key=lambda c: names.get(c, c))
-            values = {
-                g.key: {run: {c: stats[g.key] for c, stats in cells[run]["per_category"].items()} for run in runs}
-                for g in groups
-            }
-            lines += [f"## {count} view{'s' if count > 1 else ''}, viewpoints `{regime}`", ""]
-            lines.append(paper_table(values, [(c, names.get(c, c)) for c in categories], [(r, r) for r in runs], groups))
-            counts = ", ".join(f"{run}: {cells[run]['empty']} empty, {cells[run]['failed']} failed of {cells[run]['objects']}" for run in runs)
-            lines += ["", f"Empty / failed predictions: {counts}.", ""]
-    return "\n".join(lines)

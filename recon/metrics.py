@@ -45,7 +45,8 @@ class MetricsConfig:
     n_surface_points: int = 100_000
     """Points sampled on the predicted mesh for Chamfer, normals and F-score (OccNet: 100k)."""
     fscore_thresholds: tuple[float, ...] = (0.01, 0.015, 0.02)
-    """F-score distance thresholds, in normalized units (0.01 = 1% of the unit cube)."""
+    """F-score distance thresholds, in normalized units (0.01 = 1% of the unit cube). The first is
+    *the* F-score (the ``fscore`` column of every row, the tables and the study reports)."""
     seed: int = 0
     """Seed of the surface sampling on the predicted mesh."""
 
@@ -65,20 +66,26 @@ class MeshMetrics:
     normal_consistency: float
     """½ (mean |n_pred · n_gt| both ways)."""
     fscore: dict[float, float] = field(default_factory=dict)
-    """F-score per threshold."""
+    """F-score per threshold, in the order of ``MetricsConfig.fscore_thresholds`` (the first is the headline)."""
     empty: bool = False
     """True when the prediction had no faces and worst-case values were used."""
 
     def as_row(self) -> dict[str, float]:
-        """Flat columns for a CSV row (F-scores as ``fscore@<τ>``)."""
+        """Flat columns for a CSV row (F-scores as ``fscore@<τ>``, and ``fscore``: the first threshold's)."""
         row: dict[str, float] = {
             "iou": self.iou, "chamfer_l1": self.chamfer_l1, "chamfer_l2": self.chamfer_l2,
             "accuracy": self.accuracy, "completeness": self.completeness,
             "normal_consistency": self.normal_consistency,
         }
         row.update({fscore_column(t): v for t, v in self.fscore.items()})
+        if self.fscore:
+            row[HEADLINE_FSCORE] = next(iter(self.fscore.values()))
         row["empty"] = float(self.empty)
         return row
+
+
+#: Column of the headline F-score: the one at the first of ``MetricsConfig.fscore_thresholds``.
+HEADLINE_FSCORE = "fscore"
 
 
 def fscore_column(threshold: float) -> str:

@@ -8,10 +8,13 @@ every other metric as it is.  The best value of each group in a row is bold.
 
 from __future__ import annotations
 
+import csv
+import io
 import math
 from dataclasses import dataclass
+from typing import Any
 
-from recon.metrics import CHAMFER_L1_TABLE_SCALE
+from recon.metrics import CHAMFER_L1_TABLE_SCALE, HEADLINE_FSCORE
 
 
 @dataclass(frozen=True)
@@ -83,3 +86,48 @@ def paper_table(
         lines.append(row(label, per_category(category)))
     lines.append(row("**mean**", mean))
     return "\n".join(lines) + "\n"
+
+
+def cell_key(views: int, regime: str) -> str:
+    return f"{views}-views/{regime}"
+
+
+def rows_to_csv(rows: list[dict[str, Any]]) -> str:
+    """The per-object rows as CSV text (columns in the order of the first row)."""
+    buffer = io.StringIO()
+    if rows:
+        fields = list(dict.fromkeys(k for r in rows for k in r))  # refinement rows add columns
+        writer = csv.DictWriter(buffer, fieldnames=fields, lineterminator="\n", restval="")
+        writer.writeheader()
+        writer.writerows(rows)
+    return buffer.getvalue()
+
+
+def markdown_tables(summary: dict[str, Any], config: Any, names: dict[str, str]) -> str:
+    """``3d43d evaluate``'s table.md: one paper-style table per (view count, regime) of
+    ``config`` (an EvaluationConfig), categories as rows, metric groups × runs."""
+    groups = METRIC_GROUPS + (fscore_group(HEADLINE_FSCORE, config.metrics.fscore_thresholds[0]),)
+    runs = list(summary["results"])
+    lines = [
+        f"# Evaluation on `{summary['dataset_id']}` (split `{config.split}`)",
+        "",
+        "Means over the objects of each category; **mean** is the mean over categories (OccNet's class mean). "
+        f"Chamfer-L1 is ×{CHAMFER_L1_TABLE_SCALE:g} the normalized distance: OccNet's unit, 1/10 of the "
+        "object's largest bounding-box edge. F-score threshold in % of the unit cube. Empty or failed predictions "
+        "count with im2mesh's worst-case values.",
+        "",
+    ]
+    for count in config.views:
+        for regime in config.viewpoints:
+            key = cell_key(count, regime)
+            cells = {run: summary["results"][run][key] for run in runs}
+            categories = sorted({c for cell in cells.values() for c in cell["per_category"]}, key=lambda c: names.get(c, c))
+            values = {
+                g.key: {run: {c: stats[g.key] for c, stats in cells[run]["per_category"].items()} for run in runs}
+                for g in groups
+            }
+            lines += [f"## {count} view{'s' if count > 1 else ''}, viewpoints `{regime}`", ""]
+            lines.append(paper_table(values, [(c, names.get(c, c)) for c in categories], [(r, r) for r in runs], groups))
+            counts = ", ".join(f"{run}: {cells[run]['empty']} empty, {cells[run]['failed']} failed of {cells[run]['objects']}" for run in runs)
+            lines += ["", f"Empty / failed predictions: {counts}.", ""]
+    return "\n".join(lines)

@@ -17,7 +17,6 @@ from __future__ import annotations
 import dataclasses
 import zlib
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -115,15 +114,3 @@ def choose_views(T: np.ndarray, count: int, regime: str, seed: int, key: str) ->
     if len(candidates) < count:
         raise InputError(f"{count} views wanted in regime {regime!r}, the object has {len(candidates)}", key)
     return [int(v) for v in rng.choice(candidates, size=count, replace=False)]
-
-
-def stored_extrinsics(object_dir: Path, image_folder: str) -> np.ndarray:
-    """T (V, 3, 4) of every stored view of an object (normalized frame), via recon.data."""
-    from PIL import Image
-
-    from recon.data import find_image_folder, list_view_files, read_cameras
-
-    folder = find_image_folder(object_dir, image_folder)
-    with Image.open(list_view_files(folder)[0]) as im:
-        size = im.size
-    return read_cameras(object_dir, folder, size)[1]

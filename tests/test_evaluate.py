@@ -9,7 +9,8 @@ import pytest
 from helpers_eval import SphereModel, make_eval_dataset, sphere_cameras, stand_in_loader
 import torch
 
-from recon.evaluate import EvaluationConfig, evaluate_runs, reconstruct
+from recon.evaluate import EvaluationConfig, evaluate_runs
+from recon.predict import reconstruct
 from recon.views import choose_views, parse_regime, view_directions
 from recon.extraction import ExtractionConfig, dense_config
 from recon.metrics import WORST_DISTANCE, MetricsConfig, iou, mesh_occupancy
@@ -312,3 +313,27 @@ def test_reconstruct_bad_inputs_are_one_line_errors(monkeypatch, tmp_path, capsy
     cameras.write_text(json.dumps(meta))
     assert _reconstruct(monkeypatch, tmp_path, model, files, cameras) == 2
     assert "behind it" in capsys.readouterr().err
+
+
+def test_cameras_are_read_once_per_object_and_the_f_score_is_the_first_threshold(tmp_path, monkeypatch):
+    from recon import data as data_module
+
+    root = make_eval_dataset(tmp_path / "data")
+    run = tmp_path / "runs" / "r"
+    run.mkdir(parents=True)
+    (run / "best.pt").write_bytes(b"weights")
+    calls = []
+    real = data_module.read_cameras
+    monkeypatch.setattr(data_module, "read_cameras", lambda *a, **k: calls.append(a[0]) or real(*a, **k))
+    metrics = MetricsConfig(n_surface_points=2000, fscore_thresholds=(0.02, 0.01))  # not sorted on purpose
+    config = EvaluationConfig(views=(1, 2), viewpoints=("all", "elevation:20:60"), reprojection=False,
+                              extraction=SMALL["extraction"], metrics=metrics)
+    summary = evaluate_runs([run], root, tmp_path / "eval", config, load_model=stand_in_loader({"r": SphereModel()}),
+                            progress=False)
+    assert len(calls) == len(set(calls)) == 4  # 4 objects, 2 view counts x 2 regimes each
+    with open(tmp_path / "eval" / "objects.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert all(r["fscore"] == r["fscore@0.02"] for r in rows) and any(r["fscore"] != r["fscore@0.01"] for r in rows)
+    assert "F-score@2% ↑" in (tmp_path / "eval" / "table.md").read_text()
+    assert summary["results"]["3D43D"]["1-views/all"]["mean"]["fscore"] == pytest.approx(
+        summary["results"]["3D43D"]["1-views/all"]["mean"]["fscore@0.02"])
