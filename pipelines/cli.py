@@ -37,33 +37,46 @@ COMMANDS: dict[str, str] = {
 }
 
 
-def _available() -> dict[str, object]:
-    modules = {}
-    for name, module_name in COMMANDS.items():
-        try:
-            modules[name] = importlib.import_module(module_name)
-        except ModuleNotFoundError as exc:
-            if exc.name != module_name:  # a real missing dependency, not an unbuilt command
-                raise
-    return modules
+def _load(name: str) -> object | None:
+    """The module of command ``name``, or None when it is not built here."""
+    module_name = COMMANDS[name]
+    try:
+        return importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        if exc.name != module_name:  # a real missing dependency, not an unbuilt command
+            raise
+        return None
 
 
-def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
+def _chosen(argv: list[str]) -> str | None:
+    """The subcommand named in ``argv`` (the first word that is one), else None."""
+    return next((a for a in argv if a in COMMANDS), None)
+
+
+def build_parser(argv: list[str] | None = None) -> tuple[argparse.ArgumentParser, dict[str, object]]:
+    """The parser; only the chosen subcommand's module is imported and given its flags (every
+    other one is listed by its help line), so ``3d43d render`` never imports torch."""
     parser = argparse.ArgumentParser(
         prog="3d43d",
         description="Render posed multi-view data, train and evaluate 3D43D, and run studies.",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    modules = _available()
-    for name, module in modules.items():
-        p = sub.add_parser(name, help=module.HELP, description=module.HELP)  # type: ignore[attr-defined]
-        module.add_arguments(p)  # type: ignore[attr-defined]
+    chosen = _chosen(sys.argv[1:] if argv is None else argv)
+    names = [chosen] if chosen else list(COMMANDS)
+    modules = {name: m for name in names if (m := _load(name)) is not None}
+    for name in COMMANDS:
+        if name in modules:
+            p = sub.add_parser(name, help=modules[name].HELP, description=modules[name].HELP)  # type: ignore[attr-defined]
+            if chosen:
+                modules[name].add_arguments(p)  # type: ignore[attr-defined]
+        elif chosen:
+            sub.add_parser(name)
     return parser, modules
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser, modules = build_parser()
+    parser, modules = build_parser(argv)
     args = parser.parse_args(argv)
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s: %(message)s"

@@ -34,9 +34,9 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from core.configs import add_alias
 from core.configs import add_arguments as add_config_arguments
@@ -44,6 +44,9 @@ from core.configs import apply_overrides, overrides_from_args
 from core.errors import InputError
 from render import cameras
 from render.observations import camera_arrays, check_camera_sees_object, read_camera_json
+
+if TYPE_CHECKING:  # torch is imported where the work starts, so --help and errors stay fast
+    import torch
 
 HELP = "reconstruct a mesh from your own posed images with a trained run"
 
@@ -116,6 +119,8 @@ def read_input_image(path: Path, mask_path: Path | None, background: np.ndarray,
         alpha = np.asarray(mask, np.float32)[..., None] / 255.0
     rgb = alpha * rgb + (1.0 - alpha) * background
     resized = Image.fromarray((255 * rgb + 0.5).astype(np.uint8)).resize((size, size), Image.Resampling.BILINEAR)
+    import torch
+
     return torch.from_numpy(np.asarray(resized, np.float32) / 255.0).permute(2, 0, 1), rgba.size
 
 
@@ -147,6 +152,8 @@ def load_inputs(args: argparse.Namespace, size: int, native: list | None = None)
             native.append((K_i, T_i, original))
         tensors.append(tensor)
         Ks.append(cameras.resize_intrinsics(K_i, original, (size, size)))
+    import torch
+
     return torch.stack(tensors), torch.from_numpy(np.stack(Ks)).float(), torch.from_numpy(T).float()
 
 
