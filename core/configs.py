@@ -279,8 +279,11 @@ def add_arguments(
         kwargs = _flag_type(tp)
         if "action" not in kwargs and "choices" not in kwargs:
             kwargs.setdefault("metavar", f.name.upper())
+        flags = [f"--{name}"]
+        if kwargs.get("action") is argparse.BooleanOptionalAction and "_" in f.name:
+            flags.append(f"--{prefix}{f.name.replace('_', '-')}")  # switches read well with dashes: --strict-materials
         parser.add_argument(
-            f"--{name}", dest=f"cfg:{name}", default=argparse.SUPPRESS,
+            *flags, dest=f"cfg:{name}", default=argparse.SUPPRESS,
             help=help_text.replace("%", "%%"), **kwargs,
         )
 

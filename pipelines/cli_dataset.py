@@ -63,6 +63,9 @@ def run(args: argparse.Namespace) -> int:
         if summary["built"]:
             per = {k: v / summary["built"] for k, v in s.items()}
             print("seconds per object: " + ", ".join(f"{k} {v:.2f}" for k, v in per.items()))
+        if summary["warned"]:
+            print(f"{summary['warned']} objects built with fallback materials (missing .mtl or texture files; "
+                  f"see {Path(args.out) / 'warnings.json'}; --strict-materials fails them instead)")
         if summary["failed"]:
             print(f"see {Path(args.out) / 'failures.json'}")
         return 1 if summary["failed"] else 0

@@ -74,6 +74,8 @@ class DatasetConfig:
     """Horizontal field of view, degrees (3D-R2N2's 35 mm)."""
     scene: str = "studio"
     """Lighting template (scenes/ name or JSON path)."""
+    strict_materials: bool = False
+    """A missing .mtl or texture file fails the object (default: a warning in warnings.json and a fallback colour)."""
     seed: int = 0
     """Base seed of viewpoints, render noise, ground-truth sampling and splits."""
     splits: tuple[float, float, float] = (0.7, 0.1, 0.2)
@@ -109,6 +111,8 @@ class Outcome:
     task: ObjectTask
     error: str | None
     timings: dict[str, float] = field(default_factory=dict)
+    warnings: tuple[str, ...] = ()
+    """Missing material or texture files replaced by a fallback colour."""
 
 
 #: bumped whenever the code changes what a config builds (shapes, renderer, samplers, ground
@@ -118,9 +122,14 @@ class Outcome:
 GENERATOR_VERSION = 3
 
 
+#: settings that decide whether an object fails, never what a built object holds: not in the id.
+OUTPUT_NEUTRAL = ("strict_materials",)
+
+
 def dataset_id(cfg: DatasetConfig) -> str:
     """Content id of a data set: the config plus :data:`GENERATOR_VERSION`; equal ids, equal data."""
-    return config_id({"config": cfg, "generator": GENERATOR_VERSION})
+    settings = {k: v for k, v in to_dict(cfg).items() if k not in OUTPUT_NEUTRAL}
+    return config_id({"config": settings, "generator": GENERATOR_VERSION})
 
 
 def render_config(cfg: DatasetConfig, threads: int = 0) -> RenderConfig:
@@ -129,7 +138,8 @@ def render_config(cfg: DatasetConfig, threads: int = 0) -> RenderConfig:
                             elevation_deg=cfg.elevation_deg, elevation_range=cfg.elevation_range,
                             r2n2_framing=cfg.r2n2_framing)
     return RenderConfig(width=cfg.resolution, height=cfg.resolution, spp=cfg.spp, fov_deg=cfg.fov_deg,
-                        scene=cfg.scene, seed=cfg.seed, threads=threads, views=views)
+                        scene=cfg.scene, seed=cfg.seed, threads=threads, views=views,
+                        strict_materials=cfg.strict_materials)
 
 
 def check_config(cfg: DatasetConfig) -> None:
@@ -248,7 +258,7 @@ def build_object(task: ObjectTask, cfg: DatasetConfig, root: Path, renderer: Any
         return Outcome(task, str(exc) if exc.path else f"{task.source}: {exc}")
     except Exception as exc:  # a broken object must not end a run over thousands
         return Outcome(task, f"{task.source}: {type(exc).__name__}: {exc}".splitlines()[0])
-    return Outcome(task, None, timings)
+    return Outcome(task, None, timings, prepared.warnings)
 
 
 def new_renderer(cfg: DatasetConfig, threads: int = 0) -> Any:
@@ -310,12 +320,17 @@ def _make(cfg: DatasetConfig, root: Path, tasks: list, workers: int, progress: b
         remove_stale_temporaries(root / category)
     todo = [t for t in tasks if not object_complete(layout.object_dir(root, t.category, t.model_id))]
     failures: list[dict[str, str]] = []
+    warned: list[dict[str, Any]] = []
     totals = {"shape": 0.0, "ground_truth": 0.0, "render": 0.0, "write": 0.0}
     built = 0
     bar = tqdm(total=len(todo), unit="object", desc="dataset", disable=not progress, dynamic_ncols=True)
 
     def report(outcome: Outcome) -> None:
         nonlocal built
+        if outcome.warnings:
+            warned.append({"category": outcome.task.category, "model_id": outcome.task.model_id,
+                           "input": outcome.task.source, "warnings": list(outcome.warnings)})
+            bar.write(f"warning: {outcome.task.source}: {'; '.join(outcome.warnings)}")
         if outcome.error is None:
             built += 1
             for k, v in outcome.timings.items():
@@ -336,10 +351,12 @@ def _make(cfg: DatasetConfig, root: Path, tasks: list, workers: int, progress: b
     finally:
         bar.close()
         layout.update_failures(root, failures, clear=built == len(todo))
+        if warned:
+            layout.update_warnings(root, warned)
     _write_splits(root, tasks, cfg)
     done = sum(object_complete(layout.object_dir(root, t.category, t.model_id)) for t in tasks)
     return {"root": str(root), "id": ident, "objects": done, "built": built, "skipped": len(tasks) - len(todo),
-            "failed": len(failures), "seconds": totals}
+            "failed": len(failures), "warned": len(warned), "seconds": totals}
 
 
 def _write_splits(root: Path, tasks: list[ObjectTask], cfg: DatasetConfig) -> None:

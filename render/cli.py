@@ -37,6 +37,8 @@ class Outcome:
     """The object."""
     error: str | None
     """One-line error, or None when it was rendered."""
+    warnings: tuple[str, ...] = ()
+    """Missing material or texture files replaced by a fallback colour."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -70,7 +72,7 @@ def render_object(renderer, source: MeshSource, out: Path, on_view: Callable[[in
     except Exception as exc:  # a broken mesh must not end a run over thousands of objects
         return Outcome(source, f"{source.path}: {type(exc).__name__}: {exc}".splitlines()[0])
     write(lambda: write_object_folder(result, layout.object_dir(out, source.category, source.model_id)))
-    return Outcome(source, None)
+    return Outcome(source, None, result.warnings)
 
 
 def render_serial(cfg: RenderConfig, todo: list[MeshSource], out: Path, bar, report: Callable[[Outcome], None],
@@ -91,7 +93,7 @@ def render_serial(cfg: RenderConfig, todo: list[MeshSource], out: Path, bar, rep
                 try:
                     future.result()
                 except OSError as exc:
-                    outcome = Outcome(outcome.source, f"{outcome.source.path}: cannot write: {exc}")
+                    outcome = Outcome(outcome.source, f"{outcome.source.path}: cannot write: {exc}", outcome.warnings)
                 report(outcome)
 
         for source in todo:
@@ -172,12 +174,17 @@ def _render_sources(cfg: RenderConfig, args: argparse.Namespace, sources: list[M
     todo = [s for s in sources if not layout.is_complete(layout.object_dir(out, s.category, s.model_id))]
     skipped = len(sources) - len(todo)
     failures: list[dict] = []
+    warned: list[dict] = []
     rendered = 0
     views_per_object = _views_per_object(cfg)
     bar = tqdm(total=len(todo) * views_per_object, unit="view", desc=f"0/{len(todo)} objects", dynamic_ncols=True)
 
     def report(outcome: Outcome) -> None:
         nonlocal rendered
+        if outcome.warnings:
+            warned.append({"category": outcome.source.category, "model_id": outcome.source.model_id,
+                           "input": str(outcome.source.path), "warnings": list(outcome.warnings)})
+            bar.write(f"warning: {outcome.source.path}: {'; '.join(outcome.warnings)}", file=sys.stderr)
         if outcome.error is None:
             rendered += 1
         else:
@@ -195,6 +202,11 @@ def _render_sources(cfg: RenderConfig, args: argparse.Namespace, sources: list[M
     finally:
         bar.close()
         layout.update_failures(out, failures, clear=rendered == len(todo))
+        if warned:
+            layout.update_warnings(out, warned)
     print(f"rendered {rendered}, skipped {skipped} (already done), failed {len(failures)} -> {out}"
           + (f" (see {out / layout.FAILURES_FILE})" if failures else ""))
+    if warned:
+        print(f"{len(warned)} objects rendered with fallback materials (missing .mtl or texture files; "
+              f"see {out / layout.WARNINGS_FILE}; --strict-materials fails them instead)")
     return 1 if failures else 0

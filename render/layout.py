@@ -14,6 +14,8 @@ VIEW_FILES = {"img": ".png", "mask": ".png", "depth": ".npz", "normal": ".npz"}
 CAMERA_FILES = ("img/cameras.npz", "cameras.json", "transforms.json")
 #: Written at a data set root when some objects failed.
 FAILURES_FILE = "failures.json"
+#: Written at a data set root when some objects were rendered with fallback materials.
+WARNINGS_FILE = "warnings.json"
 #: A data set root's config and content id (``{"id", "generator", "config"}``).
 DATASET_FILE = "dataset.json"
 #: A data set root's category names, as OccNet: ``{folder: {id: folder, name: "name[,alias...]"}}``.
@@ -136,6 +138,25 @@ def list_objects(root: str | Path) -> list[tuple[str, str, Path]]:
         for model in sorted(p for p in category.iterdir() if p.is_dir() and not p.name.startswith(".")):
             found.append((category.name, model.name, model))
     return found
+
+
+def update_warnings(root: str | Path, warnings: list[dict]) -> int:
+    """Merge ``warnings`` (``{"category", "model_id", "input", "warnings": [...]}``) into
+    ``<root>/warnings.json``, one entry per object (a later run's entry replaces an earlier one);
+    returns the number of objects listed."""
+    from core.atomic import write_json
+
+    path = Path(root) / WARNINGS_FILE
+    entries: dict[tuple[str, str], dict] = {}
+    if path.is_file():
+        try:
+            entries = {(e["category"], e["model_id"]): e for e in json.loads(path.read_text())}
+        except (ValueError, KeyError, TypeError):
+            entries = {}  # a damaged list is rebuilt from this run
+    entries.update({(w["category"], w["model_id"]): w for w in warnings})
+    if entries:
+        write_json(path, [entries[k] for k in sorted(entries)])
+    return len(entries)
 
 
 def update_failures(root: str | Path, failures: list[dict], clear: bool) -> None:

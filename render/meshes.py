@@ -11,6 +11,9 @@ and one linear-RGB reflectance per vertex.  Colours come from, in order:
   the material's diffuse colour, or its texture sampled at the vertices' UVs;
 * otherwise the default colour.
 
+Missing material or texture files (and misspelt ones: :mod:`render.materials`) are warnings: the
+object renders with the material's ``Kd`` where known, else the default colour, and
+:attr:`PreparedMesh.warnings` says what was missing; ``strict_materials`` makes them errors.
 Bad input raises :class:`InputError` with one line naming the file and the problem.
 """
 
@@ -59,6 +62,8 @@ class PreparedMesh:
     """Largest bounding-box edge of the original mesh."""
     source: str
     """Where the mesh came from (a path, or ``<trimesh>``)."""
+    warnings: tuple[str, ...] = ()
+    """What was missing and replaced (material or texture files), one line each."""
 
     def original_vertices(self) -> np.ndarray:
         """(V, 3) vertices in the original mesh coordinates: ``x_n * scale + loc``."""
@@ -126,44 +131,26 @@ def find_meshes(inputs: list[str | Path]) -> list[MeshSource]:
 # ---------------------------------------------------------------------------------------------
 
 
-def _check_referenced_files(path: Path) -> None:
-    """Raise InputError when an OBJ's .mtl or texture, or a .gltf's buffer/image, is missing."""
-    suffix = path.suffix.lower()
-    if suffix == ".obj":
-        text = path.read_text(errors="replace")
-        for mtl_name in re.findall(r"^\s*mtllib\s+(.+?)\s*$", text, flags=re.M):
-            mtl = path.parent / mtl_name
-            if not mtl.is_file():
-                raise InputError(f"missing material file {mtl_name}", path)
-            for line in mtl.read_text(errors="replace").splitlines():
-                parts = line.split()
-                if parts and parts[0].lower() in ("map_kd", "map_ka") and len(parts) > 1:
-                    texture = parts[-1]
-                    if not (mtl.parent / texture).is_file():
-                        raise InputError(f"missing texture {texture} (referenced by {mtl_name})", path)
-    elif suffix == ".gltf":
-        try:
-            doc = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise InputError(f"cannot read mesh: {exc}", path) from None
-        for entry in doc.get("images", []) + doc.get("buffers", []):
-            uri = entry.get("uri", "")
-            if uri and not uri.startswith("data:") and not (path.parent / uri).is_file():
-                raise InputError(f"missing texture or buffer {uri}", path)
-
-
-def load_mesh(path: str | Path) -> list:
-    """Read a mesh file into a list of ``trimesh.Trimesh`` (one per material, transforms applied)."""
+def load_mesh(path: str | Path, strict_materials: bool = False) -> tuple[list, list[str]]:
+    """Read a mesh file into a list of ``trimesh.Trimesh`` (one per material, transforms applied)
+    and the warnings about missing material and texture files (errors when ``strict_materials``)."""
     import trimesh
+
+    from render.materials import forgiving_resolver, missing_references
 
     path = Path(path)
     if not path.is_file():
         raise InputError("no such mesh file", path)
     if path.suffix.lower() not in MESH_SUFFIXES:
         raise InputError(f"unsupported mesh format {path.suffix!r} (use {', '.join(MESH_SUFFIXES)})", path)
-    _check_referenced_files(path)
+    missing = missing_references(path)
+    for ref in missing:
+        if ref.kind == "buffer" or strict_materials:
+            hint = "" if ref.kind == "buffer" else " (without --strict-materials it renders with a fallback colour)"
+            raise InputError(ref.message() + hint, path)
+    warnings = [ref.message() for ref in missing]
     try:
-        loaded = trimesh.load(path, process=False)
+        loaded = trimesh.load(path, process=False, resolver=forgiving_resolver(path))
     except Exception as exc:  # trimesh raises many types for unreadable files
         raise InputError(f"cannot read mesh: {type(exc).__name__}: {exc}".splitlines()[0], path) from None
     if isinstance(loaded, trimesh.Scene):
@@ -174,7 +161,10 @@ def load_mesh(path: str | Path) -> list:
         raise InputError(f"mesh has no faces (trimesh read a {type(loaded).__name__})", path)
     else:
         raise InputError(f"not a triangle mesh (trimesh read a {type(loaded).__name__})", path)
-    return parts
+    if any(ref.kind == "material" for ref in missing):  # trimesh invents a grey material: use ours
+        for part in parts:
+            part.visual = trimesh.visual.ColorVisuals(part)
+    return parts, warnings
 
 
 def _part_arrays(part, default_linear: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -202,18 +192,21 @@ def _part_arrays(part, default_linear: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 def prepare_mesh(
-    mesh, default_color: tuple[float, float, float] = (0.7, 0.7, 0.7), source: str | None = None
+    mesh, default_color: tuple[float, float, float] = (0.7, 0.7, 0.7), source: str | None = None,
+    strict_materials: bool = False,
 ) -> PreparedMesh:
     """Validate, colour and normalize ``mesh`` (a path, a ``trimesh.Trimesh`` or a list of them).
 
     ``default_color`` is sRGB in [0, 1], used where the mesh has no colours or materials.
-    Raises InputError for empty meshes, non-finite vertices and zero surface area.
+    Raises InputError for empty meshes, non-finite vertices and zero surface area, and (with
+    ``strict_materials``) for missing material or texture files.
     """
     import trimesh
 
+    warnings: list[str] = []
     if isinstance(mesh, (str, Path)):
         source = str(mesh) if source is None else source
-        parts = load_mesh(mesh)
+        parts, warnings = load_mesh(mesh, strict_materials)
     elif isinstance(mesh, trimesh.Trimesh):
         parts = [mesh]
     elif isinstance(mesh, trimesh.Scene):
@@ -250,4 +243,5 @@ def prepare_mesh(
         loc=loc,
         scale=scale,
         source=source,
+        warnings=tuple(warnings),
     )

@@ -56,6 +56,9 @@ class RenderConfig:
     """Write RGBA images with a transparent background instead of a solid colour."""
     default_color: tuple[float, float, float] = (0.7, 0.7, 0.7)
     """Diffuse colour (sRGB in [0, 1]) of meshes without colours or materials."""
+    strict_materials: bool = False
+    """A missing .mtl or texture file fails the object (default: a warning, listed in
+    warnings.json, and the material's Kd or the default colour)."""
     seed: int = 0
     """Base seed: viewpoints and render noise of each object derive from it (same seed, same images)."""
     variant: str = ""
@@ -92,6 +95,8 @@ class RenderResult:
     """The viewpoint sampler config (plain dict), or ``{"kind": "explicit"}`` for given views."""
     source: str
     """Where the mesh came from."""
+    warnings: tuple[str, ...] = ()
+    """Material or texture files that were missing and replaced by a fallback colour."""
 
     @property
     def T(self) -> np.ndarray:
@@ -203,7 +208,7 @@ class Renderer:
         """``mesh`` (path, trimesh, or PreparedMesh) validated, coloured and normalized."""
         if isinstance(mesh, PreparedMesh):
             return mesh
-        return prepare_mesh(mesh, default_color=self.config.default_color)
+        return prepare_mesh(mesh, default_color=self.config.default_color, strict_materials=self.config.strict_materials)
 
     def set_object(self, mesh: PreparedMesh) -> None:
         """Put ``mesh`` into the scene: its buffers are swapped in place (JIT variants), or the
@@ -327,7 +332,7 @@ class Renderer:
         return RenderResult(
             rgb=rgb, mask=mask, depth=depth, normal=normal, K=K_all, viewpoints=views,
             loc=prepared.loc, scale=prepared.scale, seed=seed, sampler=sampler,
-            source=prepared.source,
+            source=prepared.source, warnings=prepared.warnings,
         )
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import trimesh
@@ -110,12 +112,11 @@ def _bad_inputs(tmp_path):
         "empty": (empty, "no faces"),
         "nan": (write_nan_obj(tmp_path / "nan.obj"), "NaN/inf"),
         "zero_area": (flat, "zero surface area"),
-        "missing_texture": (_two_material_obj(missing_tex, texture="gone.png"), "missing texture gone.png"),
         "missing_file": (tmp_path / "absent.obj", "no such mesh file"),
     }
 
 
-@pytest.mark.parametrize("case", ["unreadable", "empty", "nan", "zero_area", "missing_texture", "missing_file"])
+@pytest.mark.parametrize("case", ["unreadable", "empty", "nan", "zero_area", "missing_file"])
 def test_bad_inputs_are_one_line_input_errors(tmp_path, case):
     path, message = _bad_inputs(tmp_path)[case]
     with pytest.raises(InputError, match=message) as info:
@@ -135,5 +136,83 @@ def test_ascii_stl_with_a_latin1_name_loads(tmp_path):
     tri = "facet normal 0 0 1\n outer loop\n  vertex 0 0 0\n  vertex 1 0 0\n  vertex 0 1 0\n endloop\nendfacet\n"
     path = tmp_path / "piece.stl"
     path.write_bytes(("solid pi\xe8ce\n" + tri + "endsolid pi\xe8ce\n").encode("latin-1"))
-    parts = load_mesh(path)
-    assert len(parts) == 1 and len(parts[0].faces) == 1
+    parts, warnings = load_mesh(path)
+    assert len(parts) == 1 and len(parts[0].faces) == 1 and warnings == []
+
+
+# -- material files as users have them (render/materials.py) ---------------------------------
+
+
+def _colours_by_face(prepared):
+    return {tuple(np.round(prepared.colors[f].mean(axis=0), 3)) for f in prepared.faces}
+
+
+def test_missing_texture_keeps_the_kd_and_warns(tmp_path):
+    path = _two_material_obj(tmp_path, texture="gone.png")
+    prepared = prepare_mesh(path)
+    assert prepared.warnings == ("missing texture gone.png (referenced by two.mtl)",)
+    assert (0.0, 0.0, 1.0) in _colours_by_face(prepared) and (1.0, 0.0, 0.0) in _colours_by_face(prepared)
+    with pytest.raises(InputError, match="missing texture gone.png.*--strict-materials") as info:
+        prepare_mesh(path, strict_materials=True)
+    assert str(path) in str(info.value)
+
+
+def test_missing_mtl_renders_with_the_default_colour_and_warns(tmp_path):
+    path = _two_material_obj(tmp_path)
+    (tmp_path / "two.mtl").unlink()
+    prepared = prepare_mesh(path, default_color=(0.5, 0.5, 0.5))
+    assert prepared.warnings == ("missing material file two.mtl",)
+    grey = float(srgb_to_linear(np.array(0.5)))
+    np.testing.assert_allclose(prepared.colors, grey, atol=1e-6)  # ours, not the grey trimesh invents
+    with pytest.raises(InputError, match="missing material file two.mtl"):
+        prepare_mesh(path, strict_materials=True)
+
+
+def test_missing_gltf_buffer_is_still_an_error(tmp_path):
+    path = tmp_path / "thing.gltf"
+    path.write_text(json.dumps({"asset": {"version": "2.0"}, "buffers": [{"uri": "thing.bin", "byteLength": 12}]}))
+    with pytest.raises(InputError, match="missing buffer thing.bin"):
+        prepare_mesh(path)
+
+
+def _checker(path, size=8):
+    from PIL import Image
+
+    cells = (np.indices((size, size)).sum(axis=0) % 2).astype(np.uint8)
+    Image.fromarray(np.stack([cells * 255, np.zeros_like(cells), (1 - cells) * 255], -1)).save(path)
+
+
+@pytest.mark.parametrize("written", ["Textures\\Checker.PNG", "textures/checker.png", "TEXTURES/CHECKER.png"])
+def test_texture_paths_with_backslashes_or_another_case_are_found(tmp_path, written):
+    (tmp_path / "textures").mkdir()
+    _checker(tmp_path / "textures" / "checker.png")
+    path = _two_material_obj(tmp_path, texture=written)
+    prepared = prepare_mesh(path)
+    assert prepared.warnings == ()
+    blue_face = _colours_by_face(prepared) - {(1.0, 0.0, 0.0)}
+    assert blue_face and blue_face != {(0.0, 0.0, 1.0)}  # the texture was read: not the plain Kd
+
+
+def test_find_file_repairs_what_it_can(tmp_path):
+    from render.materials import find_file
+
+    (tmp_path / "Sub").mkdir()
+    (tmp_path / "Sub" / "Tex.JPG").write_bytes(b"x")
+    assert find_file(tmp_path, "sub\\tex.jpg") == tmp_path / "Sub" / "Tex.JPG"
+    assert find_file(tmp_path / "Sub", "../SUB/tex.jpg") == tmp_path / "Sub" / "Tex.JPG"
+    assert find_file(tmp_path / "Sub", "C:\\art\\tex.jpg") == tmp_path / "Sub" / "Tex.JPG"  # by base name
+    assert find_file(tmp_path, "none.png") is None
+
+
+def test_shapenet_quirks_load(tmp_path):
+    """Faces without normals or UVs, duplicate and degenerate faces, disconnected parts, several
+    objects and groups in one OBJ: all load, and the degenerate faces do not break anything."""
+    text = ("o first\ng g1\nv 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 3\nf 1 3 4\nf 1 2 4\nf 2 3 4\n"
+            "f 1 1 2\n"  # degenerate
+            "o second\ng g2\nv 3 0 0\nv 4 0 0\nv 3 1 0\nv 3 0 1\nf 5 6 7\nf 5 7 8\nf 5 6 8\nf 6 7 8\n")
+    path = tmp_path / "quirks.obj"
+    path.write_text(text)
+    prepared = prepare_mesh(path)
+    assert prepared.warnings == () and len(prepared.faces) >= 9
+    extent = prepared.vertices.max(0) - prepared.vertices.min(0)
+    assert extent.max() == pytest.approx(1.0)  # both parts, normalized together

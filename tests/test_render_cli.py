@@ -214,3 +214,48 @@ def test_a_second_writer_into_the_same_output_stops_at_once(tmp_path, capsys):
         os.close(fd)
     rc, _ = _render_error(tmp_path, capsys, "--out", str(out))
     assert rc == 0 and list(out.glob("*/*/cameras.json"))
+
+
+def _material_cases(folder: Path) -> Path:
+    """An OBJ whose .mtl is missing and one whose texture is missing, beside a good box."""
+    folder.mkdir()
+    quad = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\n"
+    faces = "f 1/1 2/2 3/3\nf 1/1 3/3 4/4\nf 1/1 2/2 5/3\nf 2/2 3/3 5/4\n"
+    (folder / "no_mtl.obj").write_text("mtllib gone.mtl\n" + quad + "usemtl x\n" + faces)
+    (folder / "tex.mtl").write_text("newmtl wood\nKd 0.6 0.4 0.2\nmap_Kd wood.png\n")
+    (folder / "no_texture.obj").write_text("mtllib tex.mtl\n" + quad + "usemtl wood\n" + faces)
+    trimesh.creation.box().export(folder / "box.ply")
+    return folder
+
+
+def test_missing_material_files_warn_and_strict_materials_fails_them(tmp_path, capsys):
+    inputs = _material_cases(tmp_path / "in")
+    out = tmp_path / "out"
+    assert main(["render", str(inputs), "--out", str(out), *SMALL]) == 0
+    captured = capsys.readouterr()
+    assert "2 objects rendered with fallback materials" in captured.out
+    assert "no_mtl.obj: missing material file gone.mtl" in captured.err
+    warnings = json.loads((out / layout.WARNINGS_FILE).read_text())
+    assert [(w["model_id"], w["warnings"]) for w in warnings] == [
+        ("no_mtl", ["missing material file gone.mtl"]),
+        ("no_texture", ["missing texture wood.png (referenced by tex.mtl)"])]
+    cams = json.loads((out / "meshes" / "no_texture" / "cameras.json").read_text())
+    assert cams["material_fallback"] == ["missing texture wood.png (referenced by tex.mtl)"]
+    assert json.loads((out / "meshes" / "box" / "cameras.json").read_text())["material_fallback"] == []
+    assert not (out / layout.FAILURES_FILE).exists()
+
+    strict = tmp_path / "strict"
+    assert main(["render", str(inputs), "--out", str(strict), "--strict-materials", *SMALL]) == 1
+    failures = json.loads((strict / layout.FAILURES_FILE).read_text())
+    assert sorted(f["model_id"] for f in failures) == ["no_mtl", "no_texture"]
+    assert layout.is_complete(strict / "meshes" / "box") and not (strict / "meshes" / "no_mtl").exists()
+
+
+def test_dataset_make_lists_fallback_materials_too(tmp_path, capsys):
+    inputs = _material_cases(tmp_path / "in")
+    root = tmp_path / "data"
+    assert main(["dataset", "make", "--out", str(root), "--meshes", str(inputs), "--views", "2", "--res", "16",
+                 "--spp", "1", "--sampler", "sphere", "--ground_truth.n_uniform", "512", "--ground_truth.n_training",
+                 "512", "--ground_truth.n_pointcloud", "512", "--splits", "1,0,0"]) == 0
+    assert "2 objects built with fallback materials" in capsys.readouterr().out
+    assert [w["model_id"] for w in json.loads((root / layout.WARNINGS_FILE).read_text())] == ["no_mtl", "no_texture"]
