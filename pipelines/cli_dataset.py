@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
             per = {k: v / summary["built"] for k, v in s.items()}
             print("seconds per object: " + ", ".join(f"{k} {v:.2f}" for k, v in per.items()))
         if summary["warned"]:
-            print(f"{summary['warned']} objects built with fallback materials (missing .mtl or texture files; "
+            print(f"{summary['warned']} objects built with warnings (fallback materials for missing .mtl or texture files, face budget; "
                   f"see {Path(args.out) / 'warnings.json'}; --strict-materials fails them instead)")
         if summary["failed"]:
             print(f"see {Path(args.out) / 'failures.json'}")

@@ -207,6 +207,6 @@ def _render_sources(cfg: RenderConfig, args: argparse.Namespace, sources: list[M
     print(f"rendered {rendered}, skipped {skipped} (already done), failed {len(failures)} -> {out}"
           + (f" (see {out / layout.FAILURES_FILE})" if failures else ""))
     if warned:
-        print(f"{len(warned)} objects rendered with fallback materials (missing .mtl or texture files; "
+        print(f"{len(warned)} objects rendered with warnings (fallback materials for missing .mtl or texture files, face budget; "
               f"see {out / layout.WARNINGS_FILE}; --strict-materials fails them instead)")
     return 1 if failures else 0

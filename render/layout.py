@@ -14,7 +14,7 @@ VIEW_FILES = {"img": ".png", "mask": ".png", "depth": ".npz", "normal": ".npz"}
 CAMERA_FILES = ("img/cameras.npz", "cameras.json", "transforms.json")
 #: Written at a data set root when some objects failed.
 FAILURES_FILE = "failures.json"
-#: Written at a data set root when some objects were rendered with fallback materials.
+#: Written at a data set root when some objects were rendered with warnings (fallback materials, face budget).
 WARNINGS_FILE = "warnings.json"
 #: A data set root's config and content id (``{"id", "generator", "config"}``).
 DATASET_FILE = "dataset.json"

@@ -8,7 +8,9 @@ and one linear-RGB reflectance per vertex.  Colours come from, in order:
   so that each face keeps its own colour exactly;
 * per-vertex colours;
 * materials (OBJ ``.mtl`` is read by trimesh, one sub-mesh per material; GLB/GLTF PBR materials):
-  the material's diffuse colour, or its texture sampled at the vertices' UVs;
+  the material's diffuse colour; an image texture with UVs is kept as a :class:`TextureMap` and
+  looked up per pixel by the renderer (its vertex-sampled colours fill ``colors`` for everything
+  else: ground truth, previews);
 * otherwise the default colour.
 
 Missing material or texture files (and misspelt ones: :mod:`render.materials`) are warnings: the
@@ -46,6 +48,24 @@ class MeshSource:
     """Output model id (ShapeNet model id, or the file stem)."""
 
 
+#: Textures larger than this (either side) are downsampled when a mesh is prepared.
+MAX_TEXTURE_SIZE = 2048
+
+
+@dataclass(frozen=True)
+class TextureMap:
+    """An image texture on a contiguous part of a :class:`PreparedMesh` (one material)."""
+
+    faces: tuple[int, int]
+    """Range [start, stop) of the mesh's faces that carry it."""
+    vertices: tuple[int, int]
+    """Range [start, stop) of the mesh's vertices those faces use."""
+    uv: np.ndarray
+    """(stop - start, 2) float32 texture coordinates of those vertices, OpenGL convention (v up)."""
+    image: np.ndarray
+    """(H, W, 3) float32 linear-RGB reflectance (the sRGB file decoded), top row first."""
+
+
 @dataclass(frozen=True)
 class PreparedMesh:
     """A validated, coloured mesh in the normalized object frame."""
@@ -64,6 +84,8 @@ class PreparedMesh:
     """Where the mesh came from (a path, or ``<trimesh>``)."""
     warnings: tuple[str, ...] = ()
     """What was missing and replaced (material or texture files), one line each."""
+    textures: tuple[TextureMap, ...] = ()
+    """Image textures looked up per pixel (faces not covered use ``colors``)."""
 
     def original_vertices(self) -> np.ndarray:
         """(V, 3) vertices in the original mesh coordinates: ``x_n * scale + loc``."""
@@ -167,6 +189,29 @@ def load_mesh(path: str | Path, strict_materials: bool = False) -> tuple[list, l
     return parts, warnings
 
 
+def _texture_of(part) -> tuple[np.ndarray, np.ndarray] | None:
+    """(uv (V, 2) float32, linear image (H, W, 3) float32) of a part with an image texture, else None."""
+    visual = part.visual
+    if getattr(visual, "kind", None) != "texture" or visual.uv is None or len(visual.uv) != len(part.vertices):
+        return None
+    material = visual.material
+    image = getattr(material, "image", None) or getattr(material, "baseColorTexture", None)
+    if image is None:
+        return None
+    from PIL import Image
+
+    rgb = image.convert("RGB")
+    if max(rgb.size) > MAX_TEXTURE_SIZE:
+        factor = MAX_TEXTURE_SIZE / max(rgb.size)
+        rgb = rgb.resize((max(1, round(rgb.size[0] * factor)), max(1, round(rgb.size[1] * factor))),
+                         Image.Resampling.LANCZOS)
+    linear = srgb_to_linear(np.asarray(rgb, np.float64) / 255.0)
+    factor = getattr(material, "baseColorFactor", None)  # GLTF: texture x factor
+    if factor is not None:
+        linear = linear * np.asarray(factor, np.float64)[:3] / (255.0 if np.max(factor) > 1 else 1.0)
+    return np.asarray(visual.uv, np.float32), np.clip(linear, 0.0, 1.0).astype(np.float32)
+
+
 def _part_arrays(part, default_linear: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(vertices, faces, linear colours per vertex) of one trimesh part."""
     vertices = np.asarray(part.vertices, dtype=np.float64)
@@ -191,9 +236,13 @@ def _part_arrays(part, default_linear: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return vertices, faces, np.broadcast_to(default_linear, vertices.shape)
 
 
+#: Faces above which preparing a mesh warns (rendering stays exact; ground truth and memory grow).
+FACE_BUDGET = 2_000_000
+
+
 def prepare_mesh(
     mesh, default_color: tuple[float, float, float] = (0.7, 0.7, 0.7), source: str | None = None,
-    strict_materials: bool = False,
+    strict_materials: bool = False, face_budget: int = FACE_BUDGET,
 ) -> PreparedMesh:
     """Validate, colour and normalize ``mesh`` (a path, a ``trimesh.Trimesh`` or a list of them).
 
@@ -217,10 +266,19 @@ def prepare_mesh(
         raise TypeError(f"mesh must be a path, trimesh.Trimesh/Scene or list of Trimesh, got {type(mesh).__name__}")
     source = source or "<trimesh>"
     default_linear = srgb_to_linear(np.asarray(default_color, dtype=np.float64))
-    arrays = [_part_arrays(p, default_linear) for p in parts if len(p.faces)]
+    parts = [p for p in parts if len(p.faces)]
+    arrays = [_part_arrays(p, default_linear) for p in parts]
     if not arrays:
         raise InputError("mesh has no faces", source)
     offsets = np.cumsum([0] + [len(v) for v, _, _ in arrays[:-1]])
+    face_offsets = np.cumsum([0] + [len(f) for _, f, _ in arrays])
+    textures = []
+    for k, part in enumerate(parts):
+        found = _texture_of(part)
+        if found is not None and len(arrays[k][0]) == len(part.vertices):  # vertices kept as they are
+            textures.append(TextureMap(faces=(int(face_offsets[k]), int(face_offsets[k + 1])),
+                                       vertices=(int(offsets[k]), int(offsets[k] + len(arrays[k][0]))),
+                                       uv=found[0], image=found[1]))
     vertices = np.concatenate([v for v, _, _ in arrays])
     faces = np.concatenate([f + o for (_, f, _), o in zip(arrays, offsets)])
     colors = np.concatenate([c for _, _, c in arrays])
@@ -236,6 +294,9 @@ def prepare_mesh(
     loc, scale = occnet_normalization(vertices)
     if not area > 1e-12 * max(scale, 1e-300) ** 2 or scale <= 0:
         raise InputError("mesh has zero surface area", source)
+    if face_budget and len(faces) > face_budget:
+        warnings.append(f"{len(faces):,d} faces, above the face budget of {face_budget:,d}: rendered as it is, "
+                        "but ground truth and memory grow with it (simplify it first if that matters)")
     return PreparedMesh(
         vertices=((vertices - loc) / scale).astype(np.float32),
         faces=faces.astype(np.uint32),
@@ -244,4 +305,5 @@ def prepare_mesh(
         scale=scale,
         source=source,
         warnings=tuple(warnings),
+        textures=tuple(textures),
     )

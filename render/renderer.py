@@ -59,6 +59,8 @@ class RenderConfig:
     strict_materials: bool = False
     """A missing .mtl or texture file fails the object (default: a warning, listed in
     warnings.json, and the material's Kd or the default colour)."""
+    face_budget: int = 2_000_000
+    """Meshes with more faces are rendered as they are, with a warning in warnings.json (0: no budget)."""
     seed: int = 0
     """Base seed: viewpoints and render noise of each object derive from it (same seed, same images)."""
     variant: str = ""
@@ -185,6 +187,7 @@ class Renderer:
         # few levels on edges, from the same object swapped in later): renders do not depend on
         # object order, workers or resuming.
         self._scene, self._scene_params = scene_lib.build_scene(mi, self._template, placeholder_mesh())
+        self._active_scene = self._scene  # the scene of the current object (its own for textured meshes)
         self._sensors = {}
         self._sensor_params = {}
         self._ray_cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
@@ -208,16 +211,21 @@ class Renderer:
         """``mesh`` (path, trimesh, or PreparedMesh) validated, coloured and normalized."""
         if isinstance(mesh, PreparedMesh):
             return mesh
-        return prepare_mesh(mesh, default_color=self.config.default_color, strict_materials=self.config.strict_materials)
+        return prepare_mesh(mesh, default_color=self.config.default_color, strict_materials=self.config.strict_materials,
+                            face_budget=self.config.face_budget)
 
     def set_object(self, mesh: PreparedMesh) -> None:
         """Put ``mesh`` into the scene: its buffers are swapped in place (JIT variants), or the
         scene is rebuilt (the scalar fallback, which cannot resize buffers; memory then grows a
         little per object)."""
+        if mesh.textures:  # per-pixel image textures: a scene of their own (no leak measured, ~1 ms)
+            self._active_scene = scene_lib.build_textured_scene(self._mi, self._template, mesh)
+            return
         if scene_lib.can_resize(self._mi):
             scene_lib.set_mesh(self._scene_params, mesh)
         else:
             self._scene, self._scene_params = scene_lib.build_scene(self._mi, self._template, mesh)
+        self._active_scene = self._scene
 
     def _set_camera(self, name: str, K: np.ndarray, T: np.ndarray) -> None:
         params = self._sensor_params[name]
@@ -231,14 +239,14 @@ class Renderer:
     def colour_pass(self, K: np.ndarray, T: np.ndarray, seed: int) -> np.ndarray:
         """Linear premultiplied RGBA (H, W, 4) float32 of the current object: ``spp`` samples, Gaussian filter."""
         self._set_camera("rgb", K, T)
-        rgba = np.asarray(self._mi.render(self._scene, sensor=self._sensors["rgb"],
+        rgba = np.asarray(self._mi.render(self._active_scene, sensor=self._sensors["rgb"],
                                           integrator=self._rgb_integrator, seed=seed), dtype=np.float32)
         return np.nan_to_num(rgba, nan=0.0, posinf=0.0, neginf=0.0)  # degenerate triangles can give NaN
 
     def aov_pass(self, K: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(mask (H, W) bool, z-depth (H, W) float32, world normals (H, W, 3) float32) at pixel centres."""
         self._set_camera("aov", K, T)
-        aov = np.asarray(self._mi.render(self._scene, sensor=self._sensors["aov"],
+        aov = np.asarray(self._mi.render(self._active_scene, sensor=self._sensors["aov"],
                                          integrator=self._aov_integrator, seed=0, spp=1), dtype=np.float32)
         if aov.shape[-1] != 4:
             raise RuntimeError(f"AOV pass returned {aov.shape[-1]} channels, expected 4 (depth, normal)")

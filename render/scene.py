@@ -127,6 +127,44 @@ def build_scene(mi: ModuleType, template: SceneTemplate | None, mesh: PreparedMe
     return scene, params
 
 
+def build_textured_scene(mi: ModuleType, template: SceneTemplate | None, mesh: PreparedMesh) -> Any:
+    """A scene of its own for a mesh with image textures: one shape per :class:`TextureMap` (a
+    two-sided diffuse ``bitmap`` looked up per pixel at the mesh's UVs, repeat-wrapped, bilinear)
+    and one shape with the remaining faces in their vertex colours."""
+    shapes: dict[str, Any] = {}
+    covered = np.zeros(len(mesh.faces), bool)
+    for k, texture in enumerate(mesh.textures):
+        (f0, f1), (v0, v1) = texture.faces, texture.vertices
+        covered[f0:f1] = True
+        bsdf = mi.load_dict({"type": "twosided", "bsdf": {"type": "diffuse", "reflectance": {
+            "type": "bitmap", "bitmap": mi.Bitmap(np.ascontiguousarray(texture.image)), "raw": True,
+            "filter_type": "bilinear", "wrap_mode": "repeat"}}})
+        props = mi.Properties()
+        props["bsdf"] = bsdf
+        shape = mi.Mesh(f"textured_{k}", v1 - v0, f1 - f0, has_vertex_texcoords=True, props=props)
+        params = mi.traverse(shape)
+        uv = np.array(texture.uv, np.float32)
+        uv[:, 1] = 1.0 - uv[:, 1]  # OpenGL v up -> Mitsuba's texture rows, top first
+        params["vertex_positions"] = type(params["vertex_positions"])(np.ravel(mesh.vertices[v0:v1]))
+        params["vertex_texcoords"] = type(params["vertex_texcoords"])(uv.ravel())
+        params["faces"] = type(params["faces"])(np.ravel(mesh.faces[f0:f1] - v0).astype(np.uint32))
+        params.update()
+        shapes[f"textured_{k}"] = shape
+    if not covered.all():
+        rest = PreparedMesh(vertices=mesh.vertices, faces=mesh.faces[~covered], colors=mesh.colors,
+                            loc=mesh.loc, scale=mesh.scale, source=mesh.source)
+        shape = create_mesh(mi, rest)
+        params = mi.traverse(shape)
+        for name, array in (("vertex_positions", rest.vertices), ("faces", rest.faces), ("vertex_color", rest.colors)):
+            params[name] = type(params[name])(np.ravel(np.ascontiguousarray(array)))
+        params.update()
+        shapes[MESH_KEY] = shape
+    scene_dict: dict[str, Any] = {"type": "scene", **shapes}
+    if template is not None:
+        scene_dict["environment"] = emitter_dict(mi, template)
+    return mi.load_dict(scene_dict)
+
+
 def set_mesh(params: Any, mesh: PreparedMesh) -> None:
     """Replace the object's buffers in a scene's ``params`` (from ``mi.traverse``) and update it.
 

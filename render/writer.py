@@ -34,7 +34,7 @@ def cameras_json(result: RenderResult) -> dict:
         "sampler": result.sampler,
         "seed": int(result.seed),
         "source": result.source,
-        "material_fallback": list(result.warnings),
+        "warnings": list(result.warnings),
         "views": [
             {
                 "file": f"img/{layout.view_name(k)}.png",

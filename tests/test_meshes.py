@@ -216,3 +216,10 @@ def test_shapenet_quirks_load(tmp_path):
     assert prepared.warnings == () and len(prepared.faces) >= 9
     extent = prepared.vertices.max(0) - prepared.vertices.min(0)
     assert extent.max() == pytest.approx(1.0)  # both parts, normalized together
+
+
+def test_a_mesh_above_the_face_budget_is_rendered_with_a_warning():
+    sphere = trimesh.creation.icosphere(subdivisions=3)  # 1280 faces
+    prepared = prepare_mesh(sphere, face_budget=1000)
+    assert len(prepared.faces) == 1280 and "1,280 faces, above the face budget of 1,000" in prepared.warnings[0]
+    assert prepare_mesh(sphere).warnings == ()

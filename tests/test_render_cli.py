@@ -233,15 +233,15 @@ def test_missing_material_files_warn_and_strict_materials_fails_them(tmp_path, c
     out = tmp_path / "out"
     assert main(["render", str(inputs), "--out", str(out), *SMALL]) == 0
     captured = capsys.readouterr()
-    assert "2 objects rendered with fallback materials" in captured.out
+    assert "2 objects rendered with warnings" in captured.out
     assert "no_mtl.obj: missing material file gone.mtl" in captured.err
     warnings = json.loads((out / layout.WARNINGS_FILE).read_text())
     assert [(w["model_id"], w["warnings"]) for w in warnings] == [
         ("no_mtl", ["missing material file gone.mtl"]),
         ("no_texture", ["missing texture wood.png (referenced by tex.mtl)"])]
     cams = json.loads((out / "meshes" / "no_texture" / "cameras.json").read_text())
-    assert cams["material_fallback"] == ["missing texture wood.png (referenced by tex.mtl)"]
-    assert json.loads((out / "meshes" / "box" / "cameras.json").read_text())["material_fallback"] == []
+    assert cams["warnings"] == ["missing texture wood.png (referenced by tex.mtl)"]
+    assert json.loads((out / "meshes" / "box" / "cameras.json").read_text())["warnings"] == []
     assert not (out / layout.FAILURES_FILE).exists()
 
     strict = tmp_path / "strict"
@@ -257,5 +257,5 @@ def test_dataset_make_lists_fallback_materials_too(tmp_path, capsys):
     assert main(["dataset", "make", "--out", str(root), "--meshes", str(inputs), "--views", "2", "--res", "16",
                  "--spp", "1", "--sampler", "sphere", "--ground_truth.n_uniform", "512", "--ground_truth.n_training",
                  "512", "--ground_truth.n_pointcloud", "512", "--splits", "1,0,0"]) == 0
-    assert "2 objects built with fallback materials" in capsys.readouterr().out
+    assert "2 objects built with warnings" in capsys.readouterr().out
     assert [w["model_id"] for w in json.loads((root / layout.WARNINGS_FILE).read_text())] == ["no_mtl", "no_texture"]
