@@ -97,8 +97,9 @@ def test_checker_cells_land_where_K_and_T_say(renderer, tmp_path, make):
     assert _match(vertex_sampled, red, judged) < 0.8
 
 
-def test_textured_and_plain_materials_together_keep_their_geometry(renderer, tmp_path):
-    """A textured quad plus a plain-coloured box in one OBJ: masks and depth as for any mesh."""
+def test_textured_and_plain_materials_together_keep_their_geometry(tmp_path):
+    """A textured quad plus a plain-coloured box in one OBJ, rendered by ``3d43d render``: masks and
+    depth as for any mesh."""
     _checker_image(tmp_path / "checker.png")
     (tmp_path / "two.mtl").write_text("newmtl checker\nKd 1 1 1\nmap_Kd checker.png\n\nnewmtl green\nKd 0 0.8 0\n")
     box = trimesh.creation.box(extents=(0.4, 0.4, 0.4))
@@ -110,21 +111,34 @@ def test_textured_and_plain_materials_together_keep_their_geometry(renderer, tmp
     (tmp_path / "two.obj").write_text("\n".join(lines) + "\n")
     prepared = prepare_mesh(tmp_path / "two.obj")
     assert len(prepared.textures) == 1
-    views = from_spherical(np.array([20.0, 160.0]), np.array([15.0, -20.0]), np.array([2.0, 2.0]))
-    result = renderer.render(prepared, views=views)
+    # through the command, as a user runs it: the written masks, depth and cameras
+    from pipelines.cli import main
+    from recon.data import read_stored_views
+
+    poses = tmp_path / "poses.json"
+    poses.write_text('[{"azimuth_deg": 20, "elevation_deg": 15, "distance": 2}, '
+                     '{"azimuth_deg": 160, "elevation_deg": -20, "distance": 2}]')
+    out = tmp_path / "out"
+    assert main(["render", str(tmp_path / "two.obj"), "--out", str(out), "--width", str(SIZE), "--height", str(SIZE),
+                 "--spp", "4", "--scene", "uniform", "--views.kind", "poses", "--views.poses_file", str(poses)]) == 0
+    folder = out / "meshes" / "two"
+    stored = read_stored_views(folder)
+    masks = np.stack([np.asarray(Image.open(folder / "mask" / f"{k:03d}.png")) > 127 for k in range(2)])
+    depths = np.stack([np.load(folder / "depth" / f"{k:03d}.npz")["depth"] for k in range(2)])
+    rgb = np.stack([np.asarray(Image.open(f)) for f in stored.files])
     mesh = trimesh.Trimesh(prepared.vertices, prepared.faces, process=False)
     for k in range(2):
-        ys, xs = np.nonzero(result.mask[k])
-        points = cameras.unproject_depth(result.depth[k], result.K[k], result.T[k])[result.mask[k]]
+        ys, xs = np.nonzero(masks[k])
+        points = cameras.unproject_depth(depths[k], stored.K[k], stored.T[k])[masks[k]]
         _, distance, _ = trimesh.proximity.closest_point(mesh, points[::7])
         assert len(xs) > 100 and distance.max() < 2e-3  # depth lands on the surface
         surface, _ = trimesh.sample.sample_surface(mesh, 2000, seed=k)
-        uv, z = cameras.project(surface, result.K[k], result.T[k])
+        uv, z = cameras.project(surface, stored.K[k], stored.T[k])
         visible = (z > 0) & (uv >= 0).all(1) & (uv < SIZE).all(1)
         cols, rows = np.floor(uv[visible]).astype(int).T
         # a projected surface point lands on the mask (or next to it, at the silhouette)
         from scipy.ndimage import binary_dilation
 
-        assert binary_dilation(result.mask[k])[rows, cols].mean() > 0.99
-    green = (result.rgb[..., 1] > 2 * result.rgb[..., 0]) & result.mask
+        assert binary_dilation(masks[k])[rows, cols].mean() > 0.99
+    green = (rgb[..., 1].astype(int) > 2 * rgb[..., 0].astype(int)) & masks
     assert green[1].sum() > 20  # the box behind the quad, seen from the back, keeps its plain colour
