@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 PYTEST_ARGS ?=
 
-.PHONY: setup demo test bench clean-venv llvm
+.PHONY: setup demo test bench bench-peers clean-venv llvm
 
 setup: $(STAMP)
 
@@ -39,7 +39,11 @@ test: setup
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
 bench: setup
-	@for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+	@for b in benchmarks/bench_*.py; do case $$b in *peers*) continue;; esac; echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+# Blender Cycles and a bare Mitsuba loop beside 3d43d render (installs bpy into .venv-bpy on first use)
+bench-peers: setup
+	$(BIN)/python benchmarks/bench_render_peers.py
 
 clean-venv:
 	rm -rf $(VENV)

@@ -46,13 +46,19 @@ sensor = mi.load_dict({
 })
 params = mi.traverse(sensor)  # one sensor, moved per view: kernels are compiled once
 os.makedirs(out, exist_ok=True)
+import time
+t0 = None
 for k in range(views):
+    if k == 1:
+        t0 = time.perf_counter()  # in-loop rate: after the first view (kernel compilation)
     az, el = 2 * math.pi * k / views, math.radians(30.0)
     eye = [2 * math.cos(el) * math.sin(az), 2 * math.sin(el), 2 * math.cos(el) * math.cos(az)]
     params["to_world"] = mi.Transform4f().look_at(origin=eye, target=[0, 0, 0], up=[0, 1, 0])
     params.update()
     image = mi.render(scene, sensor=sensor, seed=k)
     mi.util.write_bitmap(os.path.join(out, f"{k:03d}.png"), image)
+if t0 is not None:
+    print("LOOP_VIEWS_PER_S", (views - 1) / (time.perf_counter() - t0))
 '''
 
 
