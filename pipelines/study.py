@@ -80,7 +80,7 @@ def _dataset_stage(dataset_cfg: Any) -> Stage:
 
 def plan_study(cfg: StudyConfig, out: str | Path, cache: str | Path) -> StudyPlan:
     """Resolve every stage and its id; raises InputError for any bad setting before work starts."""
-    from recon.config import resolve_config
+    from recon.config import config_for_id, resolve_config
 
     dataset = _dataset_stage(cfg.dataset)
     eval_cfg = apply_overrides(cfg.dataset, cfg.eval_dataset, where="eval_dataset") if cfg.eval_dataset else cfg.dataset
@@ -90,7 +90,7 @@ def plan_study(cfg: StudyConfig, out: str | Path, cache: str | Path) -> StudyPla
     for model in cfg.models:
         overrides = {**cfg.train, **cfg.model_overrides.get(model, {}), "data.categories": list(cfg.train_categories)}
         train_cfg = resolve_config(cfg.preset, model, overrides=overrides)
-        stage = Stage("train", model, {"config": to_dict(train_cfg), "dataset": dataset.id}, [dataset])
+        stage = Stage("train", model, {"config": config_for_id(train_cfg), "dataset": dataset.id}, [dataset])
         plan.trains[model] = TrainPlan(model, stage, train_cfg)
     ev, scope = cfg.evaluation, cfg.scope
     for model, train in plan.trains.items():

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from core.configs import apply_overrides, from_dict, load_toml
+from core.configs import apply_overrides, from_dict, load_toml, to_dict
 
 ModelName = Literal["3d43d", "p", "p+c", "occnet", "occnet-v"]
 MODEL_NAMES: tuple[str, ...] = ("3d43d", "p", "p+c", "occnet", "occnet-v")
@@ -110,6 +110,25 @@ class TrainConfig:
     """Seed of every random choice; a CPU run with the same seed is reproducible."""
     tensorboard: bool = True
     """Also write TensorBoard logs when the tensorboard package is installed."""
+    sync_batch_norm: bool = False
+    """Under torchrun, batch norms with statistics over the global batch (PyTorch's SyncBatchNorm
+    on CUDA, an all-reduce of sums on CPU), so N processes train what one does; default: per
+    process, as DDP does."""
+
+
+#: settings added after trained runs were cached: left out of a run's content id while at these
+#: defaults, so the ids (and the cached runs) of earlier configs stay valid.
+ADDED_DEFAULTS: dict[str, Any] = {"train.sync_batch_norm": False}
+
+
+def config_for_id(cfg: "ExperimentConfig") -> dict[str, Any]:
+    """``cfg`` as a dict for content ids: fields of :data:`ADDED_DEFAULTS` at their default omitted."""
+    out = to_dict(cfg)
+    for dotted, default in ADDED_DEFAULTS.items():
+        section, key = dotted.split(".")
+        if out.get(section, {}).get(key) == default:
+            out[section] = {k: v for k, v in out[section].items() if k != key}
+    return out
 
 
 @dataclass(frozen=True)

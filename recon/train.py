@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import logging
 import time
 from dataclasses import dataclass
@@ -27,6 +28,7 @@ from core.errors import InputError
 from recon import runs
 from recon.config import ExperimentConfig, uses_only_group_norm
 from recon.data import OccupancyDataset, collate, color_jiggle, dataset_id, list_objects
+from recon.distributed import Distributed, global_batch_norm
 from recon.models import build_model
 
 log = logging.getLogger(__name__)
@@ -90,7 +92,13 @@ class Trainer:
         if not cfg.data.root:
             raise InputError("no data set given (--data ROOT)")
         self.cfg = cfg
+        self.dist = Distributed.from_env()
         self.device = resolve_device(cfg.train.device, "train.device")
+        if self.dist.enabled and self.device.type == "cuda":
+            self.device = torch.device("cuda", self.dist.local_rank)  # one GPU per local rank
+        if self.dist.enabled:
+            self.dist.shard(cfg.train.batch_size)  # the batch must split evenly, checked before any work
+        self.progress = progress and self.dist.is_main
         d = cfg.data
         train_records = list_objects(d.root, d.categories, d.train_split)
         val_records = list_objects(d.root, d.categories, d.val_split)[: d.val_objects] if d.val_objects else []
@@ -130,6 +138,15 @@ class Trainer:
         self.total_steps = min(limit, cfg.train.max_steps) if cfg.train.max_steps else limit
         self.autocast = (torch.autocast("cuda", dtype=torch.bfloat16)
                          if self.device.type == "cuda" and cfg.train.mixed_precision else contextlib.nullcontext())
+        self.network = self.model  # what the steps call: the model, or its DDP wrapper under torchrun
+        if self.dist.enabled:
+            self.dist.start(self.device)
+            if cfg.train.sync_batch_norm:
+                self.model = global_batch_norm(self.model, self.device)
+            from torch.nn.parallel import DistributedDataParallel
+
+            self.network = DistributedDataParallel(
+                self.model, device_ids=[self.device.index] if self.device.type == "cuda" else None)
 
     # -- one step ----------------------------------------------------------------------------
     def batch_indices(self, step: int) -> np.ndarray:
@@ -142,25 +159,28 @@ class Trainer:
         rng = np.random.default_rng([self.cfg.train.seed, step, 1])
         torch.manual_seed(self.cfg.train.seed * 1_000_003 + step)
         batch = collate([self.train_set.sample(int(i), rng) for i in self.batch_indices(step)])
-        batch = {k: v.to(self.device) for k, v in batch.items()}
         batch["inputs"] = color_jiggle(batch["inputs"], self.cfg.data.color_jitter)
-        return batch
+        if self.dist.enabled:  # every rank draws the same global batch and keeps its own slice
+            part = self.dist.shard(len(batch["inputs"]))
+            batch = {k: v[part] for k, v in batch.items()}
+        return {k: v.to(self.device) for k, v in batch.items()}
 
     def train_step(self, step: int) -> float:
         self.model.train()
         batch = self.make_batch(step)
         with self.autocast:
-            logits = self.model(batch["inputs"], batch["inputs.camera_mat"], batch["inputs.world_mat"], batch["points"])
+            logits = self.network(batch["inputs"], batch["inputs.camera_mat"], batch["inputs.world_mat"], batch["points"])
         loss = occupancy_loss(logits, batch["points.occ"])
-        if not torch.isfinite(loss):  # stop before the weights are touched: the checkpoints stay good
+        value = self.dist.mean(loss)  # the global batch's loss (the mean of the ranks' equal slices)
+        if not math.isfinite(value):  # stop before the weights are touched: the checkpoints stay good
             last = runs.checkpoint_path(self.run_dir, "last")
             kept = f"the last good checkpoint {last} is kept" if last.is_file() else "no checkpoint was written yet"
             raise InputError(f"non-finite training loss at step {step + 1}: training stopped, {kept} "
                              "(lower --train.lr or check the data)", self.run_dir)
         self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
+        loss.backward()  # under DDP: gradients averaged over the ranks' equal slices
         self.optimizer.step()
-        return float(loss.detach())
+        return value
 
     @torch.no_grad()
     def validate(self) -> float:
@@ -192,8 +212,15 @@ class Trainer:
             state["optimizer"] = self.optimizer.state_dict()
         return state
 
+    def save(self, which: str, optimizer: bool = True) -> None:
+        """Write checkpoint ``which`` (rank 0 only under torchrun)."""
+        if self.dist.is_main:
+            runs.save_checkpoint(runs.checkpoint_path(self.run_dir, which), self.checkpoint_state(optimizer))
+
     def record(self, entry: dict[str, Any], writer: Any) -> None:
         self.metrics.append(entry)
+        if not self.dist.is_main:
+            return
         write_text(runs.metrics_path(self.run_dir), "".join(json.dumps(m) + "\n" for m in self.metrics))
         if writer is not None:
             for k, v in entry.items():
@@ -201,7 +228,7 @@ class Trainer:
                     writer.add_scalar(f"{entry['split']}/{k}", v, entry["step"])
 
     def tensorboard(self) -> Any:
-        if not self.cfg.train.tensorboard:
+        if not self.cfg.train.tensorboard or not self.dist.is_main:
             return None
         try:
             from torch.utils.tensorboard import SummaryWriter
@@ -214,7 +241,8 @@ class Trainer:
         from tqdm import tqdm
 
         t = self.cfg.train
-        runs.save_config(self.run_dir, self.cfg)
+        if self.dist.is_main:
+            runs.save_config(self.run_dir, self.cfg)
         writer = self.tensorboard()
         bar = tqdm(total=self.total_steps, initial=self.state.step, desc=f"train {self.cfg.model.name}",
                    disable=not self.progress, dynamic_ncols=True)
@@ -238,22 +266,24 @@ class Trainer:
                 self.record({"step": step, "split": "val", "iou": score}, writer)
                 if score > self.state.best_iou:
                     self.state.best_iou, self.state.best_step = score, step
-                    runs.save_checkpoint(runs.checkpoint_path(self.run_dir, "best"), self.checkpoint_state(optimizer=False))
+                    self.save("best", optimizer=False)
             if step % t.checkpoint_every == 0 or step == self.total_steps:
-                runs.save_checkpoint(runs.checkpoint_path(self.run_dir, "last"), self.checkpoint_state())
+                self.save("last")
         bar.close()
         if writer is not None:
             writer.close()
         if self.val_set is None and self.state.step > 0:  # no validation: the last state is the best
-            runs.save_checkpoint(runs.checkpoint_path(self.run_dir, "best"), self.checkpoint_state(optimizer=False))
+            self.save("best", optimizer=False)
         summary = {
             "model": self.cfg.model.name, "steps": self.state.step, "dataset_id": self.dataset_id,
             "train_objects": len(self.train_set), "val_objects": len(self.val_set) if self.val_set else 0,
             "best_iou": self.state.best_iou, "best_step": self.state.best_step,
             "seconds": round(time.perf_counter() - start_time, 2), "steps_this_session": self.state.step - start_step,
-            "device": str(self.device),
+            "device": str(self.device), "processes": self.dist.world_size,
         }
-        write_json(self.run_dir / "summary.json", summary)
+        if self.dist.is_main:
+            write_json(self.run_dir / "summary.json", summary)
+        self.dist.stop()
         return summary
 
 
