@@ -28,7 +28,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                           formatter_class=argparse.RawDescriptionHelpFormatter)
     make.add_argument("--out", required=True, type=Path, help="data set root")
     make.add_argument("--config", type=Path, help="TOML file of DatasetConfig settings (flags override it)")
-    make.add_argument("--workers", type=int, default=1, help="parallel processes (default: 1)")
+    make.add_argument("--workers", type=int, default=1, help="parallel processes or Ray actors (default: 1)")
+    make.add_argument("--executor", choices=("local", "ray"), default="local",
+                      help="where objects are built: local processes, or Ray actors (default: local)")
+    make.add_argument("--ray-address", default=None, metavar="ADDRESS",
+                      help="Ray cluster to join (auto, HOST:PORT); default: start a local Ray instance")
     make.add_argument("--shapenet", metavar="PATH", help="ShapeNetCore v1/v2 root (sets source=shapenet, path=PATH)")
     make.add_argument("--meshes", metavar="DIR", help="a folder of meshes as one category (sets source=meshes, path=DIR)")
     configs.add_arguments(make, DatasetConfig)
@@ -56,7 +60,8 @@ def run(args: argparse.Namespace) -> int:
     if args.dataset_command == "make":
         from pipelines.dataset import make_dataset
 
-        summary = make_dataset(resolve_config(args), args.out, workers=args.workers)
+        summary = make_dataset(resolve_config(args), args.out, workers=args.workers, executor=args.executor,
+                               ray_address=args.ray_address)
         s = summary["seconds"]
         print(f"built {summary['built']}, skipped {summary['skipped']} (already done), failed {summary['failed']}; "
               f"{summary['objects']} objects in {args.out} (id {summary['id']})")

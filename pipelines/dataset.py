@@ -237,6 +237,8 @@ def build_object(task: ObjectTask, cfg: DatasetConfig, root: Path, renderer: Any
     """Build one object folder atomically; bad input becomes an Outcome with an error."""
     timings: dict[str, float] = {}
     seed = object_seed(cfg.seed, task.category, task.model_id)
+    if object_complete(layout.object_dir(root, task.category, task.model_id)):  # e.g. a retried task
+        return Outcome(task, None)
     try:
         t0 = time.perf_counter()
         mesh = generate(task.name, task.seed) if task.seed is not None else task.path
@@ -295,17 +297,39 @@ def _build_parallel(cfg: DatasetConfig, todo: list[ObjectTask], root: Path, work
                    on_result=lambda index, outcome: report(outcome), on_death=partial(_worker_process_died, todo))
 
 
-def make_dataset(cfg: DatasetConfig, root: str | Path, workers: int = 1, progress: bool = True) -> dict[str, Any]:
-    """Build (or resume) the data set of ``cfg`` at ``root``; returns a summary with counts and seconds per stage."""
+def _build_on_ray(cfg: DatasetConfig, todo: list[ObjectTask], root: Path, workers: int, report,
+                  address: str | None) -> None:
+    """Build on ``workers`` Ray actors (one renderer each), written into ``root`` (a shared filesystem)."""
+    from core.ray_executor import run_on_ray
+
+    threads = max(1, (os.cpu_count() or 1) // workers) if address is None else 1
+    run_on_ray(partial(new_renderer, cfg, threads), partial(_build_in_worker, cfg, root), todo, workers,
+               on_result=lambda index, outcome: report(outcome), on_death=partial(_worker_process_died, todo),
+               address=address)
+
+
+#: Where per-object work runs: this machine's process pool, or a Ray cluster.
+EXECUTORS = ("local", "ray")
+
+
+def make_dataset(cfg: DatasetConfig, root: str | Path, workers: int = 1, progress: bool = True,
+                 executor: str = "local", ray_address: str | None = None) -> dict[str, Any]:
+    """Build (or resume) the data set of ``cfg`` at ``root``; returns a summary with counts and seconds per stage.
+
+    ``executor``: ``local`` (``workers`` processes here) or ``ray`` (``workers`` Ray actors; a
+    local Ray instance, or the cluster at ``ray_address``, e.g. ``auto``)."""
     root = Path(root)
     if workers < 1:
         raise InputError(f"workers must be >= 1, got {workers}")
+    if executor not in EXECUTORS:
+        raise InputError(f"unknown executor {executor!r} (choose from {', '.join(EXECUTORS)})")
     tasks = list_tasks(cfg)
     with output_lock(root, "dataset make"):
-        return _make(cfg, root, tasks, workers, progress)
+        return _make(cfg, root, tasks, workers, progress, executor, ray_address)
 
 
-def _make(cfg: DatasetConfig, root: Path, tasks: list, workers: int, progress: bool) -> dict[str, Any]:
+def _make(cfg: DatasetConfig, root: Path, tasks: list, workers: int, progress: bool, executor: str = "local",
+          ray_address: str | None = None) -> dict[str, Any]:
     """:func:`make_dataset`'s work, holding the root's lock."""
     from tqdm import tqdm
 
@@ -342,7 +366,9 @@ def _make(cfg: DatasetConfig, root: Path, tasks: list, workers: int, progress: b
         bar.update(1)
 
     try:
-        if todo and workers == 1:
+        if todo and executor == "ray":
+            _build_on_ray(cfg, todo, root, min(workers, len(todo)), report, ray_address)
+        elif todo and workers == 1:
             renderer = new_renderer(cfg)
             for task in todo:
                 report(build_object(task, cfg, root, renderer))

@@ -45,7 +45,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("inputs", nargs="+", metavar="INPUT", help="mesh files or folders (ShapeNet v1/v2 folders too)")
     parser.add_argument("--out", required=True, type=Path, help="output data set root")
     parser.add_argument("--config", type=Path, help="TOML file of render settings (flags override it)")
-    parser.add_argument("--workers", type=int, default=1, help="parallel render processes (default: 1)")
+    parser.add_argument("--workers", type=int, default=1, help="parallel render processes or Ray actors (default: 1)")
+    parser.add_argument("--executor", choices=("local", "ray"), default="local",
+                        help="where objects render: local processes, or Ray actors (default: local)")
+    parser.add_argument("--ray-address", default=None, metavar="ADDRESS",
+                        help="Ray cluster to join (auto, HOST:PORT); default: start a local Ray instance")
     parser.add_argument("--recycle-every", type=int, default=500,
                         help="restart a worker process after this many objects (bounds memory; 0: never; default: 500)")
     configs.add_arguments(parser, RenderConfig)
@@ -65,6 +69,8 @@ def render_object(renderer, source: MeshSource, out: Path, on_view: Callable[[in
     from render.writer import write_object_folder
 
     seed = object_seed(renderer.config.seed, source.category, source.model_id)
+    if layout.is_complete(layout.object_dir(out, source.category, source.model_id)):  # e.g. a retried task
+        return Outcome(source, None)
     try:
         result = renderer.render(source.path, seed=seed, on_view=on_view)
     except InputError as exc:
@@ -135,6 +141,18 @@ def render_parallel(cfg: RenderConfig, todo: list[MeshSource], out: Path, worker
                    on_progress=bar.update, name="render worker")
 
 
+def render_on_ray(cfg: RenderConfig, todo: list[MeshSource], out: Path, workers: int, address: str | None, bar,
+                  report: Callable[[Outcome], None]) -> None:
+    """Render on ``workers`` Ray actors (one renderer each), written into ``out`` (a shared filesystem)."""
+    from core.ray_executor import run_on_ray
+    from render.renderer import Renderer
+
+    cfg = replace(cfg, threads=cfg.threads or (max(1, (os.cpu_count() or 1) // workers) if address is None else 1))
+    run_on_ray(partial(Renderer, cfg), partial(_render_in_worker, out), todo, workers,
+               on_result=lambda index, outcome: report(outcome), on_death=partial(_render_process_died, todo),
+               on_progress=bar.update, address=address)
+
+
 def _views_per_object(cfg: RenderConfig) -> int:
     if cfg.views.kind == "poses":
         from render.viewpoints import load_poses
@@ -195,7 +213,9 @@ def _render_sources(cfg: RenderConfig, args: argparse.Namespace, sources: list[M
         bar.set_description(f"{rendered + len(failures)}/{len(todo)} objects")
 
     try:
-        if todo and args.workers == 1:
+        if todo and args.executor == "ray":
+            render_on_ray(cfg, todo, out, min(args.workers, len(todo)), args.ray_address, bar, report)
+        elif todo and args.workers == 1:
             render_serial(cfg, todo, out, bar, report)
         elif todo:
             render_parallel(cfg, todo, out, min(args.workers, len(todo)), args.recycle_every, bar, report)
