@@ -36,6 +36,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoint", choices=("best", "last"), help="checkpoint of each run (default: best)")
     parser.add_argument("--device", help="torch device, or auto (default)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--executor", choices=("local", "ray"), default="local",
+                        help="where objects are evaluated: this process, or Ray actors (default: local)")
+    parser.add_argument("--workers", type=int, default=2, help="Ray actors with --executor ray (default: 2)")
+    parser.add_argument("--ray-address", default=None, metavar="ADDRESS",
+                        help="Ray cluster to join (auto, HOST:PORT); default: start a local Ray instance")
     add_config_arguments(parser, EvaluationConfig, skip=(
         "split", "categories", "views", "viewpoints", "seed", "checkpoint", "device", "save_meshes"))
 
@@ -58,7 +63,8 @@ def run(args: argparse.Namespace) -> int:
     from recon.tables import cell_key
 
     config = config_from_args(args)
-    summary = evaluate_runs(args.run, args.data, args.out, config, progress=not args.no_progress)
+    summary = evaluate_runs(args.run, args.data, args.out, config, progress=not args.no_progress,
+                            executor=args.executor, workers=args.workers, ray_address=args.ray_address)
     failed = 0
     for label, cells in summary["results"].items():
         for count in config.views:

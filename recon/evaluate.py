@@ -292,12 +292,28 @@ def load_runs(run_dirs: list[Path], config: EvaluationConfig, device: torch.devi
     return [RunHandle(label, Path(run_dir), *run) for label, run_dir, run in zip(labels, run_dirs, loaded)]
 
 
+def _evaluation_state(run_dirs: list[Path], config: EvaluationConfig, load_model: ModelLoader | None) -> tuple:
+    """What a Ray actor holds for many objects: the loaded runs, the device and a scorer."""
+    device = resolve_device(config.device, "evaluation.device")
+    return load_runs(run_dirs, config, device, load_model), device, Scorer(config.refine.settings.variant)
+
+
+def _evaluate_item(config: EvaluationConfig, out: Path, state: tuple, item: tuple, progress) -> list[dict[str, Any]]:
+    """One (run, object) on a Ray actor: its rows (the driver writes the cache)."""
+    runs, device, scorer = state
+    run_index, record = item
+    return evaluate_object(runs[run_index], record, config, out, device, scorer)
+
+
 def evaluate_runs(
     run_dirs: list[str | Path], data_root: str | Path, out: str | Path, config: EvaluationConfig | None = None,
-    load_model: ModelLoader | None = None, progress: bool = True,
+    load_model: ModelLoader | None = None, progress: bool = True, executor: str = "local",
+    workers: int = 1, ray_address: str | None = None,
 ) -> dict[str, Any]:
     """Evaluate runs on a data set split and write objects.csv, table.md and summary.json into ``out``.
 
+    ``executor="ray"`` evaluates the (run, object) pairs on ``workers`` Ray actors (each loads the
+    runs once; the meshes they save go into ``out``, which every node must see).
     Returns the summary (as written to summary.json).
     """
     from tqdm import tqdm
@@ -320,25 +336,49 @@ def evaluate_runs(
     if not records:
         raise InputError(f"no objects in split {config.split!r}", data_root)
     check_view_counts(records, config, image_folder="auto")
+    if executor not in ("local", "ray"):
+        raise InputError(f"unknown executor {executor!r} (choose from local, ray)")
     device = resolve_device(config.device, "evaluation.device")
     runs = load_runs([Path(r) for r in run_dirs], config, device, load_model)
-    scorer = Scorer(config.refine.settings.variant)
-    rows: list[dict[str, Any]] = []
-    reused = 0
-    with tqdm(total=len(runs) * len(records), desc="evaluate", unit="object", disable=not progress) as bar:
-        for run in runs:
-            fingerprint = _fingerprint(config, run)
-            for record in records:
-                bar.set_postfix_str(f"{run.label} {record.category}/{record.model_id}")
-                path = out / "objects" / label_folder(run.label) / record.category / f"{record.model_id}.json"
-                cached = _cached_rows(path, fingerprint, config, out)
-                if cached is None:
-                    cached = evaluate_object(run, record, config, out, device, scorer)
-                    write_json(path, {"fingerprint": fingerprint, "rows": cached})
-                else:
-                    reused += 1
-                rows.extend(cached)
-                bar.update()
+    done: dict[tuple[int, int], list[dict[str, Any]]] = {}
+    todo: list[tuple[int, int]] = []
+    fingerprints = [_fingerprint(config, run) for run in runs]
+
+    def cache_path(r: int, k: int) -> Path:
+        return out / "objects" / label_folder(runs[r].label) / records[k].category / f"{records[k].model_id}.json"
+
+    for r in range(len(runs)):
+        for k in range(len(records)):
+            cached = _cached_rows(cache_path(r, k), fingerprints[r], config, out)
+            if cached is None:
+                todo.append((r, k))
+            else:
+                done[(r, k)] = cached
+    reused = len(done)
+    with tqdm(total=len(todo), desc="evaluate", unit="object", disable=not progress) as bar:
+        def store(r: int, k: int, object_rows: list[dict[str, Any]]) -> None:
+            write_json(cache_path(r, k), {"fingerprint": fingerprints[r], "rows": object_rows})
+            done[(r, k)] = object_rows
+            bar.update()
+
+        if executor == "ray" and todo:
+            from functools import partial
+
+            from core.ray_executor import run_on_ray
+
+            items = [(r, records[k]) for r, k in todo]
+            run_on_ray(partial(_evaluation_state, [Path(d) for d in run_dirs], config, load_model),
+                       partial(_evaluate_item, config, out), items, max(1, workers),
+                       on_result=lambda i, object_rows: store(*todo[i], object_rows),
+                       on_death=lambda i, code: failed_rows(runs[todo[i][0]].label, records[todo[i][1]], config,
+                                                            "evaluation worker died"),
+                       address=ray_address)
+        else:
+            scorer = Scorer(config.refine.settings.variant)
+            for r, k in todo:
+                bar.set_postfix_str(f"{runs[r].label} {records[k].category}/{records[k].model_id}")
+                store(r, k, evaluate_object(runs[r], records[k], config, out, device, scorer))
+    rows = [row for r in range(len(runs)) for k in range(len(records)) for row in done[(r, k)]]
     names = layout.category_names(data_root)
     summary = summarize(rows, runs, config, dataset_id(data_root, records), names)
     summary["reused_objects"] = reused

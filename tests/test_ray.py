@@ -112,3 +112,32 @@ def test_render_through_ray_equals_the_local_render(tmp_path, local_ray):
     assert main(["render", str(tmp_path / "in"), "--out", str(tmp_path / "ray"), "--executor", "ray",
                  "--workers", "2", *flags]) == 0
     assert_same_renders(tmp_path / "ray", tmp_path / "serial")
+
+
+def test_evaluation_through_ray_equals_the_local_evaluation(tmp_path, local_ray):
+    import csv
+
+    import helpers_eval
+    from helpers_eval import SphereModel, make_eval_dataset, stand_in_loader
+    from recon.evaluate import EvaluationConfig, evaluate_runs
+    from recon.extraction import ExtractionConfig
+    from recon.metrics import MetricsConfig
+
+    ray.cloudpickle.register_pickle_by_value(helpers_eval)
+    root = make_eval_dataset(tmp_path / "data")
+    run = tmp_path / "runs" / "r"
+    run.mkdir(parents=True)
+    (run / "best.pt").write_bytes(b"weights")
+    config = EvaluationConfig(views=(1, 2), reprojection=False, extraction=ExtractionConfig(resolution_0=8, upsampling_steps=1),
+                              metrics=MetricsConfig(n_surface_points=1000))
+    loader = stand_in_loader({"r": SphereModel()})
+    local = evaluate_runs([run], root, tmp_path / "local", config, load_model=loader, progress=False)
+    remote = evaluate_runs([run], root, tmp_path / "ray", config, load_model=loader, progress=False,
+                           executor="ray", workers=2)
+    assert remote["results"] == local["results"]
+    with open(tmp_path / "ray" / "objects.csv") as f, open(tmp_path / "local" / "objects.csv") as g:
+        drop = ("predict_s", "metrics_s")
+        assert [{k: v for k, v in r.items() if k not in drop} for r in csv.DictReader(f)] == [
+            {k: v for k, v in r.items() if k not in drop} for r in csv.DictReader(g)]
+    again = evaluate_runs([run], root, tmp_path / "ray", config, load_model=loader, progress=False, executor="ray")
+    assert again["reused_objects"] == 4  # the driver wrote each object's cache: a rerun resumes
