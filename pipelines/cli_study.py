@@ -23,6 +23,8 @@ def add_study_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="override a study setting, e.g. --set evaluation.max_objects=3 (value parsed as JSON when it can be)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    parser.add_argument("--executor", choices=("local", "ray"), default=None,
+                        help="where data sets are built and objects evaluated (default: the study's [executor], local)")
     parser.add_argument("--until", choices=("dataset", "train", "all"), default="all",
                         help="stop after this stage kind (default: all; e.g. train here, evaluate elsewhere)")
 
@@ -61,7 +63,10 @@ def run_study_file(path: Path, args: argparse.Namespace) -> int:
     from pipelines.study import describe_plan, plan_study, run_study
     from pipelines.study_config import load_study
 
-    cfg = load_study(path, parse_overrides(args.overrides))
+    overrides = parse_overrides(args.overrides)
+    if getattr(args, "executor", None):
+        overrides["executor.kind"] = args.executor
+    cfg = load_study(path, overrides)
     plan = plan_study(cfg, args.out, args.cache)
     print(describe_plan(plan))
     if args.dry_run:

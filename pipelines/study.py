@@ -146,11 +146,16 @@ def describe_plan(plan: StudyPlan) -> str:
 # --------------------------------------------------------------------------------------------
 
 
-def _build_dataset(stage: Stage, dataset_cfg: Any, cache: Path, workers: int, progress: bool) -> Path:
+def _build_dataset(stage: Stage, dataset_cfg: Any, cache: Path, workers: int, progress: bool,
+                   executor: Any = None) -> Path:
     from pipelines.dataset import make_dataset
 
+    kind = executor.kind if executor is not None else "local"
+    actors = (executor.workers or workers) if executor is not None else workers
+
     def body(folder: Path) -> dict[str, Any]:
-        summary = make_dataset(dataset_cfg, folder / "data", workers=workers, progress=progress)
+        summary = make_dataset(dataset_cfg, folder / "data", workers=actors, progress=progress, executor=kind,
+                               ray_address=(executor.ray_address or None) if executor is not None else None)
         if summary.get("failed"):
             raise InputError(f"{summary['failed']} objects failed; see {folder / 'data' / 'failures.json'}", folder)
         return {"root": str(folder / "data")}
@@ -198,13 +203,16 @@ def _categories(cfg: StudyConfig, data_root: Path) -> tuple[list[str], set[str]]
 
 
 def _evaluate(plan: EvalPlan, root: Path, run_dir: Path, data_root: Path, categories: list[str],
-              progress: bool) -> Path:
+              progress: bool, executor: Any = None, workers: int = 2) -> Path:
     from recon.evaluate import evaluate_runs
 
     cfg = dataclasses.replace(plan.config, categories=tuple(categories))
+    kind = executor.kind if executor is not None else "local"
 
     def body(folder: Path) -> dict[str, Any]:
-        summary = evaluate_runs([run_dir], data_root, folder, cfg, progress=progress)
+        summary = evaluate_runs([run_dir], data_root, folder, cfg, progress=progress, executor=kind,
+                                workers=(executor.workers or workers) if executor is not None else workers,
+                                ray_address=(executor.ray_address or None) if executor is not None else None)
         return {"objects": sum(cell["objects"] for run in summary["results"].values() for cell in run.values())}
 
     plan.stage.run(root, body)
@@ -287,10 +295,11 @@ def run_study(plan: StudyPlan, workers: int = 2, progress: bool = True, until: s
     from pipelines.report import build_report
 
     cfg = plan.cfg
-    data_root = _build_dataset(plan.dataset, cfg.dataset, plan.cache, workers, progress)
+    data_root = _build_dataset(plan.dataset, cfg.dataset, plan.cache, workers, progress, cfg.executor)
     eval_root = data_root
     if plan.eval_dataset is not plan.dataset:
-        eval_root = _build_dataset(plan.eval_dataset, plan.eval_dataset_config, plan.cache, workers, progress)
+        eval_root = _build_dataset(plan.eval_dataset, plan.eval_dataset_config, plan.cache, workers, progress,
+                                   cfg.executor)
     if until == "dataset":
         return {"study": cfg.name, "stopped_after": "dataset", "datasets": sorted({str(data_root), str(eval_root)})}
     run_dirs = {model: _train(t, plan.cache, data_root, progress) for model, t in plan.trains.items()}
@@ -298,7 +307,7 @@ def run_study(plan: StudyPlan, workers: int = 2, progress: bool = True, until: s
         return {"study": cfg.name, "stopped_after": "train", "runs": {m: str(d) for m, d in run_dirs.items()}}
     categories, seen = _categories(cfg, eval_root)
     for ev in plan.evals:
-        _evaluate(ev, plan.folder, run_dirs[ev.model], eval_root, categories, progress)
+        _evaluate(ev, plan.folder, run_dirs[ev.model], eval_root, categories, progress, cfg.executor, workers)
     records = collect_records(plan, eval_root, seen)
     qualitative = qualitative_figures(plan, run_dirs, eval_root, categories, seen, progress=progress)
     results = {

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from core.configs import apply_overrides, from_dict, load_toml
 from core.errors import InputError
@@ -36,6 +36,18 @@ class StudyScope:
     """Also evaluate the test objects of the training categories (seen vs unseen)."""
     qualitative_per_category: int = 1
     """Objects per evaluated category shown in the qualitative figure (0: no figure)."""
+
+
+@dataclass(frozen=True)
+class ExecutorConfig:
+    """Where a study's per-object stages (data sets, evaluation) run; training stays in-process."""
+
+    kind: Literal["local", "ray"] = "local"
+    """local: processes on this machine (``--workers``); ray: Ray actors."""
+    workers: int = 0
+    """Ray actors (0: the command's ``--workers``)."""
+    ray_address: str = ""
+    """Ray cluster to join (auto, HOST:PORT); empty: start a local Ray instance."""
 
 
 @dataclass(frozen=True)
@@ -69,6 +81,8 @@ class StudyConfig:
     ``max_objects`` limits the objects per category."""
     scope: StudyScope = field(default_factory=StudyScope)
     """Which objects are evaluated and shown."""
+    executor: ExecutorConfig = field(default_factory=ExecutorConfig)
+    """Where data sets are built and objects evaluated (``[executor]`` table, or ``--executor ray``)."""
 
 
 def check_study(cfg: StudyConfig) -> None:

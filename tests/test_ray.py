@@ -141,3 +141,20 @@ def test_evaluation_through_ray_equals_the_local_evaluation(tmp_path, local_ray)
             {k: v for k, v in r.items() if k not in drop} for r in csv.DictReader(g)]
     again = evaluate_runs([run], root, tmp_path / "ray", config, load_model=loader, progress=False, executor="ray")
     assert again["reused_objects"] == 4  # the driver wrote each object's cache: a rerun resumes
+
+
+def test_a_study_runs_its_data_sets_and_evaluation_on_ray(tmp_path, local_ray):
+    from pipelines.study import plan_study, run_study
+    from pipelines.study_config import load_study
+    from test_study import TINY
+
+    (tmp_path / "tiny.toml").write_text(TINY)
+    overrides = {"models": ["occnet"], "scope.qualitative_per_category": 0, "evaluation.views": [1]}
+    local = run_study(plan_study(load_study(tmp_path / "tiny.toml", overrides), tmp_path / "a", tmp_path / "ca"),
+                      workers=1, progress=False)
+    remote = run_study(plan_study(load_study(tmp_path / "tiny.toml", {**overrides, "executor.kind": "ray"}),
+                                  tmp_path / "b", tmp_path / "cb"), workers=2, progress=False)
+    key = lambda r: (r["model"], r["category"], r["object"], r["views"])  # noqa: E731
+    pick = lambda rs: sorted((key(r), round(r["iou"], 6)) for r in rs)  # noqa: E731
+    assert pick(remote["records"]) == pick(local["records"])
+    assert remote["config"]["executor"]["kind"] == "ray"
