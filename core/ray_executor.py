@@ -29,13 +29,15 @@ class _Actor:
         self.state = init()
         self.work = work
 
-    def run(self, item: Any) -> tuple[Any, int]:
+    def run(self, item: Any) -> tuple[Any, int, str]:
+        import ray
+
         done = [0]
 
         def progress(n: int) -> None:
             done[0] += n
 
-        return self.work(self.state, item, progress), done[0]
+        return self.work(self.state, item, progress), done[0], ray.get_runtime_context().get_node_id()
 
 
 
@@ -77,9 +79,10 @@ def run_on_ray(
     init: Callable[[], Any], work: Callable[..., Any], items: Sequence[Any], workers: int,
     on_result: Callable[[int, Any], None], on_death: Callable[[int, int | None], Any],
     on_progress: Callable[[int], None] | None = None, address: str | None = None, max_retries: int = 2,
-) -> None:
+) -> dict[str, int]:
     """Run ``work(state, item, progress)`` for every item on ``workers`` Ray actors; ``on_result``
-    (or ``on_death`` with the outcome it returns, for an item whose actor kept dying) in the driver."""
+    (or ``on_death`` with the outcome it returns, for an item whose actor kept dying) in the driver.
+    Returns the number of items done on each Ray node (by node id)."""
     try:
         import ray
         from ray.exceptions import RayActorError, WorkerCrashedError
@@ -94,6 +97,7 @@ def run_on_ray(
         queue = deque(range(len(items)))
         idle = list(actors)
         pending: dict[Any, tuple[int, Any]] = {}
+        per_node: dict[str, int] = {}
         while queue or pending:
             while queue and idle:
                 actor, index = idle.pop(), queue.popleft()
@@ -101,7 +105,7 @@ def run_on_ray(
             ready, _ = ray.wait(list(pending), num_returns=1)
             index, actor = pending.pop(ready[0])
             try:
-                result, units = ray.get(ready[0])
+                result, units, node = ray.get(ready[0])
             except (RayActorError, WorkerCrashedError) as exc:
                 if "creation task" in str(exc):  # init itself fails: every actor would, stop here
                     cause = str(exc).strip().splitlines()[-1]
@@ -111,8 +115,10 @@ def run_on_ray(
             else:
                 if on_progress is not None and units:
                     on_progress(units)
+                per_node[node] = per_node.get(node, 0) + 1
                 on_result(index, result)
             idle.append(actor)
+        return per_node
     finally:
         if started:
             ray.shutdown()

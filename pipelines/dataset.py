@@ -298,12 +298,13 @@ def _build_parallel(cfg: DatasetConfig, todo: list[ObjectTask], root: Path, work
 
 
 def _build_on_ray(cfg: DatasetConfig, todo: list[ObjectTask], root: Path, workers: int, report,
-                  address: str | None) -> None:
-    """Build on ``workers`` Ray actors (one renderer each), written into ``root`` (a shared filesystem)."""
+                  address: str | None) -> dict[str, int]:
+    """Build on ``workers`` Ray actors (one renderer each), written into ``root`` (a shared filesystem);
+    returns the objects built per Ray node."""
     from core.ray_executor import run_on_ray
 
     threads = max(1, (os.cpu_count() or 1) // workers) if address is None else 1
-    run_on_ray(partial(new_renderer, cfg, threads), partial(_build_in_worker, cfg, root), todo, workers,
+    return run_on_ray(partial(new_renderer, cfg, threads), partial(_build_in_worker, cfg, root), todo, workers,
                on_result=lambda index, outcome: report(outcome), on_death=partial(_worker_process_died, todo),
                address=address)
 
@@ -347,6 +348,7 @@ def _make(cfg: DatasetConfig, root: Path, tasks: list, workers: int, progress: b
     warned: list[dict[str, Any]] = []
     totals = {"shape": 0.0, "ground_truth": 0.0, "render": 0.0, "write": 0.0}
     built = 0
+    nodes: dict[str, int] = {}
     bar = tqdm(total=len(todo), unit="object", desc="dataset", disable=not progress, dynamic_ncols=True)
 
     def report(outcome: Outcome) -> None:
@@ -367,7 +369,7 @@ def _make(cfg: DatasetConfig, root: Path, tasks: list, workers: int, progress: b
 
     try:
         if todo and executor == "ray":
-            _build_on_ray(cfg, todo, root, min(workers, len(todo)), report, ray_address)
+            nodes = _build_on_ray(cfg, todo, root, min(workers, len(todo)), report, ray_address)
         elif todo and workers == 1:
             renderer = new_renderer(cfg)
             for task in todo:
@@ -382,7 +384,8 @@ def _make(cfg: DatasetConfig, root: Path, tasks: list, workers: int, progress: b
     _write_splits(root, tasks, cfg)
     done = sum(object_complete(layout.object_dir(root, t.category, t.model_id)) for t in tasks)
     return {"root": str(root), "id": ident, "objects": done, "built": built, "skipped": len(tasks) - len(todo),
-            "failed": len(failures), "warned": len(warned), "seconds": totals}
+            "failed": len(failures), "warned": len(warned), "seconds": totals,
+            **({"ray_nodes": nodes} if nodes else {})}
 
 
 def _write_splits(root: Path, tasks: list[ObjectTask], cfg: DatasetConfig) -> None:

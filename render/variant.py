@@ -135,18 +135,40 @@ def configure(variant: str | None = None) -> VariantInfo:
             raise InputError(f"variant {variant} is not usable on this machine: it needs {backend} "
                              f"({str(exc).splitlines()[0]})") from None
         return VariantInfo(variant=variant, llvm_path=llvm_path, reason="chosen explicitly")
-    variant = FAST_VARIANT if llvm_path else FALLBACK_VARIANT
-    if llvm_path is None:
+    candidates = preferred_variants(llvm_path is not None, cuda_present(), tuple(mi.variants()))
+    if llvm_path is None and candidates[0] == FALLBACK_VARIANT:
         log.warning("Mitsuba: %s; using the slow %s variant", reason, FALLBACK_VARIANT)
-    try:
-        mi.set_variant(variant)
-    except (ImportError, AttributeError, ValueError, RuntimeError) as exc:
-        if variant == FALLBACK_VARIANT:
-            raise
-        log.warning("Mitsuba variant %s unavailable (%s); using %s", variant, exc, FALLBACK_VARIANT)
-        mi.set_variant(FALLBACK_VARIANT)
-        variant, reason = FALLBACK_VARIANT, f"{variant} failed: {exc}"
-    return VariantInfo(variant=variant, llvm_path=llvm_path, reason=reason)
+    for k, variant in enumerate(candidates):
+        try:
+            mi.set_variant(variant)
+        except (ImportError, AttributeError, ValueError, RuntimeError) as exc:
+            if k == len(candidates) - 1:
+                raise
+            log.warning("Mitsuba variant %s unavailable (%s); trying %s", variant, exc, candidates[k + 1])
+            reason = f"{variant} failed: {exc}"
+            continue
+        if variant == CUDA_VARIANT:
+            reason = "an NVIDIA GPU is present"
+        return VariantInfo(variant=variant, llvm_path=llvm_path, reason=reason)
+    raise RuntimeError("no Mitsuba variant could be set")  # unreachable: the last candidate raises
+
+
+#: Mitsuba's GPU variant, chosen first when an NVIDIA GPU is present.
+CUDA_VARIANT = "cuda_ad_rgb"
+
+
+def cuda_present() -> bool:
+    """Whether an NVIDIA GPU and its driver are visible (device nodes or the driver library), cheaply."""
+    if os.environ.get("CUDA_VISIBLE_DEVICES", None) in ("", "-1"):
+        return False
+    return Path("/dev/nvidiactl").exists() or Path("/proc/driver/nvidia/version").exists()
+
+
+def preferred_variants(llvm_ok: bool, cuda: bool, available: tuple[str, ...]) -> list[str]:
+    """Variants to try, best first: CUDA when a GPU is present, then LLVM when libLLVM is safe, then scalar."""
+    order = ([CUDA_VARIANT] if cuda and CUDA_VARIANT in available else [])
+    order += [FAST_VARIANT] if llvm_ok else []
+    return order + [FALLBACK_VARIANT]
 
 
 def mitsuba_module(variant: str | None = None) -> ModuleType:

@@ -80,6 +80,13 @@ def test_objects_render_on_both_nodes_of_a_two_node_cluster(tmp_path):
                    on_result=lambda i, r: results.__setitem__(i, r[1]), on_death=lambda i, c: (i, "died"),
                    address=cluster.address)
         assert len(set(results.values())) == 2  # both nodes' actors did work
+        # and a real data set, one renderer per node, into the shared root
+        from helpers_dataset import tiny_config
+        from pipelines.dataset import make_dataset
+        summary = make_dataset(tiny_config(per_category=2), tmp_path / "data", workers=2, progress=False,
+                               executor="ray", ray_address=cluster.address)
+        assert summary["built"] == 4 and summary["failed"] == 0
+        assert len(summary["ray_nodes"]) == 2 and sum(summary["ray_nodes"].values()) == 4
     finally:
         ray.shutdown()
         cluster.shutdown()

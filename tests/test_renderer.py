@@ -320,3 +320,13 @@ def test_scene_template_without_an_integrator_names_the_missing_key(tmp_path):
     path.write_text("{not json")
     with pytest.raises(InputError, match="bad scene template"):
         load_template(str(path))
+
+
+def test_variant_preference_puts_the_gpu_first_when_there_is_one():
+    from render.variant import preferred_variants
+
+    available = ("scalar_rgb", "llvm_ad_rgb", "cuda_ad_rgb")
+    assert preferred_variants(True, True, available) == ["cuda_ad_rgb", "llvm_ad_rgb", "scalar_rgb"]
+    assert preferred_variants(True, False, available) == ["llvm_ad_rgb", "scalar_rgb"]
+    assert preferred_variants(False, True, ("scalar_rgb", "llvm_ad_rgb")) == ["scalar_rgb"]
+    assert preferred_variants(False, False, available) == ["scalar_rgb"]
