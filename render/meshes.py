@@ -21,8 +21,6 @@ Bad input raises :class:`InputError` with one line naming the file and the probl
 
 from __future__ import annotations
 
-import json
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
