@@ -78,6 +78,7 @@ def build_parser(argv: list[str] | None = None) -> tuple[argparse.ArgumentParser
 def main(argv: list[str] | None = None) -> int:
     parser, modules = build_parser(argv)
     args = parser.parse_args(argv)
+    args.command_words = list(sys.argv[1:] if argv is None else argv)  # for reports: the command as typed
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s: %(message)s"
     )

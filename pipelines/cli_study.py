@@ -49,12 +49,13 @@ def parse_overrides(items: list[str]) -> dict[str, Any]:
     return out
 
 
-def command_line() -> str:
+def command_line(args: argparse.Namespace | None = None) -> str:
     """The command as the user typed it (program name shortened to ``3d43d``)."""
     import shlex
     import sys
 
-    return " ".join(["3d43d"] + [shlex.quote(a) for a in sys.argv[1:]])
+    words = getattr(args, "command_words", None) or sys.argv[1:]
+    return " ".join(["3d43d"] + [shlex.quote(str(a)) for a in words])
 
 
 def run_study_file(path: Path, args: argparse.Namespace) -> int:
@@ -72,7 +73,7 @@ def run_study_file(path: Path, args: argparse.Namespace) -> int:
     if args.dry_run:
         return 0
     results = run_study(plan, workers=args.workers, progress=not args.quiet, until=args.until,
-                        command=command_line())
+                        command=command_line(args))
     if "stopped_after" in results:
         done = results.get("runs") or results.get("datasets")
         print(f"stopped after the {results['stopped_after']} stages as asked (--until): {done}")

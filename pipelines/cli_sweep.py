@@ -34,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
                 print(describe_plan(plan_study(study, args.out, args.cache)))
         return 0
     result = run_sweep(cfg, studies, args.out, args.cache, only=only, workers=args.workers,
-                       progress=not args.quiet, command=command_line())
+                       progress=not args.quiet, command=command_line(args))
     done = len(result["summaries"])
     print(f"{done} of {len(studies)} variants done; report: {result['report']}")
     for name, error in result["errors"].items():

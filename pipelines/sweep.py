@@ -208,7 +208,7 @@ def run_sweep(
             continue
         log.info("sweep %s: variant %s (%d of %d)", cfg.name, name, list(plans).index(name) + 1, len(plans))
         try:
-            summaries[name] = variant_summary(run_study(plan, workers=workers, progress=progress))
+            summaries[name] = variant_summary(run_study(plan, workers=workers, progress=progress, command=command))
         except InputError as exc:
             errors[name] = str(exc)
             log.error("variant %s failed: %s", name, exc)

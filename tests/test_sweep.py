@@ -51,7 +51,7 @@ def test_sweep_runs_each_variant_once_and_tabulates_the_difference(tmp_path, cap
     assert "Machine:" in report and "Command: `3d43d" in report
     # each variant is a study of its own, with its own report naming machine, commit and stage times
     study = (tmp_path / "out" / "tiny-sweep-longer" / "report.md").read_text()
-    assert "Wall time per stage" in study and "train occnet" in study
+    assert "Wall time per stage" in study and "train occnet" in study and "Command: `3d43d sweep" in study
     # the two variants share the data set; the second run recomputes nothing
     assert len(list((tmp_path / "cache" / "datasets").iterdir())) == 1
     marks = {p: p.stat().st_mtime_ns for p in (tmp_path / "out").rglob("stage.json")}
