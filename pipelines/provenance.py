@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import platform
 import subprocess
@@ -59,8 +60,6 @@ def stage_times(stages: list[tuple[Any, Path]]) -> list[dict[str, Any]]:
     for stage, root in stages:
         marker = stage.folder(root) / "stage.json"
         if marker.is_file():
-            import json
-
             done = json.loads(marker.read_text())
             out.append({"kind": stage.kind, "name": stage.name, "seconds": done.get("seconds"),
                         "finished": done.get("finished")})

@@ -28,7 +28,7 @@ from core.atomic import write_json
 from core.configs import apply_overrides, to_dict
 from core.errors import InputError
 from pipelines.stages import Stage
-from pipelines.study_config import StudyConfig
+from pipelines.study_config import ExecutorConfig, StudyConfig
 
 log = logging.getLogger(__name__)
 
@@ -146,16 +146,18 @@ def describe_plan(plan: StudyPlan) -> str:
 # --------------------------------------------------------------------------------------------
 
 
+def _executor_args(executor: ExecutorConfig, workers: int) -> dict[str, Any]:
+    """``executor``, ``workers`` and ``ray_address`` for make_dataset / evaluate_runs."""
+    return {"executor": executor.kind, "workers": executor.workers or workers,
+            "ray_address": executor.ray_address or None}
+
+
 def _build_dataset(stage: Stage, dataset_cfg: Any, cache: Path, workers: int, progress: bool,
-                   executor: Any = None) -> Path:
+                   executor: ExecutorConfig = ExecutorConfig()) -> Path:
     from pipelines.dataset import make_dataset
 
-    kind = executor.kind if executor is not None else "local"
-    actors = (executor.workers or workers) if executor is not None else workers
-
     def body(folder: Path) -> dict[str, Any]:
-        summary = make_dataset(dataset_cfg, folder / "data", workers=actors, progress=progress, executor=kind,
-                               ray_address=(executor.ray_address or None) if executor is not None else None)
+        summary = make_dataset(dataset_cfg, folder / "data", progress=progress, **_executor_args(executor, workers))
         if summary.get("failed"):
             raise InputError(f"{summary['failed']} objects failed; see {folder / 'data' / 'failures.json'}", folder)
         return {"root": str(folder / "data")}
@@ -203,16 +205,14 @@ def _categories(cfg: StudyConfig, data_root: Path) -> tuple[list[str], set[str]]
 
 
 def _evaluate(plan: EvalPlan, root: Path, run_dir: Path, data_root: Path, categories: list[str],
-              progress: bool, executor: Any = None, workers: int = 2) -> Path:
+              progress: bool, executor: ExecutorConfig = ExecutorConfig(), workers: int = 2) -> Path:
     from recon.evaluate import evaluate_runs
 
     cfg = dataclasses.replace(plan.config, categories=tuple(categories))
-    kind = executor.kind if executor is not None else "local"
 
     def body(folder: Path) -> dict[str, Any]:
-        summary = evaluate_runs([run_dir], data_root, folder, cfg, progress=progress, executor=kind,
-                                workers=(executor.workers or workers) if executor is not None else workers,
-                                ray_address=(executor.ray_address or None) if executor is not None else None)
+        summary = evaluate_runs([run_dir], data_root, folder, cfg, progress=progress,
+                                **_executor_args(executor, workers))
         return {"objects": sum(cell["objects"] for run in summary["results"].values() for cell in run.values())}
 
     plan.stage.run(root, body)

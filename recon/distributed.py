@@ -98,50 +98,48 @@ class Distributed:
                 dist.destroy_process_group()
 
 
-class _GlobalBatchNormFunction:
-    """Batch-norm statistics over every rank's slice (sums all-reduced), forward and backward."""
+def _global_batch_norm_function() -> Any:
+    """An autograd Function: batch-norm statistics over every rank's slice (sums all-reduced),
+    forward and backward (made here so torch is imported only when it is used)."""
+    import torch
+    import torch.distributed as dist
 
-    @staticmethod
-    def build():
-        import torch
-        import torch.distributed as dist
+    class Function(torch.autograd.Function):
+        @staticmethod
+        def forward(ctx, x, weight, bias, eps):
+            dims = [0] + list(range(2, x.dim()))
+            shape = [1, -1] + [1] * (x.dim() - 2)
+            count = torch.tensor([x.numel() / x.shape[1]], dtype=x.dtype)
+            stats = torch.cat([x.sum(dims), (x * x).sum(dims), count])
+            dist.all_reduce(stats)
+            c = x.shape[1]
+            n = stats[-1]
+            mean = stats[:c] / n
+            var = (stats[c:2 * c] / n - mean * mean).clamp_min(0.0)
+            invstd = torch.rsqrt(var + eps)
+            xhat = (x - mean.view(shape)) * invstd.view(shape)
+            ctx.save_for_backward(xhat, invstd, weight, n)
+            ctx.dims, ctx.shape = dims, shape
+            out = xhat * weight.view(shape) + bias.view(shape) if weight is not None else xhat
+            return out, mean, var * n / (n - 1).clamp_min(1.0)
 
-        class Function(torch.autograd.Function):
-            @staticmethod
-            def forward(ctx, x, weight, bias, eps):
-                dims = [0] + list(range(2, x.dim()))
-                shape = [1, -1] + [1] * (x.dim() - 2)
-                count = torch.tensor([x.numel() / x.shape[1]], dtype=x.dtype)
-                stats = torch.cat([x.sum(dims), (x * x).sum(dims), count])
-                dist.all_reduce(stats)
-                c = x.shape[1]
-                n = stats[-1]
-                mean = stats[:c] / n
-                var = (stats[c:2 * c] / n - mean * mean).clamp_min(0.0)
-                invstd = torch.rsqrt(var + eps)
-                xhat = (x - mean.view(shape)) * invstd.view(shape)
-                ctx.save_for_backward(xhat, invstd, weight, n)
-                ctx.dims, ctx.shape = dims, shape
-                out = xhat * weight.view(shape) + bias.view(shape) if weight is not None else xhat
-                return out, mean, var * n / (n - 1).clamp_min(1.0)
+        @staticmethod
+        def backward(ctx, dy, _dmean, _dvar):
+            xhat, invstd, weight, n = ctx.saved_tensors
+            dims, shape = ctx.dims, ctx.shape
+            w = weight if weight is not None else torch.ones_like(invstd)
+            dxhat = dy * w.view(shape)
+            local = torch.cat([dxhat.sum(dims), (dxhat * xhat).sum(dims)])
+            sums = local.clone()
+            dist.all_reduce(sums)
+            c = xhat.shape[1]
+            sum_dxhat, sum_dxhat_xhat = sums[:c].view(shape), sums[c:].view(shape)
+            dx = invstd.view(shape) / n * (n * dxhat - sum_dxhat - xhat * sum_dxhat_xhat)
+            grad_w = (dy * xhat).sum(dims) if weight is not None else None
+            grad_b = dy.sum(dims) if weight is not None else None
+            return dx, grad_w, grad_b, None
 
-            @staticmethod
-            def backward(ctx, dy, _dmean, _dvar):
-                xhat, invstd, weight, n = ctx.saved_tensors
-                dims, shape = ctx.dims, ctx.shape
-                w = weight if weight is not None else torch.ones_like(invstd)
-                dxhat = dy * w.view(shape)
-                local = torch.cat([dxhat.sum(dims), (dxhat * xhat).sum(dims)])
-                sums = local.clone()
-                dist.all_reduce(sums)
-                c = xhat.shape[1]
-                sum_dxhat, sum_dxhat_xhat = sums[:c].view(shape), sums[c:].view(shape)
-                dx = invstd.view(shape) / n * (n * dxhat - sum_dxhat - xhat * sum_dxhat_xhat)
-                grad_w = (dy * xhat).sum(dims) if weight is not None else None
-                grad_b = dy.sum(dims) if weight is not None else None
-                return dx, grad_w, grad_b, None
-
-        return Function
+    return Function
 
 
 def global_batch_norm(model: Any, device: Any) -> Any:
@@ -151,7 +149,7 @@ def global_batch_norm(model: Any, device: Any) -> Any:
 
     if device.type == "cuda":
         return torch.nn.SyncBatchNorm.convert_sync_batchnorm(model)
-    function = _GlobalBatchNormFunction.build()
+    function = _global_batch_norm_function()
 
     def forward(self, x):  # replaces _BatchNorm.forward on the instances below
         if not self.training:

@@ -78,7 +78,6 @@ class Trainer:
 
     def __init__(self, cfg: ExperimentConfig, run_dir: str | Path, resume: bool = False, progress: bool = True):
         self.run_dir = Path(run_dir)
-        self.progress = progress
         last = runs.checkpoint_path(self.run_dir, "last")
         resume_state = None
         if resume:

@@ -154,10 +154,7 @@ def build_textured_scene(mi: ModuleType, template: SceneTemplate | None, mesh: P
         rest = PreparedMesh(vertices=mesh.vertices, faces=mesh.faces[~covered], colors=mesh.colors,
                             loc=mesh.loc, scale=mesh.scale, source=mesh.source)
         shape = create_mesh(mi, rest)
-        params = mi.traverse(shape)
-        for name, array in (("vertex_positions", rest.vertices), ("faces", rest.faces), ("vertex_color", rest.colors)):
-            params[name] = type(params[name])(np.ravel(np.ascontiguousarray(array)))
-        params.update()
+        _set_buffers(mi.traverse(shape), rest, prefix="")
         shapes[MESH_KEY] = shape
     scene_dict: dict[str, Any] = {"type": "scene", **shapes}
     if template is not None:
@@ -171,13 +168,18 @@ def set_mesh(params: Any, mesh: PreparedMesh) -> None:
     JIT variants accept buffers of any size; scalar variants only of the current size (their
     ``SceneParameters`` cannot compare arrays of different sizes), see :func:`can_resize`.
     """
+    _set_buffers(params, mesh, prefix=f"{MESH_KEY}.")
+
+
+def _set_buffers(params: Any, mesh: PreparedMesh, prefix: str) -> None:
+    """Vertices, faces and vertex colours of ``mesh`` into the shape ``params`` hold under ``prefix``."""
     buffers = {
         "vertex_positions": np.ascontiguousarray(mesh.vertices, np.float32),
         "faces": np.ascontiguousarray(mesh.faces, np.uint32),
         "vertex_color": np.ascontiguousarray(mesh.colors, np.float32),
     }
     for name, array in buffers.items():
-        key = f"{MESH_KEY}.{name}"
+        key = f"{prefix}{name}"
         params[key] = type(params[key])(array.ravel())  # the variant's own buffer type
     params.update()
 
