@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +22,7 @@ from render import layout
 from core.errors import InputError
 
 REPO = Path(__file__).resolve().parents[1]
+CRASH_DRIVER = Path(__file__).with_name("crash_driver.py")
 
 
 @pytest.fixture(scope="module")
@@ -179,18 +178,14 @@ def test_killed_and_resumed_make_equals_uninterrupted(tmp_path):
             "--sampler", "sphere", "--distance", "2.2", "--ground_truth.n_uniform", "4096",
             "--ground_truth.n_training", "4096", "--ground_truth.n_pointcloud", "4096"]
     killed = tmp_path / "killed"
-    proc = subprocess.Popen([sys.executable, "-m", "pipelines.cli", "dataset", "make", "--out", str(killed),
-                             "--workers", "2", *args], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
-    deadline = time.time() + 120
-    while time.time() < deadline and proc.poll() is None:
-        if any(layout.list_objects(killed)):
-            break
-        time.sleep(0.02)
-    os.killpg(proc.pid, signal.SIGKILL)  # the workers too
-    proc.wait()
+    # the whole process group (the two spawned workers too) killed when the first object is reported:
+    # the other worker holds or has just finished one, so 1 or 2 objects are complete, never all 8
+    proc = subprocess.run([sys.executable, str(CRASH_DRIVER), "result:1", "dataset", "make", "--out", str(killed),
+                           "--workers", "2", *args], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                          start_new_session=True)
+    assert proc.returncode == -signal.SIGKILL
     done = layout.list_objects(killed)
-    assert 0 < len(done) < 8, "the kill should land mid-run"
+    assert 1 <= len(done) <= 2
     assert not (killed / "chair" / "train.lst").exists()
     assert main(["dataset", "make", "--out", str(killed), *args]) == 0
     assert not [p for p in killed.rglob(".*") if ".tmp" in p.name]

@@ -6,7 +6,6 @@ import json
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import trimesh
@@ -15,6 +14,7 @@ from helpers_render import assert_same_renders, write_meshes, write_nan_obj
 from pipelines.cli import main
 from render import layout
 
+CRASH_DRIVER = Path(__file__).with_name("crash_driver.py")
 SMALL = ["--width", "32", "--height", "24", "--spp", "2", "--views.count", "4"]
 
 
@@ -82,20 +82,14 @@ def test_killed_and_resumed_equals_uninterrupted(tmp_path):
     assert main(["render", str(inputs), "--out", str(reference), *flags]) == 0
 
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "pipelines.cli", "render", str(inputs), "--out", str(out), *flags],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and proc.poll() is None:
-        if any(layout.is_complete(p) for _, _, p in layout.list_objects(out)):
-            break
-        time.sleep(0.002)
-    still_running = proc.poll() is None
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    assert still_running, "the render finished before it could be killed"
+    # killed while it writes the third object (two finished, the third's temporary folder half full)
+    crashed = subprocess.run([sys.executable, str(CRASH_DRIVER), "write:2", "render", str(inputs), "--out", str(out),
+                              *flags], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    assert crashed.returncode == -signal.SIGKILL
     done = layout.list_objects(out)
-    assert 0 < len(done) < 8
+    assert len(done) == 2
     assert all(layout.is_complete(p) for _, _, p in done)  # a final name is always complete
+    assert [p.name for p in (out / "meshes").iterdir() if p.name.startswith(".")], "a half-written temporary is left"
     assert main(["render", str(inputs), "--out", str(out), *flags]) == 0
     assert not any(p.name.startswith(".") for p in (out / "meshes").iterdir())  # temporaries removed
     assert_same_renders(out, reference)
