@@ -44,7 +44,7 @@ def throughput(seeds: int) -> None:
     print(f"{n} objects ({seeds} per category), {faces.min()}-{faces.max()} faces (median {int(np.median(faces))})")
     print(f"  shape generation : {_rate(t_shape, n)}")
     print(f"  ground truth     : {_rate(t_gt, n)}   [3 x 100k points, fast winding number]")
-    print(f"  rendering        : {_rate(t_render, n)}   [24 views, 64x64, {cfg.spp} spp]")
+    print(f"  rendering        : {_rate(t_render, n)}   [24 views, 64x64, {cfg.render.spp} spp]")
     total = (t_shape + t_gt + t_render) / n
     per_category = 40
     print(f"  all stages       : {_rate(total * n, n)}; the 13 x {per_category} study set takes about "

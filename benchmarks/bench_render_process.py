@@ -42,7 +42,7 @@ scene = mi.load_dict({
 sensor = mi.load_dict({
     "type": "perspective", "fov": 49.13, "fov_axis": "x",
     "sampler": {"type": "independent", "sample_count": spp},
-    "film": {"type": "hdrfilm", "width": size, "height": size, "pixel_format": "rgb"},
+    "film": {"type": "hdrfilm", "width": size, "height": size, "pixel_format": "rgb", "rfilter": {"type": "box"}},
 })
 params = mi.traverse(sensor)  # one sensor, moved per view: kernels are compiled once
 os.makedirs(out, exist_ok=True)

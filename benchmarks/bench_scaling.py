@@ -68,8 +68,8 @@ def main() -> None:
     args = parser.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench_scaling."))
     categories = ("car", "chair", "airplane")
-    cfg = DatasetConfig(categories=categories, per_category=max(1, args.objects // len(categories)), views=24,
-                        resolution=64, splits=(1.0, 0.0, 0.0),
+    cfg = DatasetConfig(categories=categories, per_category=max(1, args.objects // len(categories)),
+                        splits=(1.0, 0.0, 0.0),  # the default render: 24 r2n2 views at 64x64
                         ground_truth=GroundTruthConfig(n_uniform=100_000, n_training=100_000))
     n = cfg.per_category * len(categories)
     from core.ray_executor import start_ray

@@ -288,7 +288,7 @@ def add_arguments(
         )
 
 
-class _StoreOnce(argparse._StoreAction):
+class StoreOnce(argparse._StoreAction):
     """A flag that may be given once: with aliases (``--res`` / ``--resolution``) a second value
     would otherwise silently replace the first."""
 
@@ -301,10 +301,20 @@ class _StoreOnce(argparse._StoreAction):
 def add_alias(parser: argparse.ArgumentParser, alias: str, field: str) -> None:
     """Make ``alias`` (e.g. ``--res``) another name of the generated flag ``--field``; either may be given once."""
     action = next(a for a in parser._actions if a.dest == f"cfg:{field}")
-    action.__class__ = _StoreOnce
+    action.__class__ = StoreOnce
     action.option_strings.append(alias)
     parser._option_string_actions[alias] = action
     action.help = f"{action.help} (alias {alias})"
+
+
+def add_switch_alias(parser: argparse.ArgumentParser, alias: str, field: str) -> None:
+    """Make ``alias`` / ``--no-<alias>`` other names of the generated on/off flag ``--field``."""
+    action = next(a for a in parser._actions if a.dest == f"cfg:{field}")
+    negative = "--no-" + alias[2:]
+    for name in (alias, negative):
+        action.option_strings.append(name)
+        parser._option_string_actions[name] = action
+    action.help = f"{action.help} (alias {alias} / {negative})"
 
 
 def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:

@@ -6,8 +6,10 @@
     3d43d dataset check ROOT
     3d43d dataset info ROOT
 
-Every DatasetConfig field is also a flag (``--ground_truth.surface_sigma 0.02``); ``--config``
-reads a TOML file of them first.
+Every DatasetConfig field is also a flag (``--ground_truth.surface_sigma 0.02``,
+``--render.pixel_filter gaussian``, ``--render.views.elevation_range -10,60``); the common ones
+have short names (:data:`SHORT_FLAGS`; ``--res N`` sets width and height); ``--config`` reads a
+TOML file of them first.
 """
 
 from __future__ import annotations
@@ -16,8 +18,14 @@ import argparse
 from pathlib import Path
 
 from core import configs
+from core.errors import InputError
 
 HELP = "build (make), verify (check) and summarize (info) data sets of renders + occupancy ground truth"
+
+#: short flags of ``dataset make`` and the DatasetConfig fields they set
+SHORT_FLAGS = {"--per-category": "per_category", "--first-seed": "first_seed", "--views": "render.views.count",
+               "--sampler": "render.views.kind", "--distance": "render.views.distance",
+               "--r2n2_framing": "render.views.r2n2_framing", "--spp": "render.spp", "--scene": "render.scene"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -36,8 +44,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     make.add_argument("--shapenet", metavar="PATH", help="ShapeNetCore v1/v2 root (sets source=shapenet, path=PATH)")
     make.add_argument("--meshes", metavar="DIR", help="a folder of meshes as one category (sets source=meshes, path=DIR)")
     configs.add_arguments(make, DatasetConfig)
-    for alias, field in (("--res", "resolution"), ("--per-category", "per_category"), ("--first-seed", "first_seed")):
+    for alias, field in SHORT_FLAGS.items():
         configs.add_alias(make, alias, field)
+    configs.add_switch_alias(make, "--strict-materials", "render.strict_materials")
+    make.add_argument("--res", "--resolution", type=int, metavar="N", dest="square_resolution",
+                      action=configs.StoreOnce, default=argparse.SUPPRESS, help="square images: sets render.width and render.height to N (default 64)")
     check = sub.add_parser("check", help="verify every object of a data set; exit 1 on problems")
     check.add_argument("root", type=Path)
     check.add_argument("--json", type=Path, help="also write the problems per object to this JSON file")
@@ -52,7 +63,13 @@ def resolve_config(args: argparse.Namespace):
     cfg = DatasetConfig()
     if args.config:
         cfg = configs.load_config_file(DatasetConfig, args.config)
-    cfg = configs.apply_overrides(cfg, configs.overrides_from_args(args))
+    overrides = configs.overrides_from_args(args)
+    if getattr(args, "square_resolution", None) is not None:
+        given = [k for k in ("render.width", "render.height") if k in overrides]
+        if given:
+            raise InputError(f"--res sets render.width and render.height; give it or --{' / --'.join(given)}, not both")
+        overrides["render.width"] = overrides["render.height"] = args.square_resolution
+    cfg = configs.apply_overrides(cfg, overrides)
     return with_source(cfg, args.shapenet, args.meshes)
 
 

@@ -16,7 +16,7 @@ import logging
 import os
 import time
 import zlib
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from functools import partial
 from pathlib import Path
 from typing import Any, Callable, Literal
@@ -32,7 +32,8 @@ from render import layout
 from render.groundtruth import GROUND_TRUTH_FILES, GroundTruthConfig, ground_truth_normalized, write_ground_truth
 from render.layout import DATASET_FILE, METADATA_FILE, SPLITS
 from render.meshes import MESH_SUFFIXES
-from render.renderer import RenderConfig, object_seed
+from render.renderer import RenderConfig, RenderSettings, object_seed
+from render.renderer import check_config as check_render_settings
 from render.shapes import CATEGORIES, SYNSETS, generate
 from render.viewpoints import ViewpointConfig
 
@@ -53,31 +54,12 @@ class DatasetConfig:
     """Objects per category: procedural seeds first_seed.., else the first N model ids (0 = all found)."""
     first_seed: int = 0
     """Seed of the first procedural object of each category."""
-    views: int = 24
-    """Rendered views per object."""
-    resolution: int = 64
-    """Image width and height in pixels."""
-    sampler: Literal["sphere", "ring", "r2n2", "band"] = "r2n2"
-    """Viewpoint sampler (see render.viewpoints); r2n2 = 3D-R2N2's azimuth/elevation/distance ranges."""
-    distance: float = 2.0
-    """Camera distance for the sphere, ring and band samplers (r2n2 draws its own)."""
-    r2n2_framing: Literal["object", "fixed"] = "object"
-    """r2n2 distances relative to each object's bounding-box diagonal ("object", as R2N2 on
-    ShapeNet) or to the constant sqrt(3) of generator 2 ("fixed": most objects smaller)."""
-    elevation_deg: float = 30.0
-    """Elevation of the ring sampler, degrees."""
-    elevation_range: tuple[float, float] = (-10.0, 40.0)
-    """Elevation band (lo, hi) of the band sampler, degrees."""
-    spp: int = 16
-    """Samples per pixel of the colour pass."""
-    fov_deg: float = 49.13
-    """Horizontal field of view, degrees (3D-R2N2's 35 mm)."""
-    scene: str = "studio"
-    """Lighting template (scenes/ name or JSON path)."""
-    strict_materials: bool = False
-    """A missing .mtl or texture file fails the object (default: a warning in warnings.json and a fallback colour)."""
+    render: RenderSettings = field(default_factory=lambda: RenderSettings(views=ViewpointConfig(kind="r2n2")))
+    """How each object is rendered: image size, samples, pixel filter, lighting, colours and the
+    viewpoint sampler (``render.views``: kind, count, distance, r2n2 framing, ...); every setting
+    of ``3d43d render`` but the seed and where it runs. Default: 24 r2n2 views at 64x64."""
     seed: int = 0
-    """Base seed of viewpoints, render noise, ground-truth sampling and splits."""
+    """Base seed of viewpoints, render noise (the renderer's seed), ground-truth sampling and splits."""
     splits: tuple[float, float, float] = (0.7, 0.1, 0.2)
     """Fractions of each category's objects in train, val, test."""
     ground_truth: GroundTruthConfig = field(default_factory=GroundTruthConfig)
@@ -119,35 +101,72 @@ class Outcome:
 #: truth), so cached data sets of an older generator are not mistaken for current ones.
 #: 2: r2n2 distances relative to the sqrt(3) diagonal; NaN-free renders.
 #: 3: r2n2 distances relative to each object's diagonal by default (``r2n2_framing``).
-GENERATOR_VERSION = 3
+#: 4: box pixel filter (renders repeat bit for bit); the render settings nested (``render``).
+GENERATOR_VERSION = 4
 
 
 #: settings that decide whether an object fails, never what a built object holds: not in the id.
-OUTPUT_NEUTRAL = ("strict_materials",)
+OUTPUT_NEUTRAL = ("render.strict_materials",)
 
 
 def dataset_id(cfg: DatasetConfig) -> str:
     """Content id of a data set: the config plus :data:`GENERATOR_VERSION`; equal ids, equal data."""
-    settings = {k: v for k, v in to_dict(cfg).items() if k not in OUTPUT_NEUTRAL}
+    settings = to_dict(cfg)
+    for dotted in OUTPUT_NEUTRAL:
+        *parents, key = dotted.split(".")
+        table = settings
+        for parent in parents:
+            table = table[parent]
+        table.pop(key)
     return config_id({"config": settings, "generator": GENERATOR_VERSION})
 
 
+#: where generator 4 keeps the render settings that generators <= 3 wrote flat into dataset.json
+FLAT_RENDER_KEYS = {"views": "views.count", "sampler": "views.kind", "distance": "views.distance",
+                    "r2n2_framing": "views.r2n2_framing", "elevation_deg": "views.elevation_deg",
+                    "elevation_range": "views.elevation_range", "spp": "spp", "fov_deg": "fov_deg", "scene": "scene",
+                    "strict_materials": "strict_materials"}
+
+
+def stored_config(data: dict[str, Any], where: str | Path = DATASET_FILE) -> DatasetConfig:
+    """The DatasetConfig of a ``dataset.json`` "config": generator 4's nested form, or the flat one
+    of generators <= 3 (``resolution``, ``views``, ``sampler`` ...; their colour pass used
+    Mitsuba's Gaussian filter, and generator 2 knew only the constant r2n2 framing)."""
+    from core.configs import apply_overrides
+
+    data = dict(data)
+    if "render" not in data:
+        render: dict[str, Any] = {"pixel_filter": "gaussian", "views.r2n2_framing": "fixed"}
+        if "resolution" in data:
+            render["width"] = render["height"] = data.pop("resolution")
+        for flat, nested in FLAT_RENDER_KEYS.items():
+            if flat in data:
+                render[nested] = data.pop(flat)
+        data["render"] = render
+    try:
+        return apply_overrides(DatasetConfig(), data)
+    except InputError as exc:
+        raise InputError(f"unreadable data-set config: {exc.message}", where) from None
+
+
 def render_config(cfg: DatasetConfig, threads: int = 0) -> RenderConfig:
-    """The renderer settings of ``cfg``."""
-    views = ViewpointConfig(kind=cfg.sampler, count=cfg.views, distance=cfg.distance,
-                            elevation_deg=cfg.elevation_deg, elevation_range=cfg.elevation_range,
-                            r2n2_framing=cfg.r2n2_framing)
-    return RenderConfig(width=cfg.resolution, height=cfg.resolution, spp=cfg.spp, fov_deg=cfg.fov_deg,
-                        scene=cfg.scene, seed=cfg.seed, threads=threads, views=views,
-                        strict_materials=cfg.strict_materials)
+    """The renderer config of ``cfg``: its render settings, its seed, ``threads`` Dr.Jit threads."""
+    return RenderConfig(**{f.name: getattr(cfg.render, f.name) for f in fields(RenderSettings)},
+                        seed=cfg.seed, threads=threads)
 
 
 def check_config(cfg: DatasetConfig) -> None:
     """Raise InputError naming the setting when ``cfg`` cannot build a data set."""
     if cfg.per_category < 0 or (cfg.per_category == 0 and cfg.source == "procedural"):
         raise InputError(f"per_category must be >= 1 for procedural data (0 = all found only for files), got {cfg.per_category}")
-    if cfg.views < 1 or cfg.resolution < 8 or cfg.spp < 1:
-        raise InputError(f"need views >= 1, resolution >= 8, spp >= 1; got {cfg.views}, {cfg.resolution}, {cfg.spp}")
+    r = cfg.render
+    if r.views.count < 1 or min(r.width, r.height) < 8 or r.spp < 1:
+        raise InputError(f"need render.views.count >= 1, render.width and render.height >= 8, render.spp >= 1; "
+                         f"got {r.views.count}, {r.width}x{r.height}, {r.spp}")
+    if r.views.kind == "poses":
+        raise InputError("render.views.kind = poses renders the same poses for every object; a data set needs a sampler "
+                         "(sphere, ring, r2n2, band)")
+    check_render_settings(r)
     if min(cfg.splits) < 0 or abs(sum(cfg.splits) - 1.0) > 1e-6:
         raise InputError(f"splits must be three fractions >= 0 summing to 1, got {cfg.splits}")
     if cfg.source != "procedural" and not (cfg.path and Path(cfg.path).is_dir()):
@@ -264,20 +283,11 @@ def build_object(task: ObjectTask, cfg: DatasetConfig, root: Path, renderer: Any
 
 
 def new_renderer(cfg: DatasetConfig, threads: int = 0) -> Any:
-    """A Renderer for ``cfg`` whose every object goes through the same scene-update path.
-
-    The first object of a fresh Renderer builds the Mitsuba scene and renders slightly
-    differently (up to ~26/255 on edges) from the same object rendered after another one; a
-    placeholder object makes every real object a buffer swap, so a resumed build equals an
-    uninterrupted one, whatever the order of objects over workers.
-    """
-    import trimesh
-
+    """A Renderer for ``cfg`` (every object goes through the same scene update, see
+    :class:`render.renderer.Renderer`, so renders do not depend on object order or workers)."""
     from render.renderer import Renderer
 
-    renderer = Renderer(render_config(cfg, threads))
-    renderer.set_object(renderer.prepare(trimesh.creation.box()))
-    return renderer
+    return Renderer(render_config(cfg, threads))
 
 
 def _build_in_worker(cfg: DatasetConfig, root: Path, renderer: Any, task: ObjectTask,

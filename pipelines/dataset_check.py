@@ -45,7 +45,7 @@ def _load_npz(path: Path, spec: dict[str, tuple[Any, tuple]]) -> tuple[dict[str,
     return arrays, problems
 
 
-def check_object(folder: Path, views: int | None = None, image_size: int | None = None) -> list[str]:
+def check_object(folder: Path, views: int | None = None, image_size: tuple[int, int] | None = None) -> list[str]:
     """Problems of one object folder (empty when it is valid)."""
     folder = Path(folder)
     n_views = layout.num_views(folder)
@@ -83,8 +83,8 @@ def check_object(folder: Path, views: int | None = None, image_size: int | None 
             not np.isclose(meta["scale"], points["scale"], rtol=1e-5):
         problems.append("loc/scale of cameras.json and points.npz differ")
     width, height = meta["image_size"]
-    if image_size is not None and (width, height) != (image_size, image_size):
-        problems.append(f"image size {width}x{height}, expected {image_size}x{image_size}")
+    if image_size is not None and (width, height) != tuple(image_size):
+        problems.append(f"image size {width}x{height}, expected {image_size[0]}x{image_size[1]}")
     problems += _check_cameras(meta["views"], cloud["points"].astype(np.float64)[::50], width, height)
     problems += _check_occnet_cameras(folder / "img" / "cameras.npz", meta, points)
     problems += _check_view_files(folder, n_views, width, height)
@@ -158,6 +158,17 @@ def _dataset_meta(root: Path) -> dict[str, Any]:
     return layout.read_dataset_meta(root)
 
 
+def _expected_views_and_size(root: Path) -> tuple[int | None, tuple[int, int] | None]:
+    """Views per object and (width, height) the data set's config asks for (None, None without one)."""
+    from pipelines.dataset import stored_config
+
+    config = _dataset_meta(root).get("config")
+    if not config:
+        return None, None
+    render = stored_config(config, root / DATASET_FILE).render
+    return render.views.count, (render.width, render.height)
+
+
 def check_dataset(root: str | Path, progress: bool = True) -> dict[str, list[str]]:
     """Problems per object (``category/model_id``) and per data-set file (key ``ROOT``); empty lists omitted."""
     from tqdm import tqdm
@@ -165,8 +176,7 @@ def check_dataset(root: str | Path, progress: bool = True) -> dict[str, list[str
     root = Path(root)
     if not root.is_dir():
         raise InputError("no such data set folder", root)
-    config = _dataset_meta(root).get("config", {})
-    views, size = config.get("views"), config.get("resolution")
+    views, size = _expected_views_and_size(root)
     report: dict[str, list[str]] = {}
     top = [f"missing {name}" for name in (DATASET_FILE, METADATA_FILE) if not (root / name).is_file()]
     objects = layout.list_objects(root)
@@ -234,10 +244,9 @@ def _incompleteness(root: Path, config: dict[str, Any], found: int) -> str | Non
     if missing:
         return f"{' and '.join(missing)} missing"
     if config.get("source", "procedural") == "procedural":
-        from core.configs import from_dict
-        from pipelines.dataset import DatasetConfig, _category_names
+        from pipelines.dataset import _category_names, stored_config
 
-        expected = len(_category_names(from_dict(DatasetConfig, config))) * int(config.get("per_category", 0))
+        expected = len(_category_names(stored_config(config, root / DATASET_FILE))) * int(config.get("per_category", 0))
         failed = len(json.loads((root / "failures.json").read_text())) if (root / "failures.json").is_file() else 0
         if found + failed < expected:
             return f"{found} of {expected} objects" + (f" ({failed} failed)" if failed else "")

@@ -125,9 +125,9 @@ def check_plan_against_data(cfg: StudyConfig, eval_cfg: Any) -> None:
         if not unseen and not cfg.scope.seen_categories:
             raise InputError("the evaluation data set has only training categories: nothing unseen to evaluate "
                              "(set scope.seen_categories = true to evaluate them)")
-    if max(cfg.evaluation.views) > eval_cfg.views:
+    if max(cfg.evaluation.views) > eval_cfg.render.views.count:
         raise InputError(f"evaluation.views asks for {max(cfg.evaluation.views)} input views, the evaluation data set "
-                         f"renders {eval_cfg.views} per object")
+                         f"renders {eval_cfg.render.views.count} per object")
 
 
 def describe_plan(plan: StudyPlan) -> str:
@@ -331,6 +331,6 @@ def run_study(plan: StudyPlan, workers: int = 2, progress: bool = True, until: s
 
 
 def _describe_dataset(cfg: StudyConfig) -> str:
-    d = to_dict(cfg.dataset)
-    keys = ("source", "per_category", "views", "resolution", "sampler")
-    return ", ".join(f"{k} {d[k]}" for k in keys if k in d)
+    d, r = cfg.dataset, cfg.dataset.render
+    return (f"source {d.source}, per_category {d.per_category}, views {r.views.count}, resolution {r.width}x{r.height}, "
+            f"sampler {r.views.kind}")

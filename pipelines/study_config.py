@@ -8,8 +8,9 @@ model fails before any work starts.  Example (``studies/unseen-categories.toml``
     models = ["3d43d", "occnet", "occnet-v"]
     train_categories = ["car", "chair", "airplane"]
 
-    [dataset]
+    [dataset]               # pipelines.dataset.DatasetConfig
     per_category = 40
+    render.views.count = 24  # render: render.renderer.RenderSettings
 
     [evaluation]
     views = [1, 5]

@@ -13,7 +13,7 @@ dotted overrides of that study (the first variant is the baseline the others are
     [[variants]]
     name = "res-96"
     factor = "input resolution"
-    set = { "dataset.resolution" = 96, train = { "data.image_size" = 96 } }
+    set = { "dataset.render.width" = 96, "dataset.render.height" = 96, train = { "data.image_size" = 96 } }
 
 Each variant is an ordinary study named ``<sweep>-<variant>`` (its own folder, report and cache
 entries: data sets and trained runs are shared with every other study of the same config), run one

@@ -2,8 +2,8 @@
 
 Two Mitsuba passes per view share one scene:
 
-* colour: ``spp`` random samples, Gaussian pixel filter, the template's integrator with emitters
-  hidden, RGBA; composited over the background colour (or kept transparent);
+* colour: ``spp`` random samples, a box pixel filter (``pixel_filter``), the template's integrator
+  with emitters hidden, RGBA; composited over the background colour (or kept transparent);
 * AOVs: one un-jittered sample at every pixel centre with a box filter (depth, geometric normal),
   so depth/mask/normals are exact at the pixel centre.  Mitsuba's ray starts on the near-clip
   plane, so its ``depth`` AOV is the distance ``t`` from there along the ray; the z-depth is
@@ -18,7 +18,7 @@ from __future__ import annotations
 import logging
 import zlib
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, Callable, Literal
 
 import numpy as np
 
@@ -37,8 +37,9 @@ NEAR_CLIP, FAR_CLIP = 1e-2, 1e3
 
 
 @dataclass
-class RenderConfig:
-    """How objects are rendered."""
+class RenderSettings:
+    """What the images of an object look like: everything that decides a rendered pixel except
+    the seed (a data set nests these as ``render``; ``3d43d render`` takes a :class:`RenderConfig`)."""
 
     width: int = 64
     """Image width in pixels."""
@@ -46,6 +47,11 @@ class RenderConfig:
     """Image height in pixels."""
     spp: int = 16
     """Samples per pixel of the colour pass (depth, mask and normals use one sample at the pixel centre)."""
+    pixel_filter: Literal["box", "gaussian"] = "box"
+    """Reconstruction filter of the colour pass: "box" (each sample counts in the pixel it falls
+    in: renders repeat bit for bit) or "gaussian" (Mitsuba's default, softer edges; a sample
+    counts in its neighbours too, and since several threads add into a pixel in a varying order,
+    repeated renders differ in the last bits and, now and then, by one level of a PNG)."""
     fov_deg: float = 49.13
     """Horizontal field of view in degrees (49.13 = Blender's 35 mm default, as 3D-R2N2)."""
     scene: str = "studio"
@@ -61,14 +67,20 @@ class RenderConfig:
     warnings.json, and the material's Kd or the default colour)."""
     face_budget: int = 2_000_000
     """Meshes with more faces are rendered as they are, with a warning in warnings.json (0: no budget)."""
+    views: ViewpointConfig = field(default_factory=ViewpointConfig)
+    """Viewpoint sampler."""
+
+
+@dataclass
+class RenderConfig(RenderSettings):
+    """How objects are rendered: :class:`RenderSettings`, the base seed, and where it runs."""
+
     seed: int = 0
     """Base seed: viewpoints and render noise of each object derive from it (same seed, same images)."""
     variant: str = ""
     """Mitsuba variant; empty chooses llvm_ad_rgb when libLLVM >= 16 is found, else scalar_rgb."""
     threads: int = 0
-    """Dr.Jit worker threads per process; 0 uses all cores."""
-    views: ViewpointConfig = field(default_factory=ViewpointConfig)
-    """Viewpoint sampler."""
+    """Dr.Jit worker threads per process; 0 uses all cores (renders do not depend on it)."""
 
 
 @dataclass(frozen=True)
@@ -111,7 +123,7 @@ class RenderResult:
         return int(self.depth.shape[2]), int(self.depth.shape[1])
 
 
-def check_config(config: RenderConfig) -> None:
+def check_config(config: RenderSettings) -> None:
     """Raise InputError for settings no render can use (sizes, spp, fov, colours)."""
     if config.width < 1 or config.height < 1:
         raise InputError(f"width and height must be >= 1, got {config.width}x{config.height}")
@@ -193,7 +205,8 @@ class Renderer:
         self._ray_cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
         for name, centres in (("rgb", False), ("aov", True)):
             sensor = mi.load_dict(scene_lib.sensor_dict(
-                config.width, config.height, config.fov_deg, config.spp, centres, NEAR_CLIP, FAR_CLIP))
+                config.width, config.height, config.fov_deg, config.spp, centres, NEAR_CLIP, FAR_CLIP,
+                config.pixel_filter))
             self._sensors[name], self._sensor_params[name] = sensor, mi.traverse(sensor)
         self._rgb_integrator = mi.load_dict({**self._template.integrator, "hide_emitters": True})
         self._aov_integrator = mi.load_dict({"type": "aov", "aovs": "dd:depth,nn:geo_normal"})

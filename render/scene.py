@@ -190,18 +190,21 @@ def can_resize(mi: ModuleType) -> bool:
 
 
 def sensor_dict(
-    width: int, height: int, fov_deg: float, spp: int, pixel_centres: bool, near_clip: float, far_clip: float
+    width: int, height: int, fov_deg: float, spp: int, pixel_centres: bool, near_clip: float, far_clip: float,
+    pixel_filter: str = "box",
 ) -> dict[str, Any]:
     """A Mitsuba perspective sensor dict (pose set later through ``mi.traverse``).
 
     ``pixel_centres``: one un-jittered sample at each pixel centre with a box filter (the AOV
-    pass); otherwise ``spp`` random samples with Mitsuba's default Gaussian filter (colour pass).
+    pass); otherwise ``spp`` random samples with the ``pixel_filter`` reconstruction filter ("box"
+    or "gaussian", Mitsuba's default; colour pass).
     """
     film: dict[str, Any] = {"type": "hdrfilm", "width": width, "height": height, "pixel_format": "rgba"}
     if pixel_centres:
         film["rfilter"] = {"type": "box"}
         sampler = {"type": "stratified", "sample_count": 1, "jitter": False}
     else:
+        film["rfilter"] = {"type": pixel_filter}
         sampler = {"type": "independent", "sample_count": spp}
     return {
         "type": "perspective", "fov": fov_deg, "fov_axis": "x", "near_clip": near_clip,

@@ -16,7 +16,7 @@ from PIL import Image
 
 from helpers_dataset import make_tiny_dataset, tiny_config
 from pipelines.cli import main
-from pipelines.dataset import dataset_id, list_tasks, make_dataset, split_of
+from pipelines.dataset import dataset_id, list_tasks, make_dataset, split_of, stored_config
 from pipelines.dataset_check import check_dataset, dataset_info, format_info
 from render import layout
 from core.errors import InputError
@@ -280,11 +280,13 @@ def test_old_constant_framing_data_set_still_reads_checks_and_evaluates(tmp_path
     from recon.metrics import MetricsConfig
 
     root = tmp_path / "data"
-    make_tiny_dataset(root, categories=("car",), per_category=3, views=3, sampler="r2n2", r2n2_framing="fixed",
-                      splits=(0.0, 0.0, 1.0))
+    make_tiny_dataset(root, categories=("car",), per_category=3, views=3, splits=(0.0, 0.0, 1.0),
+                      **{"render.views.kind": "r2n2", "render.views.r2n2_framing": "fixed"})
     meta = json.loads((root / "dataset.json").read_text())
-    del meta["generator"], meta["config"]["r2n2_framing"]
-    (root / "dataset.json").write_text(json.dumps(meta))
+    flat = {k: v for k, v in meta["config"].items() if k != "render"}  # generator 2's flat config
+    flat.update(views=3, resolution=32, sampler="r2n2", distance=2.2, elevation_deg=30.0,
+                elevation_range=[-10.0, 40.0], spp=2, fov_deg=49.13, scene="studio")
+    (root / "dataset.json").write_text(json.dumps({"id": meta["id"], "config": flat}))
     for _, _, folder in layout.list_objects(root):  # as generator 2 wrote cameras.json
         cams = json.loads((folder / "cameras.json").read_text())
         assert cams["sampler"]["r2n2_framing"] == "fixed"
@@ -293,6 +295,9 @@ def test_old_constant_framing_data_set_still_reads_checks_and_evaluates(tmp_path
         (folder / "cameras.json").write_text(json.dumps(cams))
 
     assert check_dataset(root, progress=False) == {}
+    old = stored_config(flat)
+    assert (old.render.width, old.render.height, old.render.views.count, old.render.views.kind) == (32, 32, 3, "r2n2")
+    assert (old.render.views.r2n2_framing, old.render.pixel_filter) == ("fixed", "gaussian")  # what generator 2 did
     info = dataset_info(root)
     assert "constant diagonal 1.732" in info["framing"]
     assert "coverage: the object covers a median" in format_info(info)

@@ -13,7 +13,6 @@ from scipy.ndimage import binary_dilation
 
 from helpers_render import assert_images_close, coloured_boxes, distance_to_surface, lumpy_mesh, mask_hits, small_config
 from render import cameras, layout, variant
-from render.meshes import prepare_mesh
 from render.renderer import Renderer, depth_from_ray_distance
 from render.viewpoints import ViewpointConfig, from_spherical
 from render.writer import write_object_folder
@@ -330,3 +329,37 @@ def test_variant_preference_puts_the_gpu_first_when_there_is_one():
     assert preferred_variants(True, False, available) == ["llvm_ad_rgb", "scalar_rgb"]
     assert preferred_variants(False, True, ("scalar_rgb", "llvm_ad_rgb")) == ["scalar_rgb"]
     assert preferred_variants(False, False, available) == ["scalar_rgb"]
+
+
+def test_renders_repeat_bit_for_bit(renderer, lumpy):
+    """The box pixel filter adds each sample into one pixel, so however Dr.Jit's threads split the
+    work, a render repeats exactly (Mitsuba's Gaussian filter does not: see docs/conventions.md)."""
+    assert renderer.config.pixel_filter == "box"
+    first = renderer.render(lumpy, seed=5)
+    for _ in range(3):
+        again = renderer.render(lumpy, seed=5)
+        np.testing.assert_array_equal(again.rgb, first.rgb)
+        np.testing.assert_array_equal(again.depth, first.depth)
+    mi = variant.mitsuba_module(renderer.config.variant or None)
+    if mi.variant().startswith("scalar"):
+        return
+    from render import scene as scene_lib
+
+    sensor = mi.load_dict(scene_lib.sensor_dict(64, 64, 45.0, 16, False, 1e-2, 1e3, "box"))
+    scene = mi.load_dict({"type": "scene", "integrator": {"type": "path"}, "ball": {"type": "sphere", "center": [0, 0, 3], "radius": 0.5},
+                          "light": {"type": "constant"}})
+    floats = [np.array(mi.render(scene, sensor=sensor, seed=3)) for _ in range(8)]  # before any 8-bit rounding
+    for image in floats[1:]:
+        np.testing.assert_array_equal(image, floats[0])
+
+
+def test_pixel_filter_is_checked_and_gaussian_still_renders(lumpy):
+    from core.configs import apply_overrides
+    from core.errors import InputError
+
+    with pytest.raises(InputError, match="pixel_filter"):
+        apply_overrides(small_config(), {"pixel_filter": "lanczos"})
+    soft = Renderer(small_config(pixel_filter="gaussian")).render(lumpy, seed=5)
+    sharp = Renderer(small_config()).render(lumpy, seed=5)
+    assert soft.rgb.shape == sharp.rgb.shape and not np.array_equal(soft.rgb, sharp.rgb)
+    np.testing.assert_array_equal(soft.mask, sharp.mask)  # the AOV pass never changes

@@ -22,9 +22,10 @@ preset = "smoke"
 [dataset]
 categories = ["chair", "lamp"]
 per_category = 4
-views = 3
-resolution = 32
-spp = 4
+render.width = 32
+render.height = 32
+render.spp = 4
+render.views.count = 3
 splits = [0.5, 0.25, 0.25]
 
 [dataset.ground_truth]
