@@ -32,8 +32,6 @@ from pipelines.study_config import ExecutorConfig, StudyConfig
 
 log = logging.getLogger(__name__)
 
-METRIC_KEYS = ("iou", "chamfer_l1", "chamfer_l2", "normal_consistency", "reproj_iou", "reproj_depth",
-               "pose_error_deg", "pose_error_after_deg")
 
 
 @dataclass
@@ -233,11 +231,12 @@ def _number(value: str) -> float:
 
 def collect_records(plan: StudyPlan, data_root: Path, seen: set[str]) -> list[dict[str, Any]]:
     """Per-object rows of every evaluation stage, as results.json records."""
-    from recon.metrics import HEADLINE_FSCORE, fscore_column
+    from recon.metrics import HEADLINE_FSCORE, MESH_METRIC_COLUMNS, POSE_COLUMNS, REPROJECTION_COLUMNS, fscore_column
     from render import layout
 
     names = layout.category_names(data_root)
     headline_column = fscore_column(plan.cfg.evaluation.metrics.fscore_thresholds[0])
+    metric_keys = set(MESH_METRIC_COLUMNS + REPROJECTION_COLUMNS + POSE_COLUMNS)
     records = []
     for ev in plan.evals:
         for row in _read_rows(ev.stage.folder(plan.folder)):
@@ -249,7 +248,7 @@ def collect_records(plan: StudyPlan, data_root: Path, seen: set[str]) -> list[di
                 "failed": row["status"] != "ok", "status": row["status"],
             }
             for key, value in row.items():
-                if key in METRIC_KEYS or key.startswith("fscore"):
+                if key in metric_keys or key.startswith("fscore"):
                     rec[key] = _number(value)
             if HEADLINE_FSCORE not in rec:  # rows of older code: the same rule, the first threshold
                 rec[HEADLINE_FSCORE] = rec.get(headline_column, float("nan"))

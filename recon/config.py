@@ -14,11 +14,46 @@ from typing import Any, Literal
 from core.configs import apply_overrides, from_dict, load_toml, to_dict
 
 ModelName = Literal["3d43d", "p", "p+c", "occnet", "occnet-v"]
-MODEL_NAMES: tuple[str, ...] = ("3d43d", "p", "p+c", "occnet", "occnet-v")
-#: display names of the models (tables, plots, evaluation columns), in the paper's column order.
-MODEL_DISPLAY_NAMES: dict[str, str] = {"occnet": "OccNet", "occnet-v": "OccNet-v", "p": "P", "p+c": "P+C", "3d43d": "3D43D"}
-PIXEL_ALIGNED = ("3d43d", "p", "p+c")
-GLOBAL_FEATURE = ("occnet", "occnet-v")
+"""The model ids (the names of :data:`MODELS`, checked equal by the tests)."""
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """One row of the model table: everything the code needs to know about a model besides its module."""
+
+    name: str
+    """Id used in configs, studies and run folders."""
+    display: str
+    """Name in tables, plots and evaluation columns."""
+    family: Literal["pixel-aligned", "global-feature"]
+    """Pixel-aligned (U-Net features sampled at projected points) or one global image feature."""
+    builder: str
+    """``module:Class`` of the network, built from a :class:`ModelConfig`."""
+    options: tuple[str, ...] = ()
+    """Switches the builder reads: ``camera_centre`` (t in g([c, p', t])), ``variance`` (ĝ
+    conditions the decoder), ``view_centric`` (points in view 0's camera frame)."""
+    overrides: tuple[tuple[str, Any], ...] = ()
+    """What choosing the model changes besides ``model.name`` (dotted keys)."""
+
+
+_PIXEL = "recon.models:PixelAlignedOccupancy"
+_GLOBAL = "recon.models:GlobalFeatureOccupancy"
+#: The model table, in the paper's column order. OccNet is a single-view model in training
+#: (multi-view at inference by averaging its global features, as the paper did). Adding a model:
+#: a row here and its module.
+MODELS: tuple[ModelSpec, ...] = (
+    ModelSpec("occnet", "OccNet", "global-feature", _GLOBAL, overrides=(("data.num_views", 1),)),
+    ModelSpec("occnet-v", "OccNet-v", "global-feature", _GLOBAL, ("view_centric",), (("data.num_views", 1),)),
+    ModelSpec("p", "P", "pixel-aligned", _PIXEL),
+    ModelSpec("p+c", "P+C", "pixel-aligned", _PIXEL, ("camera_centre",)),
+    ModelSpec("3d43d", "3D43D", "pixel-aligned", _PIXEL, ("camera_centre", "variance")),
+)
+MODEL_SPECS: dict[str, ModelSpec] = {m.name: m for m in MODELS}
+MODEL_NAMES: tuple[str, ...] = tuple(m.name for m in MODELS)
+#: display names (tables, plots, evaluation columns), in the paper's column order
+MODEL_DISPLAY_NAMES: dict[str, str] = {m.name: m.display for m in MODELS}
+PIXEL_ALIGNED: tuple[str, ...] = tuple(m.name for m in MODELS if m.family == "pixel-aligned")
+GLOBAL_FEATURE: tuple[str, ...] = tuple(m.name for m in MODELS if m.family == "global-feature")
 
 
 @dataclass(frozen=True)
@@ -66,7 +101,8 @@ class DataConfig:
     image_size: int = 224
     """Images are resized to this width and height (K follows)."""
     num_views: int = 4
-    """Views per object and training step, drawn at random without repetition."""
+    """Input views per object and training step, drawn at random without repetition from the
+    views the data set rendered (its ``render.views.count``)."""
     num_points: int = 2048
     """Query points per object and training step, drawn at random from the point files."""
     surface_fraction: float = 0.0
@@ -183,15 +219,6 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
 }
 
-#: what choosing a model changes besides model.name: OccNet is a single-view model in training
-#: (multi-view at inference by averaging its global features, as the paper did).
-MODEL_OVERRIDES: dict[str, dict[str, Any]] = {
-    "3d43d": {}, "p": {}, "p+c": {},
-    "occnet": {"data.num_views": 1},
-    "occnet-v": {"data.num_views": 1},
-}
-
-
 def resolve_config(
     preset: str = "paper",
     model: str | None = None,
@@ -205,9 +232,9 @@ def resolve_config(
         raise InputError(f"unknown preset {preset!r} (choose from {', '.join(PRESETS)})")
     cfg = apply_overrides(ExperimentConfig(), PRESETS[preset])
     if model is not None:
-        if model not in MODEL_OVERRIDES:
+        if model not in MODEL_SPECS:
             raise InputError(f"unknown model {model!r} (choose from {', '.join(MODEL_NAMES)})")
-        cfg = apply_overrides(cfg, {"model.name": model, **MODEL_OVERRIDES[model]})
+        cfg = apply_overrides(cfg, {"model.name": model, **dict(MODEL_SPECS[model].overrides)})
     if config_file is not None:
         cfg = apply_overrides(cfg, load_toml(config_file))
     if overrides:

@@ -40,12 +40,12 @@ from core.errors import InputError
 from recon.extraction import ExtractionConfig
 from recon.metrics import (
     CHAMFER_L1_TABLE_SCALE,
-    HEADLINE_FSCORE,
+    REPROJECTION_COLUMNS,
     MeshMetrics,
     MetricsConfig,
     evaluate_mesh,
-    fscore_column,
     load_ground_truth,
+    metric_columns,
     worst_case_metrics,
 )
 from recon.refinement import RefineEvaluation, Scorer
@@ -68,7 +68,8 @@ class EvaluationConfig:
     max_objects: int = 0
     """Evaluate at most this many objects per category, the first of the split (0: all)."""
     views: tuple[int, ...] = (1, 2, 3, 5)
-    """Numbers of input views."""
+    """Numbers of input views per prediction, one grid row each (chosen from the views the data
+    set rendered, its ``render.views.count``)."""
     viewpoints: tuple[str, ...] = ("all",)
     """Viewpoint regimes: 'all', 'elevation:LO:HI', 'within:DEG' (see recon/evaluate.py)."""
     seed: int = 0
@@ -392,9 +393,6 @@ def evaluate_runs(
 # Aggregation and tables
 # ---------------------------------------------------------------------------------------------
 
-METRIC_COLUMNS = ("iou", "chamfer_l1", "chamfer_l2", "accuracy", "completeness", "normal_consistency")
-#: The reprojection score of each prediction on its input views (NaN where it could not be computed).
-REPROJECTION_COLUMNS = ("reproj_iou", "reproj_depth")
 
 
 def _mean(values: list[float]) -> float:
@@ -403,14 +401,10 @@ def _mean(values: list[float]) -> float:
     return float(np.mean(finite)) if finite else float("nan")
 
 
-def metric_columns(config: MetricsConfig) -> tuple[str, ...]:
-    return METRIC_COLUMNS + (HEADLINE_FSCORE,) + tuple(fscore_column(t) for t in config.fscore_thresholds)
-
-
 def summarize(rows: list[dict[str, Any]], runs: list[RunHandle], config: EvaluationConfig, data_id: str,
               names: dict[str, str]) -> dict[str, Any]:
     """Per run and cell: per-category means, the class mean (OccNet's), empty / failed counts."""
-    columns = metric_columns(config.metrics)
+    columns = metric_columns(config.metrics.fscore_thresholds)
     if config.reprojection or config.refine.variants:
         columns += REPROJECTION_COLUMNS
     results: dict[str, Any] = {}

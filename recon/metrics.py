@@ -72,11 +72,7 @@ class MeshMetrics:
 
     def as_row(self) -> dict[str, float]:
         """Flat columns for a CSV row (F-scores as ``fscore@<τ>``, and ``fscore``: the first threshold's)."""
-        row: dict[str, float] = {
-            "iou": self.iou, "chamfer_l1": self.chamfer_l1, "chamfer_l2": self.chamfer_l2,
-            "accuracy": self.accuracy, "completeness": self.completeness,
-            "normal_consistency": self.normal_consistency,
-        }
+        row: dict[str, float] = {column: getattr(self, column) for column in MESH_METRIC_COLUMNS}
         row.update({fscore_column(t): v for t, v in self.fscore.items()})
         if self.fscore:
             row[HEADLINE_FSCORE] = next(iter(self.fscore.values()))
@@ -86,6 +82,21 @@ class MeshMetrics:
 
 #: Column of the headline F-score: the one at the first of ``MetricsConfig.fscore_thresholds``.
 HEADLINE_FSCORE = "fscore"
+
+# The metric columns of a per-object evaluation row, listed once (evaluation, study records and
+# tables read these names):
+#: OccNet's mesh metrics (the fields of :class:`MeshMetrics`), before the F-scores
+MESH_METRIC_COLUMNS = ("iou", "chamfer_l1", "chamfer_l2", "accuracy", "completeness", "normal_consistency")
+#: how well a prediction explains its input views (:mod:`recon.refinement`; NaN where not computed)
+REPROJECTION_COLUMNS = ("reproj_iou", "reproj_depth")
+#: mean rotation error of the given camera poses, before and after pose refinement (noisy-pose regimes)
+POSE_COLUMNS = ("pose_error_deg", "pose_error_after_deg")
+
+
+def metric_columns(thresholds: tuple[float, ...]) -> tuple[str, ...]:
+    """The mesh metric columns for F-score ``thresholds``: :data:`MESH_METRIC_COLUMNS`, the
+    headline F-score, then ``fscore@<τ>`` per threshold."""
+    return MESH_METRIC_COLUMNS + (HEADLINE_FSCORE,) + tuple(fscore_column(t) for t in thresholds)
 
 
 def fscore_column(threshold: float) -> str:

@@ -14,15 +14,31 @@ a zero feature from that view (its p' and t are still used), see :mod:`recon.geo
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
 
 import torch
 import torch.nn as nn
 
-from recon.config import GLOBAL_FEATURE, PIXEL_ALIGNED, ModelConfig
+from recon.config import MODEL_SPECS, ModelConfig
 from recon.decoders import ConditionalOccupancyDecoder, PointFeatureMLP
 from recon.encoders import GlobalEncoder, UNetFeatureEncoder
 from recon.geometry import camera_centres, project_to_pixels, sample_features, world_to_camera
+
+
+@runtime_checkable
+class OccupancyModel(Protocol):
+    """What training, evaluation and refinement call on every model of :data:`recon.config.MODELS`."""
+
+    def encode(self, images: torch.Tensor, K: torch.Tensor, T: torch.Tensor) -> Any:
+        """images (B, V, 3, H, W) in [0, 1], K (B, V, 3, 3) pixels, T (B, V, 3, 4) world→camera → a code."""
+
+    def decode(self, code: Any, points: torch.Tensor) -> torch.Tensor:
+        """points (B, N, 3), world (normalized object) frame → occupancy logits (B, N)."""
+
+    def __call__(self, images: torch.Tensor, K: torch.Tensor, T: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+        """decode(encode(images, K, T), points)."""
 
 
 def check_views(images: torch.Tensor, K: torch.Tensor, T: torch.Tensor) -> None:
@@ -93,10 +109,11 @@ class PixelAlignedOccupancy(nn.Module):
 
     def __init__(self, cfg: ModelConfig):
         super().__init__()
-        if cfg.name not in PIXEL_ALIGNED:
+        spec = MODEL_SPECS[cfg.name]
+        if spec.family != "pixel-aligned":
             raise ValueError(f"not a pixel-aligned model: {cfg.name!r}")
-        self.use_camera_centre = cfg.name in ("p+c", "3d43d")
-        self.use_variance = cfg.name == "3d43d"
+        self.use_camera_centre = "camera_centre" in spec.options
+        self.use_variance = "variance" in spec.options
         self.variance = cfg.variance
         C, D = cfg.feature_channels, cfg.hidden_dim
         self.encoder = UNetFeatureEncoder(cfg.backbone, C, cfg.unet_decoder_channels, cfg.encoder_weights)
@@ -144,9 +161,10 @@ class GlobalFeatureOccupancy(nn.Module):
 
     def __init__(self, cfg: ModelConfig):
         super().__init__()
-        if cfg.name not in GLOBAL_FEATURE:
+        spec = MODEL_SPECS[cfg.name]
+        if spec.family != "global-feature":
             raise ValueError(f"not an OccNet model: {cfg.name!r}")
-        self.view_centric = cfg.name == "occnet-v"
+        self.view_centric = "view_centric" in spec.options
         self.encoder = GlobalEncoder(cfg.global_backbone, cfg.global_dim, cfg.encoder_weights, cfg.global_norm)
         self.decoder = ConditionalOccupancyDecoder(3, cfg.global_dim, cfg.hidden_dim, cfg.decoder_blocks)
 
@@ -167,7 +185,7 @@ class GlobalFeatureOccupancy(nn.Module):
 
 
 def build_model(cfg: ModelConfig) -> nn.Module:
-    """The model named by ``cfg.name``."""
-    if cfg.name in PIXEL_ALIGNED:
-        return PixelAlignedOccupancy(cfg)
-    return GlobalFeatureOccupancy(cfg)
+    """The model named by ``cfg.name``: its :class:`recon.config.ModelSpec`'s builder (an
+    ``nn.Module`` that is an :class:`OccupancyModel`)."""
+    module, _, name = MODEL_SPECS[cfg.name].builder.partition(":")
+    return getattr(importlib.import_module(module), name)(cfg)

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from core.errors import InputError
+from recon.metrics import REPROJECTION_COLUMNS
 from render.refine import RefineConfig
 
 logger = logging.getLogger(__name__)
@@ -104,7 +105,7 @@ def reprojection_columns(scorer: Scorer, mesh, views) -> dict[str, float]:
 
     renderer = scorer.renderer
     if renderer is None or views is None:
-        return {"reproj_iou": float("nan"), "reproj_depth": float("nan")}
+        return dict.fromkeys(REPROJECTION_COLUMNS, float("nan"))
     vertices = np.zeros((0, 3)) if mesh is None else np.asarray(mesh.vertices)
     faces = np.zeros((0, 3), np.int64) if mesh is None else np.asarray(mesh.faces)
     score = score_mesh(renderer, vertices, faces, views)

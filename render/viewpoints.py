@@ -46,7 +46,7 @@ class ViewpointConfig:
     kind: Literal["sphere", "ring", "r2n2", "band", "poses"] = "sphere"
     """Sampler: sphere (uniform), ring (fixed elevation), r2n2 (Choy et al.), band (elevation range), poses (JSON file)."""
     count: int = 24
-    """Number of views per object (ignored by kind=poses, which renders every pose of the file)."""
+    """Views rendered per object (ignored by kind=poses, which renders every pose of the file)."""
     distance: float = 2.0
     """Camera distance from the origin, normalized units (sphere, ring, band)."""
     elevation_deg: float = 30.0

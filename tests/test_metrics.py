@@ -128,3 +128,15 @@ def test_load_ground_truth_round_trip(tmp_path):
     (tmp_path / "obj" / "pointcloud.npz").unlink()
     with pytest.raises(InputError, match="missing ground-truth file"):
         load_ground_truth(tmp_path / "obj")
+
+
+def test_metric_columns_are_listed_once():
+    from recon.metrics import HEADLINE_FSCORE, MESH_METRIC_COLUMNS, metric_columns, worst_case_metrics
+    from recon.tables import METRIC_GROUPS
+
+    thresholds = (0.02, 0.01)  # unsorted: the headline is still the first one's
+    row = worst_case_metrics(thresholds).as_row()
+    assert set(row) - {"empty"} == set(metric_columns(thresholds))
+    assert metric_columns(thresholds)[len(MESH_METRIC_COLUMNS)] == HEADLINE_FSCORE
+    assert row[HEADLINE_FSCORE] == row["fscore@0.02"]
+    assert {g.key for g in METRIC_GROUPS} <= set(MESH_METRIC_COLUMNS)  # tables show a subset, by these names

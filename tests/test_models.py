@@ -31,10 +31,26 @@ def views(B: int = 2, V: int = 3, seed: int = 0):
     return images, K.expand(B, V, 3, 3).clone(), T.expand(B, V, 3, 4).clone(), points
 
 
+def test_the_model_table_is_the_one_source():
+    from typing import get_args
+
+    from recon.config import MODEL_DISPLAY_NAMES, MODEL_SPECS, MODELS, ModelName
+
+    assert set(get_args(ModelName)) == set(MODEL_NAMES) == set(MODEL_SPECS) == set(MODEL_DISPLAY_NAMES)
+    assert [m.display for m in MODELS] == ["OccNet", "OccNet-v", "P", "P+C", "3D43D"]  # the paper's columns
+    assert resolve_config("cpu", "occnet").data.num_views == 1  # a row's overrides apply
+    assert resolve_config("cpu", "3d43d").data.num_views == 4
+    with pytest.raises(InputError, match="unknown model 'pix2vox'"):
+        resolve_config("cpu", "pix2vox")
+
+
 @pytest.mark.parametrize("name", MODEL_NAMES)
 def test_shapes_and_encode_decode_equals_forward(name):
+    from recon.models import OccupancyModel
+
     torch.manual_seed(0)
     model = tiny(name).eval()
+    assert isinstance(model, OccupancyModel)
     images, K, T, points = views()
     with torch.no_grad():
         out = model(images, K, T, points)
