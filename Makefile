@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 PYTEST_ARGS ?=
 
-.PHONY: setup demo test bench bench-peers clean-venv llvm
+.PHONY: setup demo test test-loop bench bench-peers clean-venv llvm
 
 setup: $(STAMP)
 
@@ -37,6 +37,15 @@ demo: setup
 
 test: setup
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+# The whole suite N times in a row (default 10), a log per run in runs/test-loop/; stops at the first failure.
+N ?= 10
+test-loop: setup
+	@mkdir -p runs/test-loop
+	@for i in $$(seq 1 $(N)); do \
+	  $(BIN)/python -m pytest -rf -p no:cacheprovider $(PYTEST_ARGS) > runs/test-loop/run$$i.log 2>&1; rc=$$?; \
+	  echo "run $$i rc=$$rc $$(tail -1 runs/test-loop/run$$i.log)"; [ $$rc = 0 ] || exit $$rc; \
+	done
 
 bench: setup
 	@for b in benchmarks/bench_*.py; do case $$b in *peers*) continue;; esac; echo "== $$b"; $(BIN)/python $$b || exit 1; done
