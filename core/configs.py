@@ -298,9 +298,14 @@ class StoreOnce(argparse._StoreAction):
         super().__call__(parser, namespace, values, option_string)
 
 
+def _generated_flag(parser: argparse.ArgumentParser, field: str) -> argparse.Action:
+    """The action :func:`add_arguments` made for ``field``."""
+    return next(a for a in parser._actions if a.dest == f"cfg:{field}")
+
+
 def add_alias(parser: argparse.ArgumentParser, alias: str, field: str) -> None:
     """Make ``alias`` (e.g. ``--res``) another name of the generated flag ``--field``; either may be given once."""
-    action = next(a for a in parser._actions if a.dest == f"cfg:{field}")
+    action = _generated_flag(parser, field)
     action.__class__ = StoreOnce
     action.option_strings.append(alias)
     parser._option_string_actions[alias] = action
@@ -309,7 +314,7 @@ def add_alias(parser: argparse.ArgumentParser, alias: str, field: str) -> None:
 
 def add_switch_alias(parser: argparse.ArgumentParser, alias: str, field: str) -> None:
     """Make ``alias`` / ``--no-<alias>`` other names of the generated on/off flag ``--field``."""
-    action = next(a for a in parser._actions if a.dest == f"cfg:{field}")
+    action = _generated_flag(parser, field)
     negative = "--no-" + alias[2:]
     for name in (alias, negative):
         action.option_strings.append(name)

@@ -25,7 +25,7 @@ import numpy as np
 import yaml
 
 from core.atomic import atomic_dir, output_lock, remove_stale_temporaries, write_json, write_text
-from core.configs import config_id, to_dict
+from core.configs import apply_overrides, config_id, to_dict
 from core.errors import InputError
 from core.workers import run_in_workers
 from render import layout
@@ -132,8 +132,6 @@ def stored_config(data: dict[str, Any], where: str | Path = DATASET_FILE) -> Dat
     """The DatasetConfig of a ``dataset.json`` "config": generator 4's nested form, or the flat one
     of generators <= 3 (``resolution``, ``views``, ``sampler`` ...; their colour pass used
     Mitsuba's Gaussian filter, and generator 2 knew only the constant r2n2 framing)."""
-    from core.configs import apply_overrides
-
     data = dict(data)
     if "render" not in data:
         render: dict[str, Any] = {"pixel_filter": "gaussian", "views.r2n2_framing": "fixed"}
@@ -160,9 +158,9 @@ def check_config(cfg: DatasetConfig) -> None:
     if cfg.per_category < 0 or (cfg.per_category == 0 and cfg.source == "procedural"):
         raise InputError(f"per_category must be >= 1 for procedural data (0 = all found only for files), got {cfg.per_category}")
     r = cfg.render
-    if r.views.count < 1 or min(r.width, r.height) < 8 or r.spp < 1:
-        raise InputError(f"need render.views.count >= 1, render.width and render.height >= 8, render.spp >= 1; "
-                         f"got {r.views.count}, {r.width}x{r.height}, {r.spp}")
+    if r.views.count < 1 or min(r.width, r.height) < 8:
+        raise InputError(f"need render.views.count >= 1 and render.width, render.height >= 8; "
+                         f"got {r.views.count}, {r.width}x{r.height}")
     if r.views.kind == "poses":
         raise InputError("render.views.kind = poses renders the same poses for every object; a data set needs a sampler "
                          "(sphere, ring, r2n2, band)")
