@@ -8,8 +8,14 @@ runs what is not cached yet and writes ``results.json`` and the report.  Folders
     <cache>/train/<model>-<id>/run/    training runs, shared by every study with the same training
                                        config and data set (a refinement study reuses the models
                                        of the unseen-categories study)
-    <out>/<study>/evaluate/<model>-<cell>-<id>/   one evaluation per model × grid cell
+    <cache>/evaluate/<model>-<cell>-<id>/   one evaluation per model × grid cell, shared by every
+                                       study that evaluates the same run on the same objects in the
+                                       same way (a re-run of unseen-categories reuses the gap
+                                       sweep's baseline evaluations)
     <out>/<study>/results.json, report.md, report.html, plots/, figures/
+
+Studies run before evaluations moved into the cache kept them in ``<out>/<study>/evaluate/``;
+moving those folders into ``<cache>/evaluate/`` lets the next run reuse them (ids are unchanged).
 """
 
 from __future__ import annotations
@@ -66,7 +72,7 @@ class StudyPlan:
         if self.eval_dataset is not self.dataset:
             out.append((self.eval_dataset, self.cache))
         out += [(t.stage, self.cache) for t in self.trains.values()]
-        out += [(e.stage, self.folder) for e in self.evals]
+        out += [(e.stage, self.cache) for e in self.evals]
         return out
 
 
@@ -239,7 +245,7 @@ def collect_records(plan: StudyPlan, data_root: Path, seen: set[str]) -> list[di
     metric_keys = set(MESH_METRIC_COLUMNS + REPROJECTION_COLUMNS + POSE_COLUMNS)
     records = []
     for ev in plan.evals:
-        for row in _read_rows(ev.stage.folder(plan.folder)):
+        for row in _read_rows(ev.stage.folder(plan.cache)):
             _, refined, variant = row["run"].partition("+refine-")
             rec: dict[str, Any] = {
                 "model": f"{ev.model}+refine-{variant}" if refined else ev.model, "category": names.get(row["category"], row["category"]),
@@ -306,7 +312,7 @@ def run_study(plan: StudyPlan, workers: int = 2, progress: bool = True, until: s
         return {"study": cfg.name, "stopped_after": "train", "runs": {m: str(d) for m, d in run_dirs.items()}}
     categories, seen = _categories(cfg, eval_root)
     for ev in plan.evals:
-        _evaluate(ev, plan.folder, run_dirs[ev.model], eval_root, categories, progress, cfg.executor, workers)
+        _evaluate(ev, plan.cache, run_dirs[ev.model], eval_root, categories, progress, cfg.executor, workers)
     records = collect_records(plan, eval_root, seen)
     qualitative = qualitative_figures(plan, run_dirs, eval_root, categories, seen, progress=progress)
     results = {

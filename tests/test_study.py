@@ -96,18 +96,26 @@ def test_second_run_recomputes_nothing(finished):
     assert _markers(tmp) == before
 
 
-def test_another_study_reuses_trained_runs_and_until_stops_after_training(finished, tmp_path):
+def test_another_study_reuses_trained_runs_and_evaluations_and_until_stops_after_training(finished, tmp_path):
     tmp, plan, _ = finished
     text = TINY.replace('name = "tiny"', 'name = "other"').replace("views = [1, 2]", "views = [2]")
     other = plan_study(load_study(_write(tmp_path, text, "other.toml")), tmp_path / "out", plan.cache)
     assert all(t.stage.is_done(other.cache) for t in other.trains.values())  # trained once, shared
-    assert not any(e.stage.is_done(other.folder) for e in other.evals)
+    # the same run evaluated on the same objects in the same way: evaluated once, shared too
+    shared = {e.stage.id for e in plan.evals}
+    assert all(e.stage.id in shared and e.stage.is_done(other.cache) for e in other.evals)
     stopped = run_study(other, workers=1, progress=False, until="train")
     assert stopped["stopped_after"] == "train" and set(stopped["runs"]) == {"3d43d", "occnet"}
     assert not (other.folder / "results.json").exists()
-    assert not any(e.stage.is_done(other.folder) for e in other.evals)
     with pytest.raises(InputError, match="until must be"):
         run_study(other, until="evaluate-ish")
+    before = _markers(plan.cache)
+    results = run_study(other, workers=1, progress=False)
+    assert _markers(plan.cache) == before  # the report of the other study recomputed nothing
+    assert {(r["model"], r["views"]) for r in results["records"]} == {("3d43d", 2), ("occnet", 2)}
+    more = text.replace("max_objects = 1", "max_objects = 2")  # other objects: evaluated anew
+    third = plan_study(load_study(_write(tmp_path, more, "third.toml")), tmp_path / "out", plan.cache)
+    assert not any(e.stage.is_done(third.cache) for e in third.evals)
 
 
 def test_changing_one_model_retrains_only_that_model(finished):
