@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 PYTEST_ARGS ?=
 
-.PHONY: setup demo test test-loop bench bench-peers clean-venv llvm
+.PHONY: setup demo test test-loop studies bench bench-peers clean-venv llvm
 
 setup: $(STAMP)
 
@@ -46,6 +46,14 @@ test-loop: setup
 	  $(BIN)/python -m pytest -rf -p no:cacheprovider $(PYTEST_ARGS) > runs/test-loop/run$$i.log 2>&1; rc=$$?; \
 	  echo "run $$i rc=$$rc $$(tail -1 runs/test-loop/run$$i.log)"; [ $$rc = 0 ] || exit $$rc; \
 	done
+
+# Issue 13's measurements: the gap sweep, then every shipped paper-table study, one after another
+# (runs/studies, cache in runs/cache). Many CPU hours; every stage is cached, so running it again
+# resumes where the last run stopped. STUDIES=... runs a subset.
+STUDIES ?= unseen-categories ablation view-count refinement seen-categories viewpoint
+studies: setup
+	$(BIN)/3d43d sweep studies/gap.toml
+	@for s in $(STUDIES); do echo "== study $$s"; $(BIN)/3d43d study studies/$$s.toml || exit 1; done
 
 bench: setup
 	@for b in benchmarks/bench_*.py; do case $$b in *peers*) continue;; esac; echo "== $$b"; $(BIN)/python $$b || exit 1; done
