@@ -67,6 +67,10 @@ class SweepConfig:
     """Dotted overrides of the base study applied to every variant."""
     variants: tuple[SweepVariant, ...] = ()
     """The variants; the first is the baseline."""
+    noise_variant: str = ""
+    """A variant that repeats the baseline with another seed (empty: none). Its difference from
+    the baseline is one sample of run-to-run noise; the report sets in italics every other
+    difference no larger than it (same model and column)."""
 
 
 def _merge(common: dict[str, Any], own: dict[str, Any]) -> dict[str, Any]:
@@ -93,6 +97,9 @@ def load_sweep(path: str | Path) -> tuple[SweepConfig, dict[str, StudyConfig]]:
     names = [v.name for v in cfg.variants]
     if len(set(names)) != len(names) or not all(names):
         raise InputError(f"variant names must be non-empty and distinct, got {names}", path)
+    if cfg.noise_variant and cfg.noise_variant not in names[1:]:
+        raise InputError(f"noise_variant {cfg.noise_variant!r} must name a variant other than the baseline "
+                         f"(choose from {', '.join(names[1:]) or 'none'})", path)
     base = (path.parent / cfg.study).resolve()
     studies = {}
     for variant in cfg.variants:
@@ -143,6 +150,16 @@ def sweep_table(cfg: SweepConfig, summaries: dict[str, dict[str, Any]]) -> str:
     keys = sorted({k for s in summaries.values() for m in s["metrics"].values() for k in m},
                   key=lambda k: (not k.startswith("iou"), k))
     base = summaries.get(cfg.variants[0].name)
+    noise = summaries.get(cfg.noise_variant) if cfg.noise_variant else None
+
+    def within_noise(m: str, k: str, value: float | None) -> bool:
+        if noise is None or base is None or value is None:
+            return False
+        ref, repeat = base["metrics"].get(m, {}).get(k), noise["metrics"].get(m, {}).get(k)
+        if ref is None or repeat is None:
+            return False
+        return abs(value - ref) <= abs(repeat - ref)
+
     names = {"iou": "IoU", "fscore": "F@1%"}
     header = ["factor", "variant"] + [f"{model_label(m)} {names[k.split('@')[0]]} {k.split('@')[1]}"
                                       for m in models for k in keys]
@@ -156,7 +173,11 @@ def sweep_table(cfg: SweepConfig, summaries: dict[str, dict[str, Any]]) -> str:
             for m in models:
                 for k in keys:
                     ref = None if summary is base or base is None else base["metrics"].get(m, {}).get(k)
-                    cells.append(_fmt(summary["metrics"].get(m, {}).get(k), ref))
+                    value = summary["metrics"].get(m, {}).get(k)
+                    text = _fmt(value, ref)
+                    if summary is not base and summary is not noise and within_noise(m, k, value):
+                        text = f"*{text}*"
+                    cells.append(text)
             minutes = [f"{s['name']} {s['seconds'] / 60:.0f}" for s in summary["stages"] if s["kind"] == "train"]
             cells.append(", ".join(minutes))
         lines.append("| " + " | ".join(cells) + " |")
@@ -178,7 +199,10 @@ def write_sweep_report(cfg: SweepConfig, folder: Path, summaries: dict[str, dict
             f"Base study `{cfg.study}`; every number is the mean over the unseen categories of the "
             "per-category means (as the study reports); in brackets the difference from the baseline "
             f"`{cfg.variants[0].name}`. Each variant's full report is in its study folder.\n\n"
-            f"{sweep_table(cfg, summaries)}\n\n## Variants\n\n{described}{failed}\n")
+            + (f"`{cfg.noise_variant}` repeats the baseline with another seed: its difference is one sample "
+               "of training noise, and every other difference no larger than it (same model and column) "
+               "is in *italics*.\n\n" if cfg.noise_variant else "")
+            + f"{sweep_table(cfg, summaries)}\n\n## Variants\n\n{described}{failed}\n")
     write_json(folder / "results.json", {"sweep": cfg.name, "variants": summaries, "errors": errors})
     write_text(folder / "report.md", text)
     return folder / "report.md"

@@ -7,7 +7,7 @@ import json
 import pytest
 
 from pipelines.cli import main
-from pipelines.sweep import load_sweep, run_sweep
+from pipelines.sweep import SweepConfig, SweepVariant, load_sweep, run_sweep, sweep_table
 from core.errors import InputError
 from test_study import TINY
 
@@ -54,9 +54,10 @@ def test_sweep_runs_each_variant_once_and_tabulates_the_difference(tmp_path, cap
     assert "Wall time per stage" in study and "train occnet" in study and "Command: `3d43d sweep" in study
     # the two variants share the data set; the second run recomputes nothing
     assert len(list((tmp_path / "cache" / "datasets").iterdir())) == 1
-    marks = {p: p.stat().st_mtime_ns for p in (tmp_path / "out").rglob("stage.json")}
+    marks = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("stage.json")}
+    assert len(marks) == 5  # data set, two trainings, two evaluations
     assert main(argv) == 0
-    assert marks == {p: p.stat().st_mtime_ns for p in (tmp_path / "out").rglob("stage.json")}
+    assert marks == {p: p.stat().st_mtime_ns for p in tmp_path.rglob("stage.json")}
 
 
 def test_bad_sweeps_fail_before_any_work(tmp_path):
@@ -73,3 +74,16 @@ def test_bad_sweeps_fail_before_any_work(tmp_path):
     with pytest.raises(InputError, match="unknown variants"):
         run_sweep(cfg, studies, tmp_path / "out", tmp_path / "cache", only=("nope",))
     assert not (tmp_path / "out").exists() and not (tmp_path / "cache").exists()
+
+
+def test_differences_within_the_seed_variants_own_are_in_italics(tmp_path):
+    cfg = SweepConfig(name="s", variants=tuple(SweepVariant(n) for n in ("base", "seed", "small", "large")),
+                      noise_variant="seed")
+    iou = {"base": 0.40, "seed": 0.41, "small": 0.395, "large": 0.45}
+    summaries = {n: {"metrics": {"3d43d": {"iou@1v": v}}, "stages": []} for n, v in iou.items()}
+    rows = {line.split("|")[2].strip(): line.split("|")[3].strip() for line in sweep_table(cfg, summaries).splitlines()[2:]}
+    assert rows["`base`"] == "0.400" and rows["`seed`"] == "0.410 (+0.010)"  # the yardstick itself: plain
+    assert rows["`small`"] == "*0.395 (-0.005)*" and rows["`large`"] == "0.450 (+0.050)"
+    for name in ("base", "nope"):  # the yardstick must be another variant of the sweep
+        with pytest.raises(InputError, match="noise_variant"):
+            load_sweep(_write(tmp_path, f'noise_variant = "{name}"\n' + SWEEP))
