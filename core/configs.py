@@ -216,6 +216,15 @@ def load_toml(path: str | Path) -> dict[str, Any]:
         raise InputError(f"not valid TOML: {exc}", path) from None
 
 
+def merge_tables(base: dict[str, Any], own: dict[str, Any]) -> dict[str, Any]:
+    """``base`` updated with ``own``, tables (dicts) merged key by key at every depth; any other
+    value of ``own`` (lists included) replaces the base's. Neither argument is changed."""
+    out = dict(base)
+    for key, value in own.items():
+        out[key] = merge_tables(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
 def load_config_file(cls: type[T], path: str | Path) -> T:
     """A ``cls`` config read from the TOML file ``path``; errors name the file and the dotted key apart
     (``cfg.toml: unknown config key 'hieght' ...``)."""

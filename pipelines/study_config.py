@@ -14,6 +14,11 @@ model fails before any work starts.  Example (``studies/unseen-categories.toml``
 
     [evaluation]
     views = [1, 5]
+
+A study can start from another: ``extends = "unseen-categories.toml"`` (relative to the file)
+takes that study's settings and applies this file's on top, table by table (``[dataset]``,
+``[eval_dataset]``, ``[evaluation]``... merge key by key; lists and plain values replace). Studies
+that must share data sets and trained runs say so this way instead of copying the tables.
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from core.configs import apply_overrides, from_dict, load_toml
+from core.configs import apply_overrides, from_dict, load_toml, merge_tables
 from core.errors import InputError
 from pipelines.dataset import DatasetConfig
 from recon.config import MODEL_NAMES, PRESETS
@@ -106,9 +111,23 @@ def check_study(cfg: StudyConfig) -> None:
         raise InputError("evaluation.categories is set by the study: use test_categories / scope.seen_categories")
 
 
-def load_study(path: str | Path, overrides: dict[str, Any] | None = None) -> StudyConfig:
-    """Read and check a study file; ``overrides`` are dotted keys applied on top."""
+def study_tables(path: str | Path, _chain: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """The tables of a study file with its ``extends`` chain resolved (the base's, then this file's)."""
+    path = Path(path).resolve()
+    if path in _chain:
+        raise InputError("extends makes a cycle: " + " -> ".join(p.name for p in (*_chain, path)), _chain[0])
     data = load_toml(path)
+    base = data.pop("extends", None)
+    if base is None:
+        return data
+    if not isinstance(base, str) or not base:
+        raise InputError(f"extends must name a study file, got {base!r}", path)
+    return merge_tables(study_tables(path.parent / base, (*_chain, path)), data)
+
+
+def load_study(path: str | Path, overrides: dict[str, Any] | None = None) -> StudyConfig:
+    """Read and check a study file (its ``extends`` chain resolved); ``overrides`` are dotted keys applied on top."""
+    data = study_tables(path)
     try:
         cfg = from_dict(StudyConfig, data)
         if overrides:

@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from core.atomic import write_json, write_text
-from core.configs import from_dict, load_toml
+from core.configs import from_dict, load_toml, merge_tables
 from core.errors import InputError
 from pipelines.study_config import StudyConfig, load_study
 
@@ -73,14 +73,6 @@ class SweepConfig:
     difference no larger than it (same model and column)."""
 
 
-def _merge(common: dict[str, Any], own: dict[str, Any]) -> dict[str, Any]:
-    """``common`` updated with ``own``; dict values (``train``, ``eval_dataset``) merge key by key."""
-    out = dict(common)
-    for key, value in own.items():
-        out[key] = {**out[key], **value} if isinstance(value, dict) and isinstance(out.get(key), dict) else value
-    return out
-
-
 def load_sweep(path: str | Path) -> tuple[SweepConfig, dict[str, StudyConfig]]:
     """Read a sweep file and the study of every variant (all checked before any work)."""
     from pipelines.study import plan_study
@@ -103,7 +95,7 @@ def load_sweep(path: str | Path) -> tuple[SweepConfig, dict[str, StudyConfig]]:
     base = (path.parent / cfg.study).resolve()
     studies = {}
     for variant in cfg.variants:
-        overrides = _merge(cfg.set, variant.set)
+        overrides = merge_tables(cfg.set, variant.set)  # train / eval_dataset tables merge key by key
         overrides["name"] = f"{cfg.name}-{variant.name}"
         try:
             studies[variant.name] = load_study(base, overrides)
@@ -152,13 +144,9 @@ def sweep_table(cfg: SweepConfig, summaries: dict[str, dict[str, Any]]) -> str:
     base = summaries.get(cfg.variants[0].name)
     noise = summaries.get(cfg.noise_variant) if cfg.noise_variant else None
 
-    def within_noise(m: str, k: str, value: float | None) -> bool:
-        if noise is None or base is None or value is None:
-            return False
-        ref, repeat = base["metrics"].get(m, {}).get(k), noise["metrics"].get(m, {}).get(k)
-        if ref is None or repeat is None:
-            return False
-        return abs(value - ref) <= abs(repeat - ref)
+    def within_noise(m: str, k: str, value: float | None, ref: float | None) -> bool:
+        repeat = None if noise is None else noise["metrics"].get(m, {}).get(k)
+        return None not in (value, ref, repeat) and abs(value - ref) <= abs(repeat - ref)
 
     names = {"iou": "IoU", "fscore": "F@1%"}
     header = ["factor", "variant"] + [f"{model_label(m)} {names[k.split('@')[0]]} {k.split('@')[1]}"
@@ -175,7 +163,7 @@ def sweep_table(cfg: SweepConfig, summaries: dict[str, dict[str, Any]]) -> str:
                     ref = None if summary is base or base is None else base["metrics"].get(m, {}).get(k)
                     value = summary["metrics"].get(m, {}).get(k)
                     text = _fmt(value, ref)
-                    if summary is not base and summary is not noise and within_noise(m, k, value):
+                    if summary is not noise and within_noise(m, k, value, ref):
                         text = f"*{text}*"
                     cells.append(text)
             minutes = [f"{s['name']} {s['seconds'] / 60:.0f}" for s in summary["stages"] if s["kind"] == "train"]

@@ -154,3 +154,13 @@ def test_atomic_writes_get_the_umask_mode_not_the_temporary_one(tmp_path):
     assert mode("a.json") == mode("b.npz") == 0o644
     assert mode("folder") == 0o755
     assert mode("private.json") == 0o600
+
+
+def test_merge_tables_merges_at_every_depth_and_replaces_lists():
+    from core.configs import merge_tables
+
+    base = {"a": 1, "t": {"x": 1, "inner": {"p": 1, "q": 2}}, "l": [1, 2]}
+    own = {"t": {"inner": {"q": 3}, "y": 2}, "l": [3], "b": 4}
+    assert merge_tables(base, own) == {"a": 1, "t": {"x": 1, "y": 2, "inner": {"p": 1, "q": 3}}, "l": [3], "b": 4}
+    assert base == {"a": 1, "t": {"x": 1, "inner": {"p": 1, "q": 2}}, "l": [1, 2]}  # neither input changed
+    assert own == {"t": {"inner": {"q": 3}, "y": 2}, "l": [3], "b": 4}

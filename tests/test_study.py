@@ -199,6 +199,36 @@ def test_a_plan_the_data_cannot_satisfy_fails_at_dry_run(tmp_path, capsys, old, 
     assert not (tmp_path / "o").exists() and not (tmp_path / "c").exists()
 
 
+def test_extends_takes_the_base_study_and_merges_tables_key_by_key(tmp_path):
+    _write(tmp_path)
+    child = 'extends = "tiny.toml"\nname = "child"\n\n[dataset]\nper_category = 6\n\n[evaluation]\nviews = [2]\n'
+    cfg = load_study(_write(tmp_path, child, "child.toml"))
+    base = load_study(tmp_path / "tiny.toml")
+    assert cfg.name == "child" and cfg.dataset.per_category == 6 and cfg.evaluation.views == (2,)
+    # everything else of a merged table is the base's, down to nested tables
+    assert cfg.dataset.render == base.dataset.render and cfg.dataset.categories == base.dataset.categories
+    assert cfg.evaluation.max_objects == base.evaluation.max_objects and cfg.models == base.models
+    for text, message in (('extends = "nope.toml"\n', "nope.toml: no such config file"),
+                          ('extends = 3\n', "extends must name a study file"),
+                          ('extends = "loop.toml"\n', "extends makes a cycle: loop.toml -> loop.toml")):
+        with pytest.raises(InputError, match=message):
+            load_study(_write(tmp_path, text, "loop.toml"))
+
+
+def test_shipped_studies_that_promise_to_share_runs_plan_the_same_data_and_runs(tmp_path):
+    from pathlib import Path
+
+    studies = Path(__file__).resolve().parent.parent / "studies"
+    plans = {name: plan_study(load_study(studies / f"{name}.toml"), tmp_path / "out", tmp_path / "cache")
+             for name in ("unseen-categories", "ablation", "view-count", "refinement")}
+    assert len({p.dataset.id for p in plans.values()}) == 1
+    assert plans["ablation"].eval_dataset.id == plans["refinement"].eval_dataset.id == plans["unseen-categories"].eval_dataset.id
+    runs = {model: t.stage.id for p in plans.values() for model, t in p.trains.items()}
+    for p in plans.values():  # a model is trained once for all four
+        assert all(runs[model] == t.stage.id for model, t in p.trains.items())
+    assert set(plans["view-count"].trains) <= set(plans["unseen-categories"].trains) | set(plans["ablation"].trains)
+
+
 def test_dry_run_prints_plan(tmp_path, capsys):
     assert main(["study", str(_write(tmp_path)), "--out", str(tmp_path / "o"), "--cache", str(tmp_path / "c"), "--dry-run"]) == 0
     out = capsys.readouterr().out
