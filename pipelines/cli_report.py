@@ -10,12 +10,16 @@ HELP = "rebuild report.md / report.html of a finished study from its results.jso
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("study_dir", type=Path, help="the study's output folder (holds results.json)")
+    parser.add_argument("--paper", metavar="TABLE,...", default=None,
+                        help="the paper's tables to set beside the study's numbers (table-2, table-3, table-4, "
+                             "table-4-1v, table-4-5v, table-5; default: those the study file names)")
 
 
 def run(args: argparse.Namespace) -> int:
     from pipelines.report import build_report, headline, load_results
 
-    paths = build_report(args.study_dir)
+    tables = None if args.paper is None else tuple(t for t in args.paper.split(",") if t)
+    paths = build_report(args.study_dir, paper_tables=tables)
     results = load_results(args.study_dir)
     print(headline_text(headline(results["records"], seen=None)))
     print(f"report: {paths['md']}\n        {paths['html']}")

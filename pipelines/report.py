@@ -256,10 +256,19 @@ def _sections(records: list[dict]) -> list[tuple[str, Cell, bool | None]]:
     return out
 
 
-def build_report(study_dir: str | Path) -> dict[str, Path]:
-    """Write ``report.md``, ``report.html`` and ``plots/*.png`` from ``results.json``."""
+def build_report(study_dir: str | Path, paper_tables: tuple[str, ...] | None = None) -> dict[str, Path]:
+    """Write ``report.md``, ``report.html`` and ``plots/*.png`` from ``results.json``.
+
+    ``paper_tables``: the paper's tables to set beside the study's numbers (None: those the study
+    config names, :attr:`pipelines.study_config.StudyConfig.paper_tables`).
+    """
+    from pipelines.paper import paper_section, resolve_paper_tables
+
     study_dir = Path(study_dir)
     results = load_results(study_dir)
+    if paper_tables is None:
+        paper_tables = tuple(results.get("config", {}).get("paper_tables", ()))
+    resolve_paper_tables(paper_tables)  # an unknown name fails before anything is written
     records = results["records"]
     if not records:
         raise InputError("results.json has no records", study_dir / "results.json")
@@ -293,6 +302,7 @@ def build_report(study_dir: str | Path) -> dict[str, Path]:
                + ", ".join(f"{model_label(m)}: {n}" for m, n in failures.items()), ""]
     for title, cell, seen in _sections(records):
         md += [f"## {title}", "", paper_table(records, cell, seen)]
+    md += paper_section(records, paper_tables)
     md += reprojection_section(records)
     md += ["## Plots", ""]
     for title, path in plots:

@@ -30,6 +30,7 @@ from typing import Any, Literal
 from core.configs import apply_overrides, from_dict, load_toml, merge_tables
 from core.errors import InputError
 from pipelines.dataset import DatasetConfig
+from pipelines.paper import resolve_paper_tables
 from recon.config import MODEL_NAMES, PRESETS
 from recon.evaluate import EvaluationConfig
 
@@ -89,6 +90,10 @@ class StudyConfig:
     """Which objects are evaluated and shown."""
     executor: ExecutorConfig = field(default_factory=ExecutorConfig)
     """Where data sets are built and objects evaluated (``[executor]`` table, or ``--executor ray``)."""
+    paper_tables: tuple[str, ...] = ()
+    """The paper's tables this study reproduces (``table-2``, ``table-3``, ``table-4``, ``table-4-1v``,
+    ``table-4-5v``, ``table-5``: :data:`pipelines.paper.PAPER_TABLE_GROUPS`); the report sets the
+    paper's numbers beside the study's."""
 
 
 def check_study(cfg: StudyConfig) -> None:
@@ -109,6 +114,7 @@ def check_study(cfg: StudyConfig) -> None:
         raise InputError("train_categories must name at least one category")
     if cfg.evaluation.categories:
         raise InputError("evaluation.categories is set by the study: use test_categories / scope.seen_categories")
+    resolve_paper_tables(cfg.paper_tables)
 
 
 def study_tables(path: str | Path, _chain: tuple[Path, ...] = ()) -> dict[str, Any]:

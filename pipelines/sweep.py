@@ -134,8 +134,10 @@ def _fmt(value: float | None, baseline: float | None = None) -> str:
     return f"{value:.3f} ({value - baseline:+.3f})"
 
 
-def sweep_table(cfg: SweepConfig, summaries: dict[str, dict[str, Any]]) -> str:
-    """Markdown: one row per variant, per model mean unseen IoU and F-score per cell (Δ vs baseline)."""
+def sweep_table(cfg: SweepConfig, summaries: dict[str, dict[str, Any]], paper_tables: tuple[str, ...] = ()) -> str:
+    """Markdown: one row per variant, per model mean unseen IoU and F-score per cell (Δ vs baseline);
+    a last row with the paper's means where ``paper_tables`` (the base study's) have the cell."""
+    from pipelines.paper import paper_mean, resolve_paper_tables
     from pipelines.report import model_label, ordered_models
 
     models = ordered_models({m for s in summaries.values() for m in s["metrics"]})
@@ -169,12 +171,18 @@ def sweep_table(cfg: SweepConfig, summaries: dict[str, dict[str, Any]]) -> str:
             minutes = [f"{s['name']} {s['seconds'] / 60:.0f}" for s in summary["stages"] if s["kind"] == "train"]
             cells.append(", ".join(minutes))
         lines.append("| " + " | ".join(cells) + " |")
+    tables = resolve_paper_tables(paper_tables)
+    if tables:
+        values = [paper_mean(tables, k.split("@")[0], m, int(k.split("@")[1].rstrip("v")), seen=False)
+                  if "/" not in k else None for m in models for k in keys]
+        lines.append("| paper | ShapeNet, 224², ResNet-50, 2000 epochs | " + " | ".join(_fmt(v) for v in values) + " | |")
     return "\n".join(lines)
 
 
 def write_sweep_report(cfg: SweepConfig, folder: Path, summaries: dict[str, dict[str, Any]],
-                       errors: dict[str, str], command: str) -> Path:
-    """``folder/report.md`` and ``folder/results.json`` of the variants done so far."""
+                       errors: dict[str, str], command: str, paper_tables: tuple[str, ...] = ()) -> Path:
+    """``folder/report.md`` and ``folder/results.json`` of the variants done so far; ``paper_tables``:
+    the base study's, for a row of the paper's numbers."""
     from pipelines.provenance import machine_line
 
     described = "\n".join(f"* `{v.name}` ({v.factor}): {v.description or 'as the base study'}"
@@ -190,7 +198,7 @@ def write_sweep_report(cfg: SweepConfig, folder: Path, summaries: dict[str, dict
             + (f"`{cfg.noise_variant}` repeats the baseline with another seed: its difference is one sample "
                "of training noise, and every other difference no larger than it (same model and column) "
                "is in *italics*.\n\n" if cfg.noise_variant else "")
-            + f"{sweep_table(cfg, summaries)}\n\n## Variants\n\n{described}{failed}\n")
+            + f"{sweep_table(cfg, summaries, paper_tables)}\n\n## Variants\n\n{described}{failed}\n")
     write_json(folder / "results.json", {"sweep": cfg.name, "variants": summaries, "errors": errors})
     write_text(folder / "report.md", text)
     return folder / "report.md"
@@ -210,6 +218,7 @@ def run_sweep(
         raise InputError(f"--only names unknown variants {unknown} (choose from {', '.join(studies)})")
     plans = {name: plan_study(study, out, cache) for name, study in studies.items()}  # every plan checked first
     folder = Path(out) / cfg.name
+    paper = studies[cfg.variants[0].name].paper_tables if cfg.variants else ()
     summaries: dict[str, dict[str, Any]] = {}
     errors: dict[str, str] = {}
     for name, plan in plans.items():
@@ -224,6 +233,6 @@ def run_sweep(
         except InputError as exc:
             errors[name] = str(exc)
             log.error("variant %s failed: %s", name, exc)
-        write_sweep_report(cfg, folder, {n: summaries[n] for n in plans if n in summaries}, errors, command)
-    report = write_sweep_report(cfg, folder, {n: summaries[n] for n in plans if n in summaries}, errors, command)
+        write_sweep_report(cfg, folder, {n: summaries[n] for n in plans if n in summaries}, errors, command, paper)
+    report = write_sweep_report(cfg, folder, {n: summaries[n] for n in plans if n in summaries}, errors, command, paper)
     return {"summaries": summaries, "errors": errors, "report": report}

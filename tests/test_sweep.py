@@ -87,3 +87,13 @@ def test_differences_within_the_seed_variants_own_are_in_italics(tmp_path):
     for name in ("base", "nope"):  # the yardstick must be another variant of the sweep
         with pytest.raises(InputError, match="noise_variant"):
             load_sweep(_write(tmp_path, f'noise_variant = "{name}"\n' + SWEEP))
+
+
+def test_paper_row_holds_the_papers_means():
+    cfg = SweepConfig(name="s", variants=(SweepVariant("base"),))
+    summaries = {"base": {"metrics": {"occnet": {"iou@1v": 0.1, "fscore@5v": 0.05}, "3d43d": {"iou@1v": 0.2, "fscore@5v": 0.3}},
+                          "stages": []}}
+    assert "paper" not in sweep_table(cfg, summaries)
+    last = sweep_table(cfg, summaries, ("table-4",)).splitlines()[-1].split("|")
+    # columns: OccNet IoU 1v, OccNet F@1% 5v, 3D43D IoU 1v, 3D43D F@1% 5v (IoU first within a model)
+    assert [c.strip() for c in last[3:7]] == ["0.226", "0.347", "0.356", "0.662"]
