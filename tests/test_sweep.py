@@ -97,3 +97,22 @@ def test_paper_row_holds_the_papers_means():
     last = sweep_table(cfg, summaries, ("table-4",)).splitlines()[-1].split("|")
     # columns: OccNet IoU 1v, OccNet F@1% 5v, 3D43D IoU 1v, 3D43D F@1% 5v (IoU first within a model)
     assert [c.strip() for c in last[3:7]] == ["0.226", "0.347", "0.356", "0.662"]
+
+
+def test_shipped_sweep_loads_and_steps_2x_can_be_seeded_from_steps_4x(tmp_path):
+    """studies/gap.toml plans; its steps-2x runs differ from steps-4x's only in a key a resumed run
+    may change (train.max_steps), so a step-3000 checkpoint of steps-4x resumes into steps-2x."""
+    from pathlib import Path
+
+    from pipelines.study import plan_study
+    from recon.train import RESUMABLE_CHANGES, config_differences
+
+    cfg, studies = load_sweep(Path(__file__).resolve().parents[1] / "studies" / "gap.toml")
+    assert cfg.variants[0].name == "baseline" and cfg.noise_variant == "seed-1"
+    plans = {n: plan_study(studies[n], tmp_path / "out", tmp_path / "cache") for n in ("steps-2x", "steps-4x")}
+    for model in ("3d43d", "occnet"):
+        short, long = plans["steps-2x"].trains[model], plans["steps-4x"].trains[model]
+        assert short.stage.id != long.stage.id and short.stage.inputs["dataset"] == long.stage.inputs["dataset"]
+        assert config_differences(short.config, long.config) == ["train.max_steps"]
+        assert "train.max_steps" in RESUMABLE_CHANGES
+        assert (short.config.train.max_steps, long.config.train.max_steps) == (3000, 6000)
