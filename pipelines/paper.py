@@ -221,10 +221,7 @@ def comparison_lines(records: list[dict], table: PaperTable) -> list[str]:
         return sum(values) / len(values) if len(values) == len(shared) and values else float("nan")
 
     def paper_mean(metric: str, model: str) -> float:
-        values = paper_values(table, metric, model)
-        if printed_mean:
-            return values["mean"]
-        return sum(values[c] for c in shared) / len(shared) if shared else float("nan")
+        return paper_mean_over(table, metric, model, shared)
 
     scope = (f"mean over {len(shared)} categories" if printed_mean
              else f"mean over the {len(shared)} categories both have (the paper's own mean covers {len(table.categories)})")
@@ -266,9 +263,50 @@ def paper_section(records: list[dict], names: tuple[str, ...] | list[str]) -> li
     return lines
 
 
+def paper_mean_over(table: PaperTable, metric: str, model: str, categories: list[str]) -> float:
+    """The paper's mean over ``categories`` (raw units): its printed mean where they are all of the
+    table's categories (or the table has only a mean), else the mean of those rows."""
+    values = paper_values(table, metric, model)
+    if not table.categories or sorted(categories) == sorted(table.categories):
+        return values["mean"]
+    found = [values[c] for c in categories if c in values]
+    return sum(found) / len(found) if found else float("nan")
+
+
 def paper_mean(tables: list[PaperTable], metric: str, model: str, views: int, seen: bool) -> float | None:
     """The paper's printed mean of ``metric`` for ``model`` in the cell (views, seen), raw units; None if absent."""
     for table in tables:
         if table.views == views and table.seen == seen and metric in table.metrics and model in table.models:
             return paper_values(table, metric, model)["mean"]
     return None
+
+
+def summary_lines(studies: list[tuple[str, dict]], metrics: tuple[str, ...] = ("iou", "fscore"),
+                  paper_tables: tuple[str, ...] | None = None) -> list[str]:
+    """One markdown table of several studies against the paper (the README's): per study, paper
+    cell and model, our mean and the paper's. ``studies``: (label, results.json contents) pairs;
+    each study's own ``paper_tables`` say which cells it has (``paper_tables``: the same ones for
+    every study instead). A cell or model the study lacks is left out; means are over the
+    categories both have, as in :func:`comparison_lines`."""
+    from pipelines.report import Cell, category_means, model_label
+
+    lines = ["| study | paper cell | model | " + " | ".join(f"{METRIC_TITLES[m]} ours | paper" for m in metrics) + " |",
+             "|---|---|---|" + "---:|---:|" * len(metrics)]
+    for label, results in studies:
+        records = results["records"]
+        names = results.get("config", {}).get("paper_tables", ()) if paper_tables is None else paper_tables
+        for table in resolve_paper_tables(names):
+            cell = Cell(table.views, PAPER_REGIME)
+            ours = {m: category_means(records, m, cell, table.seen) for m in metrics}
+            shared = [c for c in sorted(ours[metrics[0]]) if not table.categories or c in table.categories]
+            for model in table.models:
+                row = []
+                for metric in metrics:
+                    values = [ours[metric][c][model] for c in shared if model in ours[metric].get(c, {})]
+                    mine = sum(values) / len(values) if values and len(values) == len(shared) else None
+                    theirs = paper_mean_over(table, metric, model, shared) if metric in table.metrics else None
+                    row += [_fmt(mine, metric), _fmt(theirs, metric)]
+                if row[0] != "–":
+                    lines.append(f"| {label} | {table.title.split(':')[0]}, {table.views} view{'s' * (table.views > 1)}, "
+                                 f"{'seen' if table.seen else 'unseen'} | {model_label(model)} | " + " | ".join(row) + " |")
+    return lines

@@ -122,3 +122,26 @@ def test_study_files_name_known_tables(tmp_path):
     bad.write_text('name = "bad"\npaper_tables = ["table-8"]\n')
     with pytest.raises(InputError, match="unknown paper table"):
         load_study(bad)
+
+
+def test_summary_of_several_studies(tmp_path, capsys):
+    ablation = {"config": {"paper_tables": ["table-5"]},
+                "records": _records({"p": {"sofa": 0.30}, "3d43d": {"sofa": 0.40}}, views=4)}
+    unseen = {"config": {"paper_tables": ["table-4"]}, "records": _records({"3d43d": {"sofa": 0.5, "lamp": 0.3}})}
+    lines = paper.summary_lines([("ablation", ablation), ("unseen", unseen)])
+    assert lines[2:] == [
+        "| ablation | Table 5, 4 views, unseen | P | 0.300 | 0.453 | 0.300 | – |",
+        "| ablation | Table 5, 4 views, unseen | 3D43D | 0.400 | 0.491 | 0.300 | – |",
+        # only the 5-view cell exists; the paper's mean is over the same two categories (sofa, lamp)
+        "| unseen | Table 4, 5 views, unseen | 3D43D | 0.400 | 0.524 | 0.300 | 0.654 |",
+    ]
+    assert paper.summary_lines([("unseen", unseen)], paper_tables=())[2:] == []
+    for name, results in (("a", ablation), ("u", unseen)):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "results.json").write_text(json.dumps({**results, "runs": {}}))
+    assert main(["report", str(tmp_path / "a"), str(tmp_path / "u"), "--summary"]) == 0
+    out = capsys.readouterr().out
+    assert "| a | Table 5, 4 views, unseen | P+C" not in out and "| u | Table 4, 5 views, unseen | 3D43D |" in out
+    assert not (tmp_path / "a" / "report.md").exists()  # --summary rebuilds nothing
+    assert main(["report", str(tmp_path / "a"), str(tmp_path / "u")]) == 2
+    assert "one STUDY_DIR at a time" in capsys.readouterr().err
