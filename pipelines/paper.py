@@ -11,7 +11,7 @@ categories and renders at 224², a ResNet-50 U-Net, 2000 epochs. The paper does 
 F-score threshold; ours is 1% of the unit cube.
 
 Studies name the tables they reproduce (``paper_tables = ["table-4"]`` in the study file) and
-their report gets a section "Against the paper" (:func:`pipelines.report.paper_section`).
+their report gets a section "Against the paper" (:func:`paper_section`).
 """
 
 from __future__ import annotations
@@ -194,6 +194,31 @@ def _ranking(means: dict[str, float]) -> str:
     return " > ".join(model_label(m) for m in order)
 
 
+def covers_table(table: PaperTable, categories: list[str]) -> bool:
+    """Whether ``categories`` are all of the table's (or the table has only its mean): then the
+    paper's printed mean is the one to compare with."""
+    return not table.categories or sorted(categories) == sorted(table.categories)
+
+
+def study_means(records: list[dict], table: PaperTable, metrics: tuple[str, ...]
+                ) -> tuple[list[str], dict[str, dict[str, dict[str, float]]], dict[str, dict[str, float]]]:
+    """The study's side of one paper cell: ``(shared categories, {metric: {category: {model: mean}}},
+    {metric: {model: mean over the shared categories}})``. The cell is ``table.views`` views of the
+    ``all`` regime, seen or unseen objects as the table's; a model missing a shared category has no mean."""
+    from pipelines.report import Cell, category_means
+
+    cell = Cell(table.views, PAPER_REGIME)
+    per_category = {m: category_means(records, m, cell, table.seen) for m in metrics}
+    shared = [c for c in sorted(per_category[metrics[0]]) if not table.categories or c in table.categories]
+    means: dict[str, dict[str, float]] = {m: {} for m in metrics}
+    for metric in metrics:
+        for model in table.models:
+            values = [per_category[metric][c][model] for c in shared if model in per_category[metric].get(c, {})]
+            if values and len(values) == len(shared):
+                means[metric][model] = sum(values) / len(values)
+    return shared, per_category, means
+
+
 def comparison_lines(records: list[dict], table: PaperTable) -> list[str]:
     """Markdown lines: the study's means beside one paper cell, per-category IoU, and the model order.
 
@@ -201,29 +226,24 @@ def comparison_lines(records: list[dict], table: PaperTable) -> list[str]:
     the table's. Means are over the categories both have (each category once, the paper's
     convention); the paper's printed mean is used where it covers exactly those categories.
     """
-    from pipelines.report import Cell, category_means, model_label
+    from pipelines.report import model_label
     from recon.refinement import spearman
 
-    cell = Cell(table.views, PAPER_REGIME)
-    ours = {metric: category_means(records, metric, cell, table.seen) for metric in table.metrics}
+    shared, ours, our_means = study_means(records, table, table.metrics)
     models = [m for m in table.models if any(m in row for row in ours[table.metrics[0]].values())]
     title = f"### {table.title}"
     if not models:
         return [title, "", f"_this study has no {table.views}-view {'seen' if table.seen else 'unseen'} "
                            f"results of {', '.join(model_label(m) for m in table.models)}_", ""]
-    ours_categories = sorted(ours[table.metrics[0]])
     per_category = bool(table.categories)
-    shared = [c for c in ours_categories if c in table.categories] if per_category else ours_categories
-    printed_mean = not per_category or sorted(shared) == sorted(table.categories)
 
     def our_mean(metric: str, model: str) -> float:
-        values = [ours[metric][c][model] for c in shared if model in ours[metric].get(c, {})]
-        return sum(values) / len(values) if len(values) == len(shared) and values else float("nan")
+        return our_means[metric].get(model, float("nan"))
 
     def paper_mean(metric: str, model: str) -> float:
         return paper_mean_over(table, metric, model, shared)
 
-    scope = (f"mean over {len(shared)} categories" if printed_mean
+    scope = (f"mean over {len(shared)} categories" if covers_table(table, shared)
              else f"mean over the {len(shared)} categories both have (the paper's own mean covers {len(table.categories)})")
     lines = [title, "", f"Ours: this study on the procedural categories; paper: ShapeNet ({scope}).", "",
              "| model | " + " | ".join(f"{METRIC_TITLES[m]} ours | paper" for m in table.metrics) + " |",
@@ -267,7 +287,7 @@ def paper_mean_over(table: PaperTable, metric: str, model: str, categories: list
     """The paper's mean over ``categories`` (raw units): its printed mean where they are all of the
     table's categories (or the table has only a mean), else the mean of those rows."""
     values = paper_values(table, metric, model)
-    if not table.categories or sorted(categories) == sorted(table.categories):
+    if covers_table(table, categories):
         return values["mean"]
     found = [values[c] for c in categories if c in values]
     return sum(found) / len(found) if found else float("nan")
@@ -277,7 +297,7 @@ def paper_mean(tables: list[PaperTable], metric: str, model: str, views: int, se
     """The paper's printed mean of ``metric`` for ``model`` in the cell (views, seen), raw units; None if absent."""
     for table in tables:
         if table.views == views and table.seen == seen and metric in table.metrics and model in table.models:
-            return paper_values(table, metric, model)["mean"]
+            return paper_mean_over(table, metric, model, table.categories)
     return None
 
 
@@ -288,7 +308,7 @@ def summary_lines(studies: list[tuple[str, dict]], metrics: tuple[str, ...] = ("
     each study's own ``paper_tables`` say which cells it has (``paper_tables``: the same ones for
     every study instead). A cell or model the study lacks is left out; means are over the
     categories both have, as in :func:`comparison_lines`."""
-    from pipelines.report import Cell, category_means, model_label
+    from pipelines.report import model_label
 
     lines = ["| study | paper cell | model | " + " | ".join(f"{METRIC_TITLES[m]} ours | paper" for m in metrics) + " |",
              "|---|---|---|" + "---:|---:|" * len(metrics)]
@@ -296,14 +316,11 @@ def summary_lines(studies: list[tuple[str, dict]], metrics: tuple[str, ...] = ("
         records = results["records"]
         names = results.get("config", {}).get("paper_tables", ()) if paper_tables is None else paper_tables
         for table in resolve_paper_tables(names):
-            cell = Cell(table.views, PAPER_REGIME)
-            ours = {m: category_means(records, m, cell, table.seen) for m in metrics}
-            shared = [c for c in sorted(ours[metrics[0]]) if not table.categories or c in table.categories]
+            shared, _, ours = study_means(records, table, metrics)
             for model in table.models:
                 row = []
                 for metric in metrics:
-                    values = [ours[metric][c][model] for c in shared if model in ours[metric].get(c, {})]
-                    mine = sum(values) / len(values) if values and len(values) == len(shared) else None
+                    mine = ours[metric].get(model)
                     theirs = paper_mean_over(table, metric, model, shared) if metric in table.metrics else None
                     row += [_fmt(mine, metric), _fmt(theirs, metric)]
                 if row[0] != "–":
