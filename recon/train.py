@@ -66,6 +66,17 @@ def config_differences(a: ExperimentConfig, b: ExperimentConfig) -> list[str]:
     return [k for k in fa if fa[k] != fb[k]]
 
 
+def reshape_optimizer_state(optimizer: torch.optim.Optimizer) -> None:
+    """Give every per-parameter state tensor (Adam's moments) its parameter's shape where only the
+    shape differs: a checkpoint written when the decoder's layers were ``Conv1d`` (weights
+    (out, in, 1)) resumes with today's ``Linear`` layers (out, in), as its model does."""
+    for group in optimizer.param_groups:
+        for param in group["params"]:
+            for key, value in optimizer.state.get(param, {}).items():
+                if isinstance(value, torch.Tensor) and value.shape != param.shape and value.numel() == param.numel():
+                    optimizer.state[param][key] = value.reshape(param.shape)
+
+
 @dataclass
 class RunState:
     step: int = 0
@@ -120,6 +131,7 @@ class Trainer:
                 self.optimizer.load_state_dict(resume_state["optimizer"])
             except (KeyError, ValueError) as exc:
                 raise InputError(f"incompatible checkpoint optimizer state: {exc}", last) from None
+            reshape_optimizer_state(self.optimizer)
             self.state = RunState(int(resume_state["step"]), float(resume_state["best_iou"]), int(resume_state["best_step"]))
             path = runs.metrics_path(self.run_dir)
             if path.is_file():

@@ -147,9 +147,11 @@ def test_decoder_components():
     mlp = PointFeatureMLP(7, 16, 2)
     assert mlp(torch.rand(2, 3, 5, 7)).shape == (2, 3, 5, 16)
     cbn = ConditionalBatchNorm1d(4, 6)
-    x = torch.randn(3, 6, 50) * 5 + 2
-    out = cbn(x, torch.zeros(3, 4, 1))  # gamma = 1, beta = 0 at init: plain normalization
-    torch.testing.assert_close(out.mean(dim=(0, 2)), torch.zeros(6), atol=1e-5, rtol=0)
+    x = torch.randn(3, 50, 6) * 5 + 2
+    out = cbn(x, torch.zeros(3, 1, 4))  # gamma = 1, beta = 0 at init: plain normalization
+    torch.testing.assert_close(out.mean(dim=(0, 1)), torch.zeros(6), atol=1e-5, rtol=0)
+    with pytest.raises(ValueError, match=r"expected x \(B, N, D\)"):
+        cbn(x, torch.zeros(3, 7, 4))
     dec = ConditionalOccupancyDecoder(5, 4, 16, 2)
     assert dec(torch.rand(2, 30, 5), torch.rand(2, 30, 4)).shape == (2, 30)
     assert dec(torch.rand(2, 30, 5), torch.rand(2, 1, 4)).shape == (2, 30)
