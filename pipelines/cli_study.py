@@ -18,7 +18,7 @@ def add_study_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="folder of study outputs (default: %(default)s)")
     parser.add_argument("--cache", type=Path, default=DEFAULT_CACHE,
                         help="folder of data sets and trained runs shared between studies (default: %(default)s)")
-    parser.add_argument("--workers", type=int, default=2, help="processes for data-set building (default: %(default)s)")
+    parser.add_argument("--workers", type=int, default=2, help="processes for data-set building and evaluation (default: %(default)s)")
     parser.add_argument("--dry-run", action="store_true", help="print the plan and what is cached, do nothing")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="override a study setting, e.g. --set evaluation.max_objects=3 (value parsed as JSON when it can be)")

@@ -16,7 +16,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cache", type=Path, default=DEFAULT_CACHE,
                         help="folder of data sets and trained runs shared between studies (default: %(default)s)")
     parser.add_argument("--only", default="", metavar="A,B", help="run only these variants (comma-separated names)")
-    parser.add_argument("--workers", type=int, default=2, help="processes for data-set building (default: %(default)s)")
+    parser.add_argument("--workers", type=int, default=2, help="processes for data-set building and evaluation (default: %(default)s)")
     parser.add_argument("--dry-run", action="store_true", help="print each variant's plan and what is cached, do nothing")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 

@@ -52,7 +52,7 @@ class ExecutorConfig:
     kind: Literal["local", "ray"] = "local"
     """local: processes on this machine (``--workers``); ray: Ray actors."""
     workers: int = 0
-    """Ray actors (0: the command's ``--workers``)."""
+    """Processes (local) or Ray actors (ray) for data-set building and evaluation (0: the command's ``--workers``)."""
     ray_address: str = ""
     """Ray cluster to join (auto, HOST:PORT); empty: start a local Ray instance."""
 

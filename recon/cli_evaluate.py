@@ -37,8 +37,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", help="torch device, or auto (default)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--executor", choices=("local", "ray"), default="local",
-                        help="where objects are evaluated: this process, or Ray actors (default: local)")
-    parser.add_argument("--workers", type=int, default=2, help="Ray actors with --executor ray (default: 2)")
+                        help="where objects are evaluated: processes on this machine, or Ray actors (default: local)")
+    parser.add_argument("--workers", type=int, default=2,
+                        help="local: processes on the CPU, sharing its threads (1: this process; a GPU always uses "
+                             "one); ray: actors (default: 2)")
     parser.add_argument("--ray-address", default=None, metavar="ADDRESS",
                         help="Ray cluster to join (auto, HOST:PORT); default: start a local Ray instance")
     add_config_arguments(parser, EvaluationConfig, skip=(

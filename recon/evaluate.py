@@ -27,6 +27,7 @@ import logging
 import re
 import time
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any, Callable
 
@@ -293,8 +294,12 @@ def load_runs(run_dirs: list[Path], config: EvaluationConfig, device: torch.devi
     return [RunHandle(label, Path(run_dir), *run) for label, run_dir, run in zip(labels, run_dirs, loaded)]
 
 
-def _evaluation_state(run_dirs: list[Path], config: EvaluationConfig, load_model: ModelLoader | None) -> tuple:
-    """What a Ray actor holds for many objects: the loaded runs, the device and a scorer."""
+def _evaluation_state(run_dirs: list[Path], config: EvaluationConfig, load_model: ModelLoader | None,
+                      threads: int = 0) -> tuple:
+    """What a worker process or Ray actor holds for many objects: the loaded runs, the device and a
+    scorer. ``threads`` > 0 sets PyTorch's intra-op threads (local workers share the machine's cores)."""
+    if threads > 0:
+        torch.set_num_threads(threads)
     device = resolve_device(config.device, "evaluation.device")
     return load_runs(run_dirs, config, device, load_model), device, Scorer(config.refine.settings.variant)
 
@@ -313,8 +318,13 @@ def evaluate_runs(
 ) -> dict[str, Any]:
     """Evaluate runs on a data set split and write objects.csv, table.md and summary.json into ``out``.
 
-    ``executor="ray"`` evaluates the (run, object) pairs on ``workers`` Ray actors (each loads the
-    runs once; the meshes they save go into ``out``, which every node must see).
+    ``executor="local"`` with ``workers`` > 1 evaluates the (run, object) pairs in that many spawned
+    processes on the CPU, the machine's PyTorch threads split between them (per object, much of
+    the work (MISE's bookkeeping, marching cubes, surface sampling) runs on one core, so two
+    processes of one thread do more than one of two); on a GPU, or with one object, in this process.
+    ``executor="ray"`` evaluates them on ``workers`` Ray actors (each loads the runs once; the meshes
+    they save go into ``out``, which every node must see). Either way a worker that dies fails only
+    the object it held (worst-case rows, status ``failed``).
     Returns the summary (as written to summary.json).
     """
     from tqdm import tqdm
@@ -362,18 +372,22 @@ def evaluate_runs(
             done[(r, k)] = object_rows
             bar.update()
 
+        items = [(r, records[k]) for r, k in todo]
+        processes = min(max(1, workers), len(todo)) if device.type == "cpu" else 1
+        common = {"on_result": lambda i, object_rows: store(*todo[i], object_rows),
+                  "on_death": lambda i, code: failed_rows(runs[todo[i][0]].label, records[todo[i][1]], config,
+                                                          f"evaluation worker died (exit code {code})")}
         if executor == "ray" and todo:
-            from functools import partial
-
             from core.ray_executor import run_on_ray
 
-            items = [(r, records[k]) for r, k in todo]
             run_on_ray(partial(_evaluation_state, [Path(d) for d in run_dirs], config, load_model),
-                       partial(_evaluate_item, config, out), items, max(1, workers),
-                       on_result=lambda i, object_rows: store(*todo[i], object_rows),
-                       on_death=lambda i, code: failed_rows(runs[todo[i][0]].label, records[todo[i][1]], config,
-                                                            "evaluation worker died"),
-                       address=ray_address)
+                       partial(_evaluate_item, config, out), items, max(1, workers), address=ray_address, **common)
+        elif processes > 1:
+            from core.workers import run_in_workers
+
+            threads = max(1, torch.get_num_threads() // processes)
+            run_in_workers(partial(_evaluation_state, [Path(d) for d in run_dirs], config, load_model, threads),
+                           partial(_evaluate_item, config, out), items, processes, name="evaluation", **common)
         else:
             scorer = Scorer(config.refine.settings.variant)
             for r, k in todo:

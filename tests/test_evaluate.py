@@ -195,6 +195,13 @@ def test_evaluate_command_on_a_smoke_run(tmp_path, capsys):
     assert summary["runs"]["3D43D (smoke)"]["info"]["step"] == 2
     cells = summary["results"]
     assert cells["3D43D (smoke)"]["2-views/within:120"]["mean"] == cells["3D43D (smoke)-2"]["2-views/within:120"]["mean"]
+    # Two worker processes (the default is 2; the call above ran them) give what one process gives.
+    serial = tmp_path / "eval-serial"
+    assert main([*argv[:8], str(serial), *argv[9:], "--workers", "1"]) == 0
+    one = json.loads((serial / "summary.json").read_text())["results"]
+    for run, row in cells.items():
+        for cell, values in row.items():
+            assert one[run][cell]["mean"] == pytest.approx(values["mean"], abs=1e-6, nan_ok=True), (run, cell)
     bad = list(argv)
     bad[2] = str(tmp_path / "runs" / "nope")
     assert main(bad) == 2
