@@ -43,7 +43,7 @@ def _worker_loop(init: Callable[[], S], work: Callable[[S, T, Progress], R], con
     try:
         while (item := conn.recv()) is not None:
             conn.send(("done", work(state, item, lambda n: conn.send(("progress", n)))))
-    except EOFError:  # the parent is gone
+    except (EOFError, BrokenPipeError, ConnectionResetError):  # the parent is gone (ended or killed)
         pass
 
 

@@ -6,7 +6,7 @@
 
 Precedence: base (paper) < --preset < --model < --config < flags. On --resume the run's saved
 config is the starting point instead; only fields that do not change what a step computes
-(max_steps, epochs, the *_every intervals, device, data.root) may differ.
+(max_steps and epochs, unless train.lr_schedule is cosine; the *_every intervals, device, data.root) may differ.
 """
 
 from __future__ import annotations

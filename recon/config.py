@@ -124,6 +124,11 @@ class DataConfig:
 class TrainConfig:
     lr: float = 1e-4
     """Adam learning rate (other Adam settings: PyTorch's defaults)."""
+    lr_schedule: Literal["constant", "cosine"] = "constant"
+    """constant: ``lr`` throughout (the paper, OccNet); cosine: ``lr · ½(1 + cos(π s / S))`` at step s
+    (0-based) of S, falling towards 0 by the last step, so the last weights settle instead of being
+    one sample of the constant rate's noise. With cosine, max_steps and epochs are part of every
+    step's rate, so a resumed run cannot change them."""
     batch_size: int = 128
     """Objects per step."""
     epochs: int = 2000
@@ -154,7 +159,7 @@ class TrainConfig:
 
 #: settings added after trained runs were cached: left out of a run's content id while at these
 #: defaults, so the ids (and the cached runs) of earlier configs stay valid.
-ADDED_DEFAULTS: dict[str, Any] = {"train.sync_batch_norm": False}
+ADDED_DEFAULTS: dict[str, Any] = {"train.sync_batch_norm": False, "train.lr_schedule": "constant"}
 
 
 def config_for_id(cfg: "ExperimentConfig") -> dict[str, Any]:

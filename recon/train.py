@@ -94,7 +94,10 @@ class Trainer:
         if resume:
             resume_state = runs.read_checkpoint(last)
             saved = runs.checkpoint_config(resume_state, last)
-            changed = [k for k in config_differences(saved, cfg) if k not in RESUMABLE_CHANGES]
+            # the length of training sets a cosine schedule's every step: not resumable then
+            resumable = [k for k in RESUMABLE_CHANGES
+                         if cfg.train.lr_schedule == "constant" or k not in ("train.max_steps", "train.epochs")]
+            changed = [k for k in config_differences(saved, cfg) if k not in resumable]
             if changed:
                 raise InputError(f"incompatible checkpoint: the run was trained with other {', '.join(changed)}", last)
         elif last.exists():
@@ -190,8 +193,18 @@ class Trainer:
                              "(lower --train.lr or check the data)", self.run_dir)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()  # under DDP: gradients averaged over the ranks' equal slices
+        for group in self.optimizer.param_groups:
+            group["lr"] = self.learning_rate(step)
         self.optimizer.step()
         return value
+
+    def learning_rate(self, step: int) -> float:
+        """The learning rate of step ``step`` (0-based) of ``total_steps``: a function of the step
+        alone, so a resumed run continues the schedule exactly."""
+        t = self.cfg.train
+        if t.lr_schedule == "cosine":
+            return t.lr * 0.5 * (1.0 + math.cos(math.pi * step / self.total_steps))
+        return t.lr
 
     @torch.no_grad()
     def validate(self) -> float:
@@ -269,7 +282,8 @@ class Trainer:
                 elapsed = time.perf_counter() - window_time
                 rate = window_n * t.batch_size / max(elapsed, 1e-9)
                 self.record({"step": step, "split": "train", "loss": window_loss / window_n,
-                             "objects_per_s": rate, "epoch": (step - 1) // self.steps_per_epoch}, writer)
+                             "objects_per_s": rate, "epoch": (step - 1) // self.steps_per_epoch,
+                             "lr": self.learning_rate(step - 1)}, writer)
                 bar.set_postfix(loss=f"{window_loss / window_n:.2f}", obj_s=f"{rate:.1f}")
                 window_time, window_loss, window_n = time.perf_counter(), 0.0, 0
             if self.val_set is not None and (step % t.val_every == 0 or step == self.total_steps):

@@ -150,6 +150,47 @@ def test_resume_gives_the_same_parameters_as_an_uninterrupted_run(data_root, tmp
     assert [m["step"] for m in lines if m["split"] == "train"] == [1, 2, 3, 4]
 
 
+def test_cosine_schedule_known_values_exact_resume_and_fixed_length(data_root, tmp_path):
+    import math
+
+    from recon.config import config_for_id
+
+    cfg = resolve_config("smoke", "3d43d", overrides={"data.root": str(data_root), "train.max_steps": 4,
+                                                        "train.lr_schedule": "cosine", "train.checkpoint_every": 1,
+                                                        "train.log_every": 1})
+    lr = cfg.train.lr
+    straight = Trainer(cfg, tmp_path / "straight", progress=False)
+    expected = [lr, lr * (1 + math.cos(math.pi / 4)) / 2, lr / 2, lr * (1 + math.cos(3 * math.pi / 4)) / 2]
+    assert [straight.learning_rate(s) for s in range(4)] == pytest.approx(expected)
+    straight.run()
+    logged = [json.loads(x)["lr"] for x in (tmp_path / "straight" / "metrics.jsonl").read_text().splitlines()
+              if json.loads(x)["split"] == "train"]
+    assert logged == pytest.approx(expected)
+    # interrupted after two steps (last.pt written at each), then resumed: the same weights
+    interrupted = Trainer(cfg, tmp_path / "resumed", progress=False)
+    step_once = interrupted.train_step
+
+    def stop_at_third(step):
+        if step == 2:
+            raise KeyboardInterrupt
+        return step_once(step)
+
+    interrupted.train_step = stop_at_third
+    with pytest.raises(KeyboardInterrupt):
+        interrupted.run()
+    Trainer(cfg, tmp_path / "resumed", resume=True, progress=False).run()
+    a = runs.read_checkpoint(runs.checkpoint_path(tmp_path / "straight", "last"))
+    b = runs.read_checkpoint(runs.checkpoint_path(tmp_path / "resumed", "last"))
+    for key, value in a["model"].items():
+        assert torch.equal(value, b["model"][key]), key
+    # the schedule's length is part of every step: a resume may not change it (constant may)
+    with pytest.raises(InputError, match="max_steps"):
+        Trainer(apply_overrides(cfg, {"train.max_steps": 8}), tmp_path / "resumed", resume=True, progress=False)
+    # constant (the default) stays out of content ids: earlier runs keep theirs
+    assert "lr_schedule" not in config_for_id(apply_overrides(cfg, {"train.lr_schedule": "constant"}))["train"]
+    assert config_for_id(cfg)["train"]["lr_schedule"] == "cosine"
+
+
 def test_cli_run_folder_and_load_model(cli_run):
     assert {p.name for p in cli_run.iterdir()} >= {"config.toml", "metrics.jsonl", "checkpoints", "summary.json"}
     model, cfg, info = runs.load_model(cli_run, "best")
