@@ -318,6 +318,15 @@ def collate(items: list[dict[str, Any]]) -> dict[str, torch.Tensor]:
     return {k: torch.stack([torch.as_tensor(it[k]) for it in items]) for k in items[0]}
 
 
+def training_batch(dataset: OccupancyDataset, indices: np.ndarray, rng: np.random.Generator,
+                   color_jitter: tuple[float, float, float, float]) -> dict[str, torch.Tensor]:
+    """The objects ``indices`` of ``dataset`` sampled with ``rng`` (views, points), stacked, then
+    colour-jittered (torch's global RNG): one training batch, as the trainer makes it."""
+    batch = collate([dataset.sample(int(i), rng) for i in indices])
+    batch["inputs"] = color_jiggle(batch["inputs"], color_jitter)
+    return batch
+
+
 def color_jiggle(images: torch.Tensor, strengths: tuple[float, float, float, float]) -> torch.Tensor:
     """kornia ColorJiggle with independent parameters per view: (B, V, 3, H, W) → same shape.
 

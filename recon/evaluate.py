@@ -77,6 +77,11 @@ class EvaluationConfig:
     """Seed of the view choice (shared by every model)."""
     checkpoint: str = "best"
     """Checkpoint of each run: 'best' (validation IoU) or 'last'."""
+    batch_norm_batches: int = 0
+    """0: each checkpoint's batch-norm statistics as training left them (PyTorch's running average,
+    mostly of the last ~10 batches); N > 0: first recompute them as the average over N batches of
+    the run's own training data under the checkpoint's weights (recon/batchnorm.py; needs that
+    data set). At small batches the running average is noisy enough to move IoU by 0.1."""
     device: str = "auto"
     """Torch device; 'auto': CUDA when available, else CPU."""
     save_meshes: bool = False
@@ -94,6 +99,8 @@ class EvaluationConfig:
     def __post_init__(self) -> None:
         if not self.views or min(self.views) < 1:
             raise InputError(f"views must be positive counts, got {self.views}")
+        if self.batch_norm_batches < 0:
+            raise InputError(f"batch_norm_batches must be >= 0, got {self.batch_norm_batches}")
         for spec in self.viewpoints:
             parse_regime(spec)
 
@@ -295,13 +302,20 @@ def load_runs(run_dirs: list[Path], config: EvaluationConfig, device: torch.devi
 
 
 def _evaluation_state(run_dirs: list[Path], config: EvaluationConfig, load_model: ModelLoader | None,
-                      threads: int = 0) -> tuple:
-    """What a worker process or Ray actor holds for many objects: the loaded runs, the device and a
-    scorer. ``threads`` > 0 sets PyTorch's intra-op threads (local workers share the machine's cores)."""
+                      threads: int = 0, batch_norm_files: tuple[Path | None, ...] = ()) -> tuple:
+    """What a worker process or Ray actor holds for many objects: the loaded runs (with the
+    batch-norm statistics the driver recomputed, when it did), the device and a scorer.
+    ``threads`` > 0 sets PyTorch's intra-op threads (local workers share the machine's cores)."""
     if threads > 0:
         torch.set_num_threads(threads)
     device = resolve_device(config.device, "evaluation.device")
-    return load_runs(run_dirs, config, device, load_model), device, Scorer(config.refine.settings.variant)
+    runs = load_runs(run_dirs, config, device, load_model)
+    for run, path in zip(runs, batch_norm_files):
+        if path is not None:
+            from recon.batchnorm import load_statistics
+
+            load_statistics(run.model, path, device)
+    return runs, device, Scorer(config.refine.settings.variant)
 
 
 def _evaluate_item(config: EvaluationConfig, out: Path, state: tuple, item: tuple, progress) -> list[dict[str, Any]]:
@@ -374,19 +388,26 @@ def evaluate_runs(
 
         items = [(r, records[k]) for r, k in todo]
         processes = min(max(1, workers), len(todo)) if device.type == "cpu" else 1
+        bn_files: tuple[Path | None, ...] = ()
+        if todo and config.batch_norm_batches:
+            from recon.batchnorm import recompute_and_save
+
+            bn_files = tuple(recompute_and_save(run.model, run.config, config.batch_norm_batches,
+                                                out / "batch-norm" / f"{label_folder(run.label)}.pt", device)
+                             for run in runs)
         common = {"on_result": lambda i, object_rows: store(*todo[i], object_rows),
                   "on_death": lambda i, code: failed_rows(runs[todo[i][0]].label, records[todo[i][1]], config,
                                                           f"evaluation worker died (exit code {code})")}
         if executor == "ray" and todo:
             from core.ray_executor import run_on_ray
 
-            run_on_ray(partial(_evaluation_state, [Path(d) for d in run_dirs], config, load_model),
+            run_on_ray(partial(_evaluation_state, [Path(d) for d in run_dirs], config, load_model, 0, bn_files),
                        partial(_evaluate_item, config, out), items, max(1, workers), address=ray_address, **common)
         elif processes > 1:
             from core.workers import run_in_workers
 
             threads = max(1, torch.get_num_threads() // processes)
-            run_in_workers(partial(_evaluation_state, [Path(d) for d in run_dirs], config, load_model, threads),
+            run_in_workers(partial(_evaluation_state, [Path(d) for d in run_dirs], config, load_model, threads, bn_files),
                            partial(_evaluate_item, config, out), items, processes, name="evaluation", **common)
         else:
             scorer = Scorer(config.refine.settings.variant)

@@ -27,7 +27,7 @@ from core.devices import resolve_device
 from core.errors import InputError
 from recon import runs
 from recon.config import ExperimentConfig, uses_only_group_norm
-from recon.data import OccupancyDataset, collate, color_jiggle, dataset_id, list_objects
+from recon.data import OccupancyDataset, collate, dataset_id, list_objects, training_batch
 from recon.distributed import Distributed, global_batch_norm
 from recon.models import build_model
 
@@ -172,8 +172,7 @@ class Trainer:
     def make_batch(self, step: int) -> dict[str, torch.Tensor]:
         rng = np.random.default_rng([self.cfg.train.seed, step, 1])
         torch.manual_seed(self.cfg.train.seed * 1_000_003 + step)
-        batch = collate([self.train_set.sample(int(i), rng) for i in self.batch_indices(step)])
-        batch["inputs"] = color_jiggle(batch["inputs"], self.cfg.data.color_jitter)
+        batch = training_batch(self.train_set, self.batch_indices(step), rng, self.cfg.data.color_jitter)
         if self.dist.enabled:  # every rank draws the same global batch and keeps its own slice
             part = self.dist.shard(len(batch["inputs"]))
             batch = {k: v[part] for k, v in batch.items()}
