@@ -17,8 +17,9 @@ dotted overrides of that study (the first variant is the baseline the others are
 
 Each variant is an ordinary study named ``<sweep>-<variant>`` (its own folder, report and cache
 entries: data sets and trained runs are shared with every other study of the same config), run one
-after another; a finished variant is never recomputed, so an interrupted sweep resumes where it
-stopped.  After each variant the sweep writes ``<out>/<sweep>/report.md`` and ``results.json``: per
+after another; a finished variant (its report written, every stage of its plan cached) is never
+recomputed, so an interrupted sweep resumes where it stopped, and a variant whose settings changed
+runs again.  After each variant the sweep writes ``<out>/<sweep>/report.md`` and ``results.json``: per
 variant and model, mean unseen IoU and F-score per view count, the difference from the baseline,
 and the wall time of each stage.
 """
@@ -221,8 +222,9 @@ def run_sweep(
     paper = studies[cfg.variants[0].name].paper_tables if cfg.variants else ()
     summaries: dict[str, dict[str, Any]] = {}
     errors: dict[str, str] = {}
-    for name, plan in plans.items():
-        if (plan.folder / "results.json").is_file() and not (plan.folder / "stale").exists():
+    for name, plan in plans.items():  # finished: a current report, and every stage of today's plan cached
+        if ((plan.folder / "results.json").is_file() and not (plan.folder / "stale").exists()
+                and all(stage.is_done(root) for stage, root in plan.stages())):
             summaries[name] = variant_summary(load_results(plan.folder))
     for name, plan in plans.items():
         if name in summaries or (only and name not in only):

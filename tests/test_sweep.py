@@ -58,6 +58,12 @@ def test_sweep_runs_each_variant_once_and_tabulates_the_difference(tmp_path, cap
     assert len(marks) == 5  # data set, two trainings, two evaluations
     assert main(argv) == 0
     assert marks == {p: p.stat().st_mtime_ns for p in tmp_path.rglob("stage.json")}
+    # a changed evaluation setting: both variants' reports are from other settings, so they run
+    # again (their trainings stay cached), with new evaluation stages beside the old ones
+    path.write_text(SWEEP.replace('"evaluation.views" = [1]', '"evaluation.views" = [1], "evaluation.seed" = 1'))
+    assert main(argv) == 0
+    after = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("stage.json")}
+    assert len(after) == 7 and {p: after[p] for p in marks} == marks
 
 
 def test_bad_sweeps_fail_before_any_work(tmp_path):
