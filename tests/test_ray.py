@@ -156,7 +156,9 @@ def test_a_study_runs_its_data_sets_and_evaluation_on_ray(tmp_path, local_ray):
     from test_study import TINY
 
     (tmp_path / "tiny.toml").write_text(TINY)
-    overrides = {"models": ["occnet"], "scope.qualitative_per_category": 0, "evaluation.views": [1]}
+    # with batch-norm statistics recomputed by the driver: the actors must get them (same numbers)
+    overrides = {"models": ["occnet"], "scope.qualitative_per_category": 0, "evaluation.views": [1],
+                 "evaluation.checkpoint": "last", "evaluation.batch_norm_batches": 2}
     local = run_study(plan_study(load_study(tmp_path / "tiny.toml", overrides), tmp_path / "a", tmp_path / "ca"),
                       workers=1, progress=False)
     remote = run_study(plan_study(load_study(tmp_path / "tiny.toml", {**overrides, "executor.kind": "ray"}),
