@@ -7,7 +7,7 @@ validation IoU of one 3D43D run went 0.473 → 0.332 between two checkpoints 250
 0.332 → 0.476 when only the statistics of the second were recomputed (docs/evaluation.md).
 :func:`recompute_batch_norm` replaces them by the plain average over many batches under the final
 weights; :func:`training_batches` draws those batches from a run's own training data as its
-trainer draws them (views, points, colour jitter), on a seeded stream the training steps never use.
+trainer draws them (views, points, colour jitter), seeded apart from the training steps' choices.
 """
 
 from __future__ import annotations
@@ -29,7 +29,9 @@ Batch = tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]
 
 logger = logging.getLogger(__name__)
 
-#: the last entropy word of the batch-norm batches' seed: training uses [seed, epoch] and [seed, step, 1]
+#: the last entropy word of the batch-norm batches' numpy seed [seed, 0, 7]: training uses [seed, epoch]
+#: and [seed, step, 1], so objects, views and points are drawn apart from every training step. The
+#: colour jitter's torch seed (seed · 1000003 + 7) is training step 7's: those jitter draws coincide.
 BATCH_NORM_STREAM = 7
 
 
@@ -76,7 +78,7 @@ def training_batches(cfg, count: int, device: torch.device | str = "cpu") -> Ite
     """``count`` batches of ``cfg.train.batch_size`` objects of the run's training split
     (``cfg``: its :class:`recon.config.ExperimentConfig`), drawn as its trainer draws them: random
     objects, ``data.num_views`` views and ``data.num_points`` points each, colour jitter; seeded by
-    ``train.seed`` on a stream of its own (the same batches on every call).
+    ``train.seed`` (see :data:`BATCH_NORM_STREAM`; the same batches on every call).
 
     Raises InputError when the run's training data set is gone.
     """
