@@ -58,9 +58,20 @@ def command_line(args: argparse.Namespace | None = None) -> str:
     return " ".join(["3d43d"] + [shlex.quote(str(a)) for a in words])
 
 
-def run_study_file(path: Path, args: argparse.Namespace) -> int:
+def summary_text(records: list[dict[str, Any]]) -> str:
+    """The end-of-study summary: mean IoU per cell and model, for unseen and for seen categories,
+    each only when the study evaluated such objects (a seen-categories study has no unseen table)."""
     from pipelines.cli_report import headline_text
     from pipelines.report import headline
+
+    parts = []
+    for seen, title in ((False, "Unseen categories"), (True, "Seen categories")):
+        if any(bool(r["seen"]) == seen for r in records):
+            parts.append(f"{title} (mean over categories):\n" + headline_text(headline(records, seen=seen)))
+    return "\n".join(parts)
+
+
+def run_study_file(path: Path, args: argparse.Namespace) -> int:
     from pipelines.study import describe_plan, plan_study, run_study
     from pipelines.study_config import load_study
 
@@ -79,11 +90,7 @@ def run_study_file(path: Path, args: argparse.Namespace) -> int:
         print(f"stopped after the {results['stopped_after']} stages as asked (--until): {done}")
         return 0
     print()
-    print("Unseen categories (mean over categories):")
-    print(headline_text(headline(results["records"], seen=False)))
-    if any(r["seen"] for r in results["records"]):
-        print("Seen categories:")
-        print(headline_text(headline(results["records"], seen=True)))
+    print(summary_text(results["records"]))
     failed = sum(r["failed"] for r in results["records"])
     if failed:
         print(f"{failed} predictions were empty or failed (counted with OccNet's worst-case values)")

@@ -302,3 +302,18 @@ def test_camera_noise_regime_with_pose_refinement(finished, tmp_path):
         if "+refine-" in r["model"]:
             assert r["pose_error_after_deg"] >= 0.0
     assert "pose error" in (noisy.folder / "report.md").read_text()
+
+
+def test_summary_prints_a_table_only_for_the_kinds_of_category_evaluated(finished):
+    from pipelines.cli_study import summary_text
+
+    records = finished[2]["records"]
+    unseen_only = [{**r, "seen": False} for r in records]
+    seen_only = [{**r, "seen": True} for r in records]
+    text = summary_text(unseen_only)
+    assert text.startswith("Unseen categories (mean over categories):") and "Seen categories" not in text
+    assert "3D43D" in text and "OccNet" in text and "1 view" in text
+    text = summary_text(seen_only)
+    assert text.startswith("Seen categories (mean over categories):") and "Unseen" not in text
+    both = summary_text(unseen_only[:1] + seen_only)
+    assert both.index("Unseen categories") < both.index("Seen categories")
