@@ -262,6 +262,7 @@ def build_report(study_dir: str | Path, paper_tables: tuple[str, ...] | None = N
     ``paper_tables``: the paper's tables to set beside the study's numbers (None: those the study
     config names, :attr:`pipelines.study_config.StudyConfig.paper_tables`).
     """
+    from pipelines.differences import differences_section
     from pipelines.paper import paper_section, resolve_paper_tables
 
     study_dir = Path(study_dir)
@@ -303,6 +304,7 @@ def build_report(study_dir: str | Path, paper_tables: tuple[str, ...] | None = N
     for title, cell, seen in _sections(records):
         md += [f"## {title}", "", paper_table(records, cell, seen)]
     md += paper_section(records, paper_tables)
+    md += differences_section(records)
     md += reprojection_section(records)
     md += ["## Plots", ""]
     for title, path in plots:

@@ -1,0 +1,172 @@
+"""Paired differences between a study's models, with bootstrap confidence intervals.
+
+Two models evaluated on the same test objects differ, in a report's mean row, by
+
+    Δ = (1 / C) · Σ_c (1 / n_c) · Σ_{o ∈ c} (a_o − b_o)
+
+(the mean over categories of the per-category mean of per-object differences; the paper's
+convention, :func:`pipelines.report.category_means`).  Its 95% interval comes from a paired,
+stratified bootstrap: the test objects of each category are drawn again with replacement, the
+same draw for both models, and Δ recomputed.  It answers "would other test objects of the same
+categories order these models the same way?".  It does **not** cover training noise: another
+training seed gives another model, and that spread comes on top (a second seed moved 3D43D's
+five-view mean unseen IoU by 0.034 under the ``cpu`` preset: ``docs/results/gap/report.md``).
+
+Which pairs: consecutive models in the paper's column order (OccNet-v − OccNet, P+C − P,
+3D43D − P+C, ...), and each refinement variant against the model it refines.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from dataclasses import dataclass
+
+import numpy as np
+
+from core.errors import InputError
+from pipelines.report import Cell, cells, model_label, ordered_models
+
+
+@dataclass(frozen=True)
+class Difference:
+    """``better − worse`` of one metric in one cell, with its bootstrap interval."""
+
+    model: str
+    """The model whose metric is the first term (e.g. ``3d43d``)."""
+    baseline: str
+    """The model subtracted (e.g. ``p+c``)."""
+    cell: Cell
+    seen: bool | None
+    """Seen categories only (True), unseen only (False), or all (None)."""
+    delta: float
+    """Mean over categories of the per-category mean of per-object differences."""
+    low: float
+    """Lower end of the bootstrap interval."""
+    high: float
+    """Upper end of the bootstrap interval."""
+    objects: int
+    """Test objects evaluated by both models."""
+    categories: int
+
+    @property
+    def resolved(self) -> bool:
+        """True when the interval excludes zero: the test objects order the two models."""
+        return self.low > 0.0 or self.high < 0.0
+
+
+def _per_object(records: list[dict], model: str, cell: Cell, seen: bool | None, metric: str) -> dict[tuple[str, str], float]:
+    out: dict[tuple[str, str], float] = {}
+    for r in records:
+        if r["model"] != model or int(r["views"]) != cell.views:
+            continue
+        if str(r.get("viewpoints", "default")) != cell.viewpoints:
+            continue
+        if seen is not None and bool(r.get("seen")) != seen:
+            continue
+        value = r.get(metric)
+        if value is None or (isinstance(value, float) and math.isnan(value)):
+            continue
+        out[(r["category"], r["object"])] = float(value)
+    return out
+
+
+def paired_difference(
+    records: list[dict],
+    model: str,
+    baseline: str,
+    cell: Cell,
+    seen: bool | None = None,
+    metric: str = "iou",
+    resamples: int = 2000,
+    level: float = 0.95,
+    seed: int = 0,
+) -> Difference | None:
+    """``model − baseline`` over the objects both evaluated in ``cell``; None when they share none.
+
+    Args:
+        records: ``results.json`` records (one per model, object, views and viewpoint regime).
+        resamples: bootstrap draws (each draws every category's objects again, with replacement).
+        level: coverage of the percentile interval, in (0, 1).
+        seed: of the bootstrap's random generator (the report is reproducible).
+    """
+    if not 0.0 < level < 1.0:
+        raise InputError(f"level must lie in (0, 1), got {level}")
+    if resamples < 1:
+        raise InputError(f"resamples must be at least 1, got {resamples}")
+    known = {r["model"] for r in records}
+    for name in (model, baseline):
+        if name not in known:
+            raise InputError(f"no records of model {name!r} (have {', '.join(sorted(known)) or 'none'})")
+    a = _per_object(records, model, cell, seen, metric)
+    b = _per_object(records, baseline, cell, seen, metric)
+    by_category: dict[str, list[float]] = defaultdict(list)
+    for key in sorted(a.keys() & b.keys()):
+        by_category[key[0]].append(a[key] - b[key])
+    if not by_category:
+        return None
+    rng = np.random.default_rng(seed)
+    draws = np.zeros(resamples)
+    delta = 0.0
+    for category in sorted(by_category):
+        diffs = np.asarray(by_category[category])
+        delta += diffs.mean()
+        draws += diffs[rng.integers(0, len(diffs), size=(resamples, len(diffs)))].mean(axis=1)
+    n_categories = len(by_category)
+    draws /= n_categories
+    tail = (1.0 - level) / 2.0
+    low, high = np.quantile(draws, [tail, 1.0 - tail])
+    return Difference(
+        model, baseline, cell, seen, float(delta / n_categories), float(low), float(high),
+        sum(len(v) for v in by_category.values()), n_categories,
+    )
+
+
+def compared_pairs(models: set[str] | list[str]) -> list[tuple[str, str]]:
+    """``(model, baseline)`` pairs a report shows: consecutive base models in the paper's column
+    order, then each refinement variant against its base."""
+    ordered = ordered_models(models)
+    bases = [m for m in ordered if "+refine-" not in m]
+    pairs = list(zip(bases[1:], bases[:-1]))
+    pairs += [(m, m.partition("+refine-")[0]) for m in ordered if "+refine-" in m]
+    return pairs
+
+
+def model_differences(records: list[dict], metric: str = "iou", seed: int = 0) -> list[Difference]:
+    """Every :func:`compared_pairs` difference, per cell and per seen/unseen kind present."""
+    pairs = compared_pairs({r["model"] for r in records})
+    kinds = sorted({bool(r.get("seen")) for r in records})
+    out: list[Difference] = []
+    for seen in kinds:
+        for cell in cells(records):
+            for model, baseline in pairs:
+                d = paired_difference(records, model, baseline, cell, seen, metric, seed=seed)
+                if d is not None:
+                    out.append(d)
+    return out
+
+
+def differences_section(records: list[dict], metric: str = "iou") -> list[str]:
+    """Markdown lines: one table of paired differences (none when the study has one model)."""
+    found = model_differences(records, metric)
+    if not found:
+        return []
+    lines = [
+        "## Differences between models",
+        "",
+        f"Mean {metric} difference over the test objects both models evaluated (mean of per-category "
+        "means), with a 95% paired bootstrap interval that draws each category's objects again "
+        "(2000 draws). *resolved*: the interval excludes zero. The interval covers the choice of test "
+        "objects only, not training noise: a second training seed moved 3D43D's five-view mean unseen "
+        "IoU by 0.034 under the cpu preset (the gap study, docs/results/gap/report.md).",
+        "",
+        "| categories | views | difference | Δ | 95% interval | objects | resolved |",
+        "|---|---|---|---:|---|---:|---|",
+    ]
+    for d in found:
+        kind = "all" if d.seen is None else ("seen" if d.seen else "unseen")
+        lines.append(
+            f"| {kind} | {d.cell.label} | {model_label(d.model)} − {model_label(d.baseline)} | "
+            f"{d.delta:+.3f} | [{d.low:+.3f}, {d.high:+.3f}] | {d.objects} | {'yes' if d.resolved else 'no'} |"
+        )
+    return lines + [""]

@@ -1,0 +1,101 @@
+"""Paired model differences and their bootstrap intervals, on records with known numbers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from core.errors import InputError
+from pipelines import differences, report
+from pipelines.differences import compared_pairs, paired_difference
+
+CELL = report.Cell(4, "default")
+
+
+def _records(per_model: dict[str, dict[str, list[float]]], seen: bool = False, views: int = 4) -> list[dict]:
+    """``{model: {category: [iou of object 0, 1, ...]}}`` -> results.json records."""
+    return [
+        {"model": model, "category": category, "object": f"{category}-{k}", "seen": seen,
+         "views": views, "viewpoints": "default", "iou": value, "failed": False}
+        for model, by_category in per_model.items()
+        for category, values in by_category.items()
+        for k, value in enumerate(values)
+    ]
+
+
+def test_constant_difference_has_a_zero_width_interval():
+    recs = _records({"p": {"bench": [0.1, 0.3, 0.2], "lamp": [0.4, 0.0]},
+                     "p+c": {"bench": [0.15, 0.35, 0.25], "lamp": [0.45, 0.05]}})
+    d = paired_difference(recs, "p+c", "p", CELL, seen=False)
+    assert d.delta == pytest.approx(0.05)
+    assert d.low == pytest.approx(0.05) and d.high == pytest.approx(0.05)
+    assert d.resolved and d.objects == 5 and d.categories == 2
+
+
+def test_delta_is_the_difference_of_the_report_means():
+    rng = np.random.default_rng(3)
+    data = {m: {c: list(rng.uniform(0, 1, size=n)) for c, n in (("bench", 4), ("sofa", 7), ("lamp", 2))}
+            for m in ("p", "3d43d")}
+    recs = _records(data)
+    means = report.headline(recs, seen=False)["4 views"]
+    d = paired_difference(recs, "3d43d", "p", CELL, seen=False)
+    assert d.delta == pytest.approx(means["3d43d"] - means["p"])
+    assert d.low <= d.delta <= d.high
+
+
+def test_interval_matches_the_standard_error_of_a_mean():
+    # one category of 400 objects: the bootstrap's 95% interval ~ ±1.96 σ/√n of the per-object differences.
+    rng = np.random.default_rng(0)
+    base = rng.uniform(0.2, 0.6, size=400)
+    diffs = rng.normal(0.02, 0.1, size=400)
+    recs = _records({"p": {"sofa": list(base)}, "p+c": {"sofa": list(base + diffs)}})
+    d = paired_difference(recs, "p+c", "p", CELL, seen=False, resamples=4000)
+    half = 1.96 * diffs.std(ddof=1) / np.sqrt(len(diffs))
+    assert (d.high - d.low) / 2 == pytest.approx(half, rel=0.1)
+    assert d.delta == pytest.approx(diffs.mean())
+
+
+def test_noise_around_zero_is_not_resolved_and_the_draw_is_seeded():
+    rng = np.random.default_rng(1)
+    a = rng.uniform(0.2, 0.6, size=30)
+    recs = _records({"p": {"sofa": list(a)}, "p+c": {"sofa": list(a + rng.normal(0.0, 0.1, size=30) - 0.0)}})
+    d = paired_difference(recs, "p+c", "p", CELL, seen=False)
+    assert d.low < 0 < d.high and not d.resolved
+    assert paired_difference(recs, "p+c", "p", CELL, seen=False) == d
+
+
+def test_only_objects_both_models_evaluated_count():
+    recs = _records({"p": {"sofa": [0.2, 0.4, 0.9]}, "p+c": {"sofa": [0.3, 0.5]}})
+    d = paired_difference(recs, "p+c", "p", CELL, seen=False)
+    assert d.objects == 2 and d.delta == pytest.approx(0.1)
+    assert paired_difference(recs, "p+c", "p", report.Cell(1, "default"), seen=False) is None
+    assert paired_difference(recs, "p+c", "p", CELL, seen=True) is None
+
+
+def test_bad_inputs_say_what_is_wrong():
+    recs = _records({"p": {"sofa": [0.2]}, "p+c": {"sofa": [0.3]}})
+    with pytest.raises(InputError, match="no records of model 'occnet'"):
+        paired_difference(recs, "occnet", "p", CELL)
+    with pytest.raises(InputError, match="level"):
+        paired_difference(recs, "p+c", "p", CELL, level=1.5)
+    with pytest.raises(InputError, match="resamples"):
+        paired_difference(recs, "p+c", "p", CELL, resamples=0)
+
+
+def test_pairs_follow_the_paper_order_and_refinements_their_base():
+    assert compared_pairs({"3d43d", "p", "p+c"}) == [("p+c", "p"), ("3d43d", "p+c")]
+    assert compared_pairs({"3d43d", "occnet", "3d43d+refine-sil"}) == [
+        ("3d43d", "occnet"), ("3d43d+refine-sil", "3d43d")]
+    assert compared_pairs({"3d43d"}) == []
+
+
+def test_section_lists_each_pair_per_cell_and_kind():
+    recs = _records({"p": {"sofa": [0.2, 0.3]}, "3d43d": {"sofa": [0.5, 0.6]}}, seen=False)
+    recs += _records({"p": {"car": [0.2, 0.3]}, "3d43d": {"car": [0.2, 0.3]}}, seen=True, views=1)
+    lines = differences.differences_section(recs)
+    rows = [line for line in lines if line.startswith("| seen") or line.startswith("| unseen")]
+    assert rows == [
+        "| unseen | 4 views | 3D43D − P | +0.300 | [+0.300, +0.300] | 2 | yes |",
+        "| seen | 1 view | 3D43D − P | +0.000 | [+0.000, +0.000] | 2 | no |",
+    ]
+    assert differences.differences_section(_records({"p": {"sofa": [0.2]}})) == []
