@@ -1,5 +1,10 @@
 """Seconds per object: mesh extraction (MISE vs the dense grid) and metrics (KD-tree vs brute force).
 
+The KD-tree is timed with our build options (``recon.metrics.KDTREE_OPTIONS``) beside scipy's
+default, on a good prediction and on a poor one: a sphere enclosing the object, whose surface
+points are almost equidistant from the ground-truth points inside it (the case that dominates a
+study's evaluation at CPU scale).
+
 Both sides run in the same process on the same inputs. The "network" is a small random MLP that
 adds ripples to a torus, so queries cost about what a decoder's do; set ``--mlp-width 0`` to time
 the analytic field alone. Brute-force nearest neighbours run on a subsample (``--brute-points``)
@@ -17,7 +22,11 @@ import numpy as np
 import torch
 
 from recon.extraction import ExtractionConfig, dense_config, extract_mesh
+from scipy.spatial import cKDTree
+import trimesh
+
 from recon.metrics import (
+    KDTREE_OPTIONS,
     GroundTruth,
     MetricsConfig,
     evaluate_mesh,
@@ -100,6 +109,18 @@ def main() -> None:
           f"(x{t_brute / t_kd:.0f})")
     print(f"  at 100k points: KD-tree {t_kd_full:.3f} s, brute force ~{brute_full:.0f} s extrapolated (n^2) "
           f"(x{brute_full / t_kd_full:.0f})")
+
+    # KD-tree build options, side by side: the good prediction and a sphere enclosing the torus.
+    blob_points, _ = sample_surface(trimesh.creation.icosphere(subdivisions=6, radius=0.45), 100_000, seed=2)
+    print("nearest neighbours both ways, 100k points, KD-tree build options:")
+    for name, pred in (("good prediction (dense mesh)", pred_points), ("poor prediction (enclosing sphere)", blob_points)):
+        times = {}
+        for label, options in (("scipy default", {}), ("ours", KDTREE_OPTIONS)):
+            times[label], _ = timed(lambda: (cKDTree(gt_points, **options).query(pred, k=1, workers=-1)[0].sum()
+                                                + cKDTree(pred, **options).query(gt_points, k=1, workers=-1)[0].sum()),
+                                       args.repeats)
+        print(f"  {name}: scipy default {times['scipy default']:.3f} s, ours {times['ours']:.3f} s "
+              f"(default / ours = x{times['scipy default'] / times['ours']:.2f})")
 
 
 if __name__ == "__main__":

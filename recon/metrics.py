@@ -34,6 +34,15 @@ from core.errors import InputError
 #: Chamfer-L1 in OccNet's table unit (1/10 of the max bounding-box edge = 0.1 normalized units)
 CHAMFER_L1_TABLE_SCALE = 10.0
 
+#: How the KD-trees of the nearest-neighbour queries are built: sliding-midpoint splits
+#: (``balanced_tree=False``) and boxes that are not shrunk to their points (``compact_nodes=False``).
+#: Same answers as scipy's default (median splits, compact boxes), but robust to the case that
+#: dominates a study's evaluation: ground-truth points queried against the surface of a blob
+#: that encloses them (a poor prediction), where many predicted points are almost equidistant from
+#: each query. There scipy's default was ~2.4x slower on OccNet's CPU-scale predictions and ~4x on a
+#: sphere around an object (``benchmarks/bench_extraction.py``).
+KDTREE_OPTIONS: dict[str, bool] = {"balanced_tree": False, "compact_nodes": False}
+
 #: im2mesh's EMPTY_PCL_DICT / EMPTY_PCL_DICT_NORMALS, and IoU 0, for an empty prediction
 WORST_DISTANCE = math.sqrt(3.0)
 WORST_SQUARED_DISTANCE = 3.0
@@ -131,7 +140,7 @@ def _check_points(name: str, points: np.ndarray) -> np.ndarray:
 def nearest_neighbors(query: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """KD-tree nearest neighbour of each query point (N, 3) in reference (M, 3) -> (dist (N,), idx (N,))."""
     query, reference = _check_points("query", query), _check_points("reference", reference)
-    dist, idx = cKDTree(reference).query(query, k=1, workers=-1)
+    dist, idx = cKDTree(reference, **KDTREE_OPTIONS).query(query, k=1, workers=-1)
     return dist, idx
 
 

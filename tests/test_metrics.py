@@ -91,6 +91,18 @@ def test_kdtree_equals_brute_force():
     np.testing.assert_array_equal(i_fast, i_slow)
 
 
+def test_kdtree_equals_brute_force_inside_an_enclosing_surface():
+    # the build options' hard case: queries inside a sphere, almost equidistant from its points.
+    rng = np.random.default_rng(1)
+    sphere = rng.normal(size=(2000, 3))
+    sphere /= np.linalg.norm(sphere, axis=1, keepdims=True)
+    query = 0.05 * rng.normal(size=(400, 3))
+    d_fast, i_fast = nearest_neighbors(query, sphere)
+    d_slow, _ = nearest_neighbors_brute(query, sphere, chunk=64)
+    np.testing.assert_allclose(d_fast, d_slow, rtol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(query - sphere[i_fast], axis=1), d_slow, rtol=1e-12)
+
+
 def test_fscore_known_values():
     # gt: 4 points; pred: 2 points at 0.005 from gt[0..1], 2 points far away
     gt = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
