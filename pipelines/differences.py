@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from core.errors import InputError
-from pipelines.report import Cell, cells, model_label, ordered_models
+from pipelines.report import METRIC_LABELS, Cell, cells, model_label, ordered_models
 
 
 @dataclass(frozen=True)
@@ -154,7 +154,7 @@ def differences_section(records: list[dict], metric: str = "iou") -> list[str]:
     lines = [
         "## Differences between models",
         "",
-        f"Mean {metric} difference over the test objects both models evaluated (mean of per-category "
+        f"Mean {METRIC_LABELS.get(metric, metric)} difference over the test objects both models evaluated (mean of per-category "
         "means), with a 95% paired bootstrap interval that draws each category's objects again "
         "(2000 draws). *resolved*: the interval excludes zero. The interval covers the choice of test "
         "objects only, not training noise: a second training seed moved 3D43D's five-view mean unseen "
