@@ -18,14 +18,13 @@ Which pairs: consecutive models in the paper's column order (OccNet-v − OccNet
 
 from __future__ import annotations
 
-import math
 from collections import defaultdict
 from dataclasses import dataclass
 
 import numpy as np
 
 from core.errors import InputError
-from pipelines.report import METRIC_LABELS, Cell, cells, model_label, ordered_models
+from pipelines.report import METRIC_LABELS, Cell, cell_values, cells, model_label, ordered_models
 
 
 @dataclass(frozen=True)
@@ -56,19 +55,8 @@ class Difference:
 
 
 def _per_object(records: list[dict], model: str, cell: Cell, seen: bool | None, metric: str) -> dict[tuple[str, str], float]:
-    out: dict[tuple[str, str], float] = {}
-    for r in records:
-        if r["model"] != model or int(r["views"]) != cell.views:
-            continue
-        if str(r.get("viewpoints", "default")) != cell.viewpoints:
-            continue
-        if seen is not None and bool(r.get("seen")) != seen:
-            continue
-        value = r.get(metric)
-        if value is None or (isinstance(value, float) and math.isnan(value)):
-            continue
-        out[(r["category"], r["object"])] = float(value)
-    return out
+    return {(r["category"], r["object"]): value
+            for r, value in cell_values(records, metric, cell, seen) if r["model"] == model}
 
 
 def paired_difference(

@@ -24,7 +24,7 @@ import re
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, Iterator
 
 from core.atomic import atomic_path, write_text
 from core.errors import InputError
@@ -97,11 +97,9 @@ def cells(records: list[dict]) -> list[Cell]:
     return sorted(found, key=lambda c: (c.viewpoints != "default", c.viewpoints, c.views))
 
 
-def category_means(
-    records: list[dict], metric: str, cell: Cell, seen: bool | None = None
-) -> dict[str, dict[str, float]]:
-    """``{category: {model: mean metric}}`` over objects of one cell (optionally seen/unseen only)."""
-    groups: dict[tuple[str, str], list[float]] = defaultdict(list)
+def cell_values(records: list[dict], metric: str, cell: Cell, seen: bool | None = None) -> Iterator[tuple[dict, float]]:
+    """``(record, value)`` of every record of one cell (optionally seen/unseen only) that has a
+    value of ``metric`` (NaN and absent values are skipped)."""
     for r in records:
         if int(r["views"]) != cell.views or str(r.get("viewpoints", "default")) != cell.viewpoints:
             continue
@@ -110,7 +108,16 @@ def category_means(
         value = r.get(metric)
         if value is None or (isinstance(value, float) and math.isnan(value)):
             continue
-        groups[(r["category"], r["model"])].append(float(value))
+        yield r, float(value)
+
+
+def category_means(
+    records: list[dict], metric: str, cell: Cell, seen: bool | None = None
+) -> dict[str, dict[str, float]]:
+    """``{category: {model: mean metric}}`` over objects of one cell (optionally seen/unseen only)."""
+    groups: dict[tuple[str, str], list[float]] = defaultdict(list)
+    for r, value in cell_values(records, metric, cell, seen):
+        groups[(r["category"], r["model"])].append(value)
     table: dict[str, dict[str, float]] = defaultdict(dict)
     for (category, model), values in groups.items():
         table[category][model] = _mean(values)
