@@ -122,3 +122,24 @@ def test_shipped_sweep_loads_and_steps_2x_can_be_seeded_from_steps_4x(tmp_path):
         assert config_differences(short.config, long.config) == ["train.max_steps"]
         assert "train.max_steps" in RESUMABLE_CHANGES
         assert (short.config.train.max_steps, long.config.train.max_steps) == (3000, 6000)
+
+
+def test_shipped_ablation_seeds_share_runs_with_ablation_and_the_gap_sweep(tmp_path):
+    """studies/ablation-seeds.toml: its seed-0 is studies/ablation.toml (no new training), its
+    seeds train different runs, and seed-1's 3D43D is the gap sweep's seed-1 run."""
+    from pathlib import Path
+
+    from pipelines.study import plan_study
+    from pipelines.study_config import load_study
+
+    studies_dir = Path(__file__).resolve().parents[1] / "studies"
+    cfg, studies = load_sweep(studies_dir / "ablation-seeds.toml")
+    assert [v.name for v in cfg.variants] == ["seed-0", "seed-1", "seed-2"] and cfg.noise_variant == "seed-1"
+    plan = {n: plan_study(s, tmp_path / "out", tmp_path / "cache") for n, s in studies.items()}
+    ablation = plan_study(load_study(studies_dir / "ablation.toml"), tmp_path / "out", tmp_path / "cache")
+    ids = {n: {m: t.stage.id for m, t in p.trains.items()} for n, p in plan.items()}
+    assert ids["seed-0"] == {m: t.stage.id for m, t in ablation.trains.items()}
+    assert set(ids) == {"seed-0", "seed-1", "seed-2"} and all(set(v) == {"p", "p+c", "3d43d"} for v in ids.values())
+    assert len({i for v in ids.values() for i in v.values()}) == 9
+    _, gap = load_sweep(studies_dir / "gap.toml")
+    assert plan_study(gap["seed-1"], tmp_path / "out", tmp_path / "cache").trains["3d43d"].stage.id == ids["seed-1"]["3d43d"]
