@@ -112,10 +112,13 @@ def test_report_section_from_study_config_and_cli(tmp_path, capsys):
 
 
 def test_study_files_name_known_tables(tmp_path):
+    import tomllib
     from pathlib import Path
 
     studies = Path(__file__).resolve().parents[1] / "studies"
-    named = {p.stem: load_study(p).paper_tables for p in studies.glob("*.toml") if p.stem != "gap"}
+    files = [p for p in studies.glob("*.toml") if "variants" not in tomllib.loads(p.read_text())]  # sweeps aside
+    assert {"gap", "ablation-seeds"}.isdisjoint(p.stem for p in files)
+    named = {p.stem: load_study(p).paper_tables for p in files}
     assert named["unseen-categories"] == ("table-4",) and named["ablation"] == ("table-5",)
     assert named["seen-categories"] == ("table-2", "table-3")
     bad = tmp_path / "bad.toml"
