@@ -29,13 +29,14 @@ from pipelines.report import METRIC_LABELS, Cell, cell_values, cells, model_labe
 
 @dataclass(frozen=True)
 class Difference:
-    """``better − worse`` of one metric in one cell, with its bootstrap interval."""
+    """``model − baseline`` of one metric in one cell, with its bootstrap interval."""
 
     model: str
     """The model whose metric is the first term (e.g. ``3d43d``)."""
     baseline: str
     """The model subtracted (e.g. ``p+c``)."""
     cell: Cell
+    """The number of input views and the viewpoint regime compared."""
     seen: bool | None
     """Seen categories only (True), unseen only (False), or all (None)."""
     delta: float
@@ -47,6 +48,7 @@ class Difference:
     objects: int
     """Test objects evaluated by both models."""
     categories: int
+    """Categories with at least one such object (each weighs 1/categories in ``delta``)."""
 
     @property
     def resolved(self) -> bool:
