@@ -48,8 +48,9 @@ test-loop: setup
 	done
 
 # Issue 13's measurements: every shipped paper-table study, one after another, then the ablation's
-# seed repeats and the gap sweep's remaining variants (runs/studies, cache in runs/cache). Many CPU hours; every stage is cached, so
-# running it again resumes where the last run stopped. STUDIES=... runs a subset; SWEEP= skips the sweep.
+# seed repeats and the gap sweep's remaining variants (runs/studies, cache in runs/cache). Many CPU
+# hours; every stage is cached, so running it again resumes where the last run stopped.
+# STUDIES=... runs a subset; SWEEP= skips the sweeps.
 STUDIES ?= unseen-categories seen-categories ablation view-count viewpoint refinement
 SWEEP   ?= studies/ablation-seeds.toml studies/gap.toml
 studies: setup

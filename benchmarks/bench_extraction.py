@@ -20,11 +20,10 @@ import time
 
 import numpy as np
 import torch
+import trimesh
+from scipy.spatial import cKDTree
 
 from recon.extraction import ExtractionConfig, dense_config, extract_mesh
-from scipy.spatial import cKDTree
-import trimesh
-
 from recon.metrics import (
     KDTREE_OPTIONS,
     GroundTruth,

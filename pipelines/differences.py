@@ -25,6 +25,11 @@ import numpy as np
 
 from core.errors import InputError
 from pipelines.report import METRIC_LABELS, Cell, cell_values, cells, model_label, ordered_models
+from recon.refinement import base_label
+
+
+#: bootstrap draws of every interval a report shows
+RESAMPLES = 2000
 
 
 @dataclass(frozen=True)
@@ -68,7 +73,7 @@ def paired_difference(
     cell: Cell,
     seen: bool | None = None,
     metric: str = "iou",
-    resamples: int = 2000,
+    resamples: int = RESAMPLES,
     level: float = 0.95,
     seed: int = 0,
 ) -> Difference | None:
@@ -116,9 +121,9 @@ def compared_pairs(models: set[str] | list[str]) -> list[tuple[str, str]]:
     """``(model, baseline)`` pairs a report shows: consecutive base models in the paper's column
     order, then each refinement variant against its base."""
     ordered = ordered_models(models)
-    bases = [m for m in ordered if "+refine-" not in m]
+    bases = [m for m in ordered if base_label(m) == m]
     pairs = list(zip(bases[1:], bases[:-1]))
-    pairs += [(m, m.partition("+refine-")[0]) for m in ordered if "+refine-" in m]
+    pairs += [(m, base_label(m)) for m in ordered if base_label(m) != m]
     return pairs
 
 
@@ -146,7 +151,7 @@ def differences_section(records: list[dict], metric: str = "iou") -> list[str]:
         "",
         f"Mean {METRIC_LABELS.get(metric, metric)} difference over the test objects both models evaluated (mean of per-category "
         "means), with a 95% paired bootstrap interval that draws each category's objects again "
-        "(2000 draws). *resolved*: the interval excludes zero. The interval covers the choice of test "
+        f"({RESAMPLES} draws). *resolved*: the interval excludes zero. The interval covers the choice of test "
         "objects only, not training noise: a second training seed moved 3D43D's five-view mean unseen "
         "IoU by 0.034 under the cpu preset (the gap study, docs/results/gap/report.md).",
         "",

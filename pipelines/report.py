@@ -54,8 +54,10 @@ def load_results(study_dir: str | Path) -> dict[str, Any]:
 
 def ordered_models(models: Iterable[str]) -> list[str]:
     """Models in the paper's column order, each followed by its refinement variants ("<model>+refine-<v>")."""
+    from recon.refinement import base_label
+
     models = set(models)
-    bases = {m.partition("+refine-")[0] for m in models}
+    bases = {base_label(m) for m in models}
     order = [m for m in MODEL_ORDER if m in bases] + sorted(bases - set(MODEL_ORDER))
     return [x for base in order for x in [base] + sorted(m for m in models if m.startswith(base + "+refine-"))
             if x in models]

@@ -39,8 +39,8 @@ CHAMFER_L1_TABLE_SCALE = 10.0
 #: Same answers as scipy's default (median splits, compact boxes), but robust to the case that
 #: dominates a study's evaluation: ground-truth points queried against the surface of a blob
 #: that encloses them (a poor prediction), where many predicted points are almost equidistant from
-#: each query. There scipy's default was ~2.4x slower on OccNet's CPU-scale predictions and ~4x on a
-#: sphere around an object (``benchmarks/bench_extraction.py``).
+#: each query. There scipy's default was ~2.4x slower on OccNet's CPU-scale predictions and 4-7x on a
+#: sphere around an object (``benchmarks/bench_extraction.py``, measured beside a running study).
 KDTREE_OPTIONS: dict[str, bool] = {"balanced_tree": False, "compact_nodes": False}
 
 #: im2mesh's EMPTY_PCL_DICT / EMPTY_PCL_DICT_NORMALS, and IoU 0, for an empty prediction

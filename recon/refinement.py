@@ -71,6 +71,11 @@ def variant_label(run_label: str, variant: str) -> str:
     return f"{run_label}+refine-{variant}"
 
 
+def base_label(label: str) -> str:
+    """The run a column refines (``"3d43d+refine-sil"`` -> ``"3d43d"``); a plain run's own label."""
+    return label.partition("+refine-")[0]
+
+
 class Scorer:
     """One differentiable renderer for a whole evaluation (made on first use, reused per object)."""
 
