@@ -85,10 +85,7 @@ def paired_difference(
         level: coverage of the percentile interval, in (0, 1).
         seed: of the bootstrap's random generator (the report is reproducible).
     """
-    if not 0.0 < level < 1.0:
-        raise InputError(f"level must lie in (0, 1), got {level}")
-    if resamples < 1:
-        raise InputError(f"resamples must be at least 1, got {resamples}")
+    _check_bootstrap(resamples, level)
     known = {r["model"] for r in records}
     for name in (model, baseline):
         if name not in known:
@@ -98,23 +95,83 @@ def paired_difference(
     by_category: dict[str, list[float]] = defaultdict(list)
     for key in sorted(a.keys() & b.keys()):
         by_category[key[0]].append(a[key] - b[key])
+    found = _stratified_bootstrap(by_category, resamples, level, seed)
+    if found is None:
+        return None
+    return Difference(model, baseline, cell, seen, *found)
+
+
+@dataclass(frozen=True)
+class MeanInterval:
+    """One model's mean of one metric in one cell (a report's mean row), with its interval."""
+
+    mean: float
+    """Mean over categories of the per-category mean (:func:`pipelines.report.category_means`)."""
+    low: float
+    """Lower end of the bootstrap interval."""
+    high: float
+    """Upper end of the bootstrap interval."""
+    objects: int
+    """Test objects with a value."""
+    categories: int
+    """Categories with at least one such object."""
+
+
+def mean_interval(
+    records: list[dict],
+    model: str,
+    cell: Cell,
+    seen: bool | None = None,
+    metric: str = "iou",
+    resamples: int = RESAMPLES,
+    level: float = 0.95,
+    seed: int = 0,
+) -> MeanInterval | None:
+    """The mean row's value of ``model`` in ``cell`` with a stratified bootstrap interval (each
+    category's objects drawn again); None when the model has no value there.
+
+    The same bootstrap as :func:`paired_difference`, on one model's values instead of differences;
+    two overlapping intervals do not mean that two models are tied (the paired difference is the
+    test of that).
+    """
+    _check_bootstrap(resamples, level)
+    by_category: dict[str, list[float]] = defaultdict(list)
+    for (category, _), value in sorted(_per_object(records, model, cell, seen, metric).items()):
+        by_category[category].append(value)
+    found = _stratified_bootstrap(by_category, resamples, level, seed)
+    return None if found is None else MeanInterval(*found)
+
+
+def _check_bootstrap(resamples: int, level: float) -> None:
+    if not 0.0 < level < 1.0:
+        raise InputError(f"level must lie in (0, 1), got {level}")
+    if resamples < 1:
+        raise InputError(f"resamples must be at least 1, got {resamples}")
+
+
+def _stratified_bootstrap(
+    by_category: dict[str, list[float]], resamples: int, level: float, seed: int
+) -> tuple[float, float, float, int, int] | None:
+    """``(mean of category means, low, high, values, categories)``; None without values.
+
+    Every draw takes each category's values again with replacement (its size kept), so each
+    category keeps its weight 1 / categories.
+    """
     if not by_category:
         return None
     rng = np.random.default_rng(seed)
     draws = np.zeros(resamples)
-    delta = 0.0
+    estimate = 0.0
     for category in sorted(by_category):
-        diffs = np.asarray(by_category[category])
-        delta += diffs.mean()
-        draws += diffs[rng.integers(0, len(diffs), size=(resamples, len(diffs)))].mean(axis=1)
+        values = np.asarray(by_category[category], dtype=float)
+        estimate += values.mean()
+        draws += values[rng.integers(0, len(values), size=(resamples, len(values)))].mean(axis=1)
     n_categories = len(by_category)
     draws /= n_categories
     tail = (1.0 - level) / 2.0
     low, high = np.quantile(draws, [tail, 1.0 - tail])
-    return Difference(
-        model, baseline, cell, seen, float(delta / n_categories), float(low), float(high),
-        sum(len(v) for v in by_category.values()), n_categories,
-    )
+    return (float(estimate / n_categories), float(low), float(high),
+            sum(len(v) for v in by_category.values()), n_categories)
 
 
 def compared_pairs(models: set[str] | list[str]) -> list[tuple[str, str]]:

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Iterator
 
-from core.atomic import atomic_path, write_text
+from core.atomic import write_text
 from core.errors import InputError
 from recon.config import MODEL_DISPLAY_NAMES
 
@@ -72,13 +72,6 @@ def model_label(model: str) -> str:
 
 def _mean(values: list[float]) -> float:
     return sum(values) / len(values) if values else float("nan")
-
-
-def _std(values: list[float]) -> float:
-    if len(values) < 2:
-        return 0.0
-    m = _mean(values)
-    return math.sqrt(sum((v - m) ** 2 for v in values) / (len(values) - 1))
 
 
 @dataclass(frozen=True)
@@ -167,87 +160,8 @@ def failure_counts(records: list[dict]) -> dict[str, int]:
     return dict(counts)
 
 
-# --------------------------------------------------------------------------------------------
-# Plots (matplotlib, Agg backend; PNGs written atomically).
-# --------------------------------------------------------------------------------------------
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def plot_metric_vs_views(records: list[dict], metric: str, path: Path, viewpoints: str = "default") -> bool:
-    """Metric against number of views, one line per model, seen and unseen panels.
-
-    Lines are means over objects; the band is ± one standard deviation over objects.
-    Returns False (and writes nothing) when the study has fewer than two view counts.
-    """
-    recs = [r for r in records if str(r.get("viewpoints", "default")) == viewpoints and not _nan(r.get(metric))]
-    view_counts = sorted({int(r["views"]) for r in recs})
-    if len(view_counts) < 2:
-        return False
-    plt = _pyplot()
-    panels = [(s, t) for s, t in ((True, "seen categories"), (False, "unseen categories")) if any(bool(r.get("seen")) == s for r in recs)]
-    fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 3.6), squeeze=False, sharey=True)
-    for ax, (seen, title) in zip(axes[0], panels):
-        for model in ordered_models({r["model"] for r in recs}):
-            means, stds = [], []
-            for n in view_counts:
-                vals = [float(r[metric]) for r in recs if r["model"] == model and int(r["views"]) == n and bool(r.get("seen")) == seen]
-                means.append(_mean(vals))
-                stds.append(_std(vals))
-            ax.plot(view_counts, means, marker="o", label=model_label(model))
-            ax.fill_between(view_counts, [m - s for m, s in zip(means, stds)], [m + s for m, s in zip(means, stds)], alpha=0.15)
-        ax.set_title(title)
-        ax.set_xlabel("number of input views")
-        ax.set_xticks(view_counts)
-        ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel(METRIC_LABELS.get(metric, metric))
-    axes[0][-1].legend(loc="best", fontsize=8)
-    fig.tight_layout()
-    _save(fig, path)
-    return True
-
-
-def plot_category_bars(records: list[dict], metric: str, cell: Cell, path: Path) -> None:
-    """Per-category bars of one cell, models side by side, seen categories first and shaded."""
-    plt = _pyplot()
-    table = category_means(records, metric, cell)
-    seen_of = {r["category"]: bool(r.get("seen")) for r in records}
-    categories = sorted(table, key=lambda c: (not seen_of.get(c, False), c))
-    models = ordered_models({m for t in table.values() for m in t})
-    width = 0.8 / max(len(models), 1)
-    fig, ax = plt.subplots(figsize=(max(6, 0.6 * len(categories) * max(1, len(models) / 2)), 3.6))
-    for k, model in enumerate(models):
-        xs = [i + (k - (len(models) - 1) / 2) * width for i in range(len(categories))]
-        ax.bar(xs, [table[c].get(model, float("nan")) for c in categories], width, label=model_label(model))
-    for i, c in enumerate(categories):
-        if seen_of.get(c):
-            ax.axvspan(i - 0.5, i + 0.5, color="0.9", zorder=-1)
-    ax.set_xticks(range(len(categories)))
-    ax.set_xticklabels(categories, rotation=35, ha="right")
-    ax.set_ylabel(METRIC_LABELS.get(metric, metric))
-    ax.set_title(f"{METRIC_LABELS.get(metric, metric)} per category, {cell.label} (shaded: seen in training)")
-    ax.legend(fontsize=8)
-    ax.grid(axis="y", alpha=0.3)
-    fig.tight_layout()
-    _save(fig, path)
-
-
 def _nan(value: Any) -> bool:
     return value is None or (isinstance(value, float) and math.isnan(value))
-
-
-def _save(fig, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    _pyplot().close(fig)
 
 
 # --------------------------------------------------------------------------------------------
@@ -273,6 +187,7 @@ def build_report(study_dir: str | Path, paper_tables: tuple[str, ...] | None = N
     """
     from pipelines.differences import differences_section
     from pipelines.paper import paper_section, resolve_paper_tables
+    from pipelines.plots import write_plots
 
     study_dir = Path(study_dir)
     results = load_results(study_dir)
@@ -282,16 +197,7 @@ def build_report(study_dir: str | Path, paper_tables: tuple[str, ...] | None = N
     records = results["records"]
     if not records:
         raise InputError("results.json has no records", study_dir / "results.json")
-    plots: list[tuple[str, Path]] = []
-    for regime in sorted({str(r.get("viewpoints", "default")) for r in records}):
-        for metric in ("iou", "fscore"):
-            path = study_dir / "plots" / f"{metric}_vs_views_{_slug(regime)}.png"
-            if plot_metric_vs_views(records, metric, path, regime):
-                plots.append((f"{METRIC_LABELS[metric]} vs number of views ({regime} viewpoints)", path))
-    for cell in cells(records):
-        path = study_dir / "plots" / f"iou_per_category_{cell.views}v_{_slug(cell.viewpoints)}.png"
-        plot_category_bars(records, "iou", cell, path)
-        plots.append((f"IoU per category, {cell.label}", path))
+    plots = write_plots(records, study_dir)
 
     md = [f"# Study `{results.get('study', study_dir.name)}`", ""]
     ds = results.get("dataset", {})
@@ -381,7 +287,8 @@ def _rho(x: list[float], y: list[float]) -> str:
     return "—" if _nan(value) else f"{value:.2f}"
 
 
-def _slug(text: str) -> str:
+def slug(text: str) -> str:
+    """``text`` as a file-name part (runs of other characters become ``-``)."""
     return re.sub(r"[^A-Za-z0-9_.-]+", "-", text).strip("-") or "default"
 
 

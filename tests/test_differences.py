@@ -99,3 +99,26 @@ def test_section_lists_each_pair_per_cell_and_kind():
         "| seen | 1 view | 3D43D − P | +0.000 | [+0.000, +0.000] | 2 | no |",
     ]
     assert differences.differences_section(_records({"p": {"sofa": [0.2]}})) == []
+
+
+def test_mean_interval_is_the_report_mean_with_its_bootstrap():
+    rng = np.random.default_rng(5)
+    data = {"3d43d": {c: list(rng.uniform(0, 1, size=n)) for c, n in (("bench", 5), ("sofa", 9), ("lamp", 3))}}
+    recs = _records(data)
+    m = differences.mean_interval(recs, "3d43d", CELL, seen=False)
+    assert m.mean == pytest.approx(report.headline(recs, seen=False)["4 views"]["3d43d"])
+    assert m.low < m.mean < m.high and (m.objects, m.categories) == (17, 3)
+    # a constant model has no spread; a cell it was not evaluated in has no interval
+    flat = differences.mean_interval(_records({"p": {"sofa": [0.3, 0.3], "lamp": [0.5]}}), "p", CELL, seen=False)
+    assert (flat.mean, flat.low, flat.high) == pytest.approx((0.4, 0.4, 0.4))
+    assert differences.mean_interval(recs, "3d43d", report.Cell(1, "default"), seen=False) is None
+    with pytest.raises(InputError, match="level"):
+        differences.mean_interval(recs, "3d43d", CELL, level=0.0)
+
+
+def test_mean_interval_matches_the_standard_error_of_a_mean():
+    rng = np.random.default_rng(2)
+    values = rng.normal(0.4, 0.15, size=400)
+    m = differences.mean_interval(_records({"p": {"sofa": list(values)}}), "p", CELL, resamples=4000)
+    half = 1.96 * values.std(ddof=1) / np.sqrt(len(values))
+    assert (m.high - m.low) / 2 == pytest.approx(half, rel=0.1)
