@@ -152,6 +152,40 @@ def headline(records: list[dict], seen: bool | None = False, metric: str = "iou"
     return out
 
 
+def generalization_section(records: list[dict], metric: str = "iou") -> list[str]:
+    """Markdown: each model's seen and unseen mean per cell and the share of it kept on unseen
+    categories (none unless the study has both kinds)."""
+    if {bool(r.get("seen")) for r in records} != {True, False}:
+        return []
+    seen, unseen = headline(records, True, metric), headline(records, False, metric)
+    label = METRIC_LABELS.get(metric, metric)
+    models = ordered_models({r["model"] for r in records})
+    lines = [
+        "## Seen vs unseen categories",
+        "",
+        f"Mean {label} over the seen categories (new objects of the training categories) and over the "
+        "unseen ones, and the share kept (unseen ÷ seen). The two sets are different categories, so "
+        "the share mixes generalization with how hard each set is; the paper's measure of that is one "
+        "model trained on every category against one trained on a few (seen-categories and "
+        "unseen-categories studies). Each cell: seen / unseen (kept).",
+        "",
+        "| input | " + " | ".join(model_label(m) for m in models) + " |",
+        "|---|" + "---:|" * len(models),
+    ]
+    for cell in seen:
+        row = []
+        for model in models:
+            a, b = seen[cell].get(model, float("nan")), unseen.get(cell, {}).get(model, float("nan"))
+            kept = b / a if a > 0 else float("nan")
+            row.append(f"{_fixed(a, 3)} / {_fixed(b, 3)} ({'—' if _nan(kept) else f'{kept:.0%}'})")
+        lines.append(f"| {cell} | " + " | ".join(row) + " |")
+    return lines + [""]
+
+
+def _fixed(value: float, digits: int) -> str:
+    return "—" if _nan(value) else f"{value:.{digits}f}"
+
+
 def failure_counts(records: list[dict]) -> dict[str, int]:
     counts: dict[str, int] = defaultdict(int)
     for r in records:
@@ -219,6 +253,7 @@ def build_report(study_dir: str | Path, paper_tables: tuple[str, ...] | None = N
     for title, cell, seen in _sections(records):
         md += [f"## {title}", "", paper_table(records, cell, seen)]
     md += paper_section(records, paper_tables)
+    md += generalization_section(records)
     md += differences_section(records)
     md += reprojection_section(records)
     md += ["## Plots", ""]

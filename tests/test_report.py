@@ -77,3 +77,12 @@ def test_report_missing_results(tmp_path, capsys):
         report.load_results(tmp_path)
     assert main(["report", str(tmp_path)]) == 2
     assert "no results.json" in capsys.readouterr().err
+
+
+def test_seen_vs_unseen_section_known_values():
+    lines = report.generalization_section(_records())
+    assert "| input | OccNet | 3D43D |" in lines
+    # 3D43D, 1 view: chair (seen) 0.6, lamp (unseen) 0.4 -> 67% kept; OccNet 5 views 0.5 / 0.3 -> 60%
+    assert "| 1 view | 0.400 / 0.200 (50%) | 0.600 / 0.400 (67%) |" in lines
+    assert "| 5 views | 0.500 / 0.300 (60%) | 0.700 / 0.500 (71%) |" in lines
+    assert report.generalization_section([r for r in _records() if not r["seen"]]) == []
