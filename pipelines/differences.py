@@ -13,7 +13,9 @@ training seed gives another model, and that spread comes on top (a second seed m
 five-view mean unseen IoU by 0.034 under the ``cpu`` preset: ``docs/results/gap/report.md``).
 
 Which pairs: consecutive models in the paper's column order (OccNet-v − OccNet, P+C − P,
-3D43D − P+C, ...), and each refinement variant against the model it refines.
+3D43D − P+C, ...), and each refinement variant against the model it refines.  Where a study
+evaluates several viewpoint regimes, each model is also compared with itself: each regime
+against the first (:func:`regime_differences`).
 """
 
 from __future__ import annotations
@@ -92,13 +94,71 @@ def paired_difference(
             raise InputError(f"no records of model {name!r} (have {', '.join(sorted(known)) or 'none'})")
     a = _per_object(records, model, cell, seen, metric)
     b = _per_object(records, baseline, cell, seen, metric)
+    found = _stratified_bootstrap(_paired(a, b), resamples, level, seed)
+    return None if found is None else Difference(model, baseline, cell, seen, *found)
+
+
+@dataclass(frozen=True)
+class RegimeDifference:
+    """One model's ``regime − reference`` of one metric: the same test objects and number of
+    views, the views drawn from another viewpoint regime (:mod:`recon.views`)."""
+
+    model: str
+    """The model evaluated in both regimes."""
+    views: int
+    """Number of input views in both."""
+    regime: str
+    """The viewpoint regime whose metric is the first term (e.g. ``elevation:50:75``)."""
+    reference: str
+    """The regime subtracted: the study's first (e.g. the training band ``elevation:15:40``)."""
+    seen: bool | None
+    """Seen categories only (True), unseen only (False), or all (None)."""
+    delta: float
+    """Mean over categories of the per-category mean of per-object differences."""
+    low: float
+    """Lower end of the bootstrap interval."""
+    high: float
+    """Upper end of the bootstrap interval."""
+    objects: int
+    """Test objects evaluated in both regimes."""
+    categories: int
+    """Categories with at least one such object."""
+
+    @property
+    def resolved(self) -> bool:
+        """True when the interval excludes zero."""
+        return self.low > 0.0 or self.high < 0.0
+
+
+def regime_differences(
+    records: list[dict], regimes: list[str] | None = None, metric: str = "iou", seed: int = 0
+) -> list[RegimeDifference]:
+    """Every model's difference of each regime from the first of ``regimes`` (None: the records'
+    regimes in report order), per number of views and seen/unseen kind; none with one regime."""
+    present = list(dict.fromkeys(c.viewpoints for c in cells(records)))
+    regimes = [r for r in (regimes or present) if r in present]
+    if len(regimes) < 2:
+        return []
+    reference = regimes[0]
+    out: list[RegimeDifference] = []
+    for seen in sorted({bool(r.get("seen")) for r in records}):
+        for model in ordered_models({r["model"] for r in records}):
+            for views in sorted({int(r["views"]) for r in records}):
+                b = _per_object(records, model, Cell(views, reference), seen, metric)
+                for regime in regimes[1:]:
+                    a = _per_object(records, model, Cell(views, regime), seen, metric)
+                    found = _stratified_bootstrap(_paired(a, b), RESAMPLES, 0.95, seed)
+                    if found is not None:
+                        out.append(RegimeDifference(model, views, regime, reference, seen, *found))
+    return out
+
+
+def _paired(a: dict[tuple[str, str], float], b: dict[tuple[str, str], float]) -> dict[str, list[float]]:
+    """``{category: [a − b of each object both have]}``."""
     by_category: dict[str, list[float]] = defaultdict(list)
     for key in sorted(a.keys() & b.keys()):
         by_category[key[0]].append(a[key] - b[key])
-    found = _stratified_bootstrap(by_category, resamples, level, seed)
-    if found is None:
-        return None
-    return Difference(model, baseline, cell, seen, *found)
+    return by_category
 
 
 @dataclass(frozen=True)
@@ -220,5 +280,29 @@ def differences_section(records: list[dict], metric: str = "iou") -> list[str]:
         lines.append(
             f"| {kind} | {d.cell.label} | {model_label(d.model)} − {model_label(d.baseline)} | "
             f"{d.delta:+.3f} | [{d.low:+.3f}, {d.high:+.3f}] | {d.objects} | {'yes' if d.resolved else 'no'} |"
+        )
+    return lines + [""]
+
+
+def regime_section(records: list[dict], regimes: list[str] | None = None, metric: str = "iou") -> list[str]:
+    """Markdown lines: one table of :func:`regime_differences` (none with one regime)."""
+    found = regime_differences(records, regimes, metric)
+    if not found:
+        return []
+    lines = [
+        "## Differences between viewpoint regimes",
+        "",
+        f"Each model's mean {METRIC_LABELS.get(metric, metric)} in a regime minus its mean in `{found[0].reference}` "
+        "(the study's first regime), on the same test objects with the same number of views; 95% paired "
+        f"bootstrap interval over test objects ({RESAMPLES} draws). *resolved*: the interval excludes zero.",
+        "",
+        "| categories | model | views | regime | Δ | 95% interval | objects | resolved |",
+        "|---|---|---:|---|---:|---|---:|---|",
+    ]
+    for d in found:
+        kind = "all" if d.seen is None else ("seen" if d.seen else "unseen")
+        lines.append(
+            f"| {kind} | {model_label(d.model)} | {d.views} | `{d.regime}` | {d.delta:+.3f} | "
+            f"[{d.low:+.3f}, {d.high:+.3f}] | {d.objects} | {'yes' if d.resolved else 'no'} |"
         )
     return lines + [""]

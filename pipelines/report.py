@@ -219,7 +219,7 @@ def build_report(study_dir: str | Path, paper_tables: tuple[str, ...] | None = N
     ``paper_tables``: the paper's tables to set beside the study's numbers (None: those the study
     config names, :attr:`pipelines.study_config.StudyConfig.paper_tables`).
     """
-    from pipelines.differences import differences_section
+    from pipelines.differences import differences_section, regime_section
     from pipelines.paper import paper_section, resolve_paper_tables
     from pipelines.plots import write_plots
 
@@ -255,6 +255,7 @@ def build_report(study_dir: str | Path, paper_tables: tuple[str, ...] | None = N
     md += paper_section(records, paper_tables)
     md += generalization_section(records)
     md += differences_section(records)
+    md += regime_section(records, results.get("config", {}).get("evaluation", {}).get("viewpoints"))
     md += reprojection_section(records)
     md += ["## Plots", ""]
     for title, path in plots:

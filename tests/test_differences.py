@@ -122,3 +122,28 @@ def test_mean_interval_matches_the_standard_error_of_a_mean():
     m = differences.mean_interval(_records({"p": {"sofa": list(values)}}), "p", CELL, resamples=4000)
     half = 1.96 * values.std(ddof=1) / np.sqrt(len(values))
     assert (m.high - m.low) / 2 == pytest.approx(half, rel=0.1)
+
+
+def _regime_records():
+    recs = []
+    for regime, shift in (("elevation:15:40", 0.0), ("elevation:50:75", -0.1), ("within:45", 0.02)):
+        for r in _records({"3d43d": {"sofa": [0.5, 0.6, 0.4], "lamp": [0.3, 0.2]}}):
+            recs.append({**r, "viewpoints": regime, "iou": r["iou"] + shift})
+    return recs
+
+
+def test_regimes_are_compared_with_the_first_on_the_same_objects():
+    found = differences.regime_differences(_regime_records(), ["elevation:15:40", "elevation:50:75", "within:45"])
+    assert [(d.regime, d.reference) for d in found] == [
+        ("elevation:50:75", "elevation:15:40"), ("within:45", "elevation:15:40")]
+    assert found[0].delta == pytest.approx(-0.1) and found[0].low == pytest.approx(-0.1) and found[0].resolved
+    assert found[1].delta == pytest.approx(0.02) and (found[1].objects, found[1].categories) == (5, 2)
+    # the reference is the study's first regime, not the alphabetical first
+    other = differences.regime_differences(_regime_records(), ["within:45", "elevation:15:40", "elevation:50:75"])
+    assert other[0].reference == "within:45" and other[0].delta == pytest.approx(-0.02)
+
+
+def test_no_regime_section_with_one_regime():
+    assert differences.regime_section(_records({"p": {"sofa": [0.2]}})) == []
+    lines = differences.regime_section(_regime_records(), ["elevation:15:40", "elevation:50:75", "within:45"])
+    assert "| unseen | 3D43D | 4 | `elevation:50:75` | -0.100 | [-0.100, -0.100] | 5 | yes |" in lines
