@@ -47,11 +47,12 @@ test-loop: setup
 	  echo "run $$i rc=$$rc $$(tail -1 runs/test-loop/run$$i.log)"; [ $$rc = 0 ] || exit $$rc; \
 	done
 
-# Issue 13's measurements: every shipped paper-table study, one after another, then the ablation's
-# seed repeats and the gap sweep's remaining variants (runs/studies, cache in runs/cache). Many CPU
-# hours; every stage is cached, so running it again resumes where the last run stopped.
+# Issue 13's measurements: every shipped study (the paper tables, then refinement and camera
+# noise), one after another, then the ablation's seed repeats and the gap sweep's remaining
+# variants (runs/studies, cache in runs/cache). Many CPU hours; every stage is cached, so running
+# it again resumes where the last run stopped.
 # STUDIES=... runs a subset; SWEEP= skips the sweeps.
-STUDIES ?= unseen-categories seen-categories ablation view-count viewpoint refinement
+STUDIES ?= unseen-categories seen-categories ablation view-count viewpoint refinement pose-noise
 SWEEP   ?= studies/ablation-seeds.toml studies/gap.toml
 studies: setup
 	@for s in $(STUDIES); do echo "== study $$s"; $(BIN)/3d43d study studies/$$s.toml || exit 1; done
