@@ -35,8 +35,30 @@ RESAMPLES = 2000
 
 
 @dataclass(frozen=True)
+class Interval:
+    """A mean of per-category means with its stratified bootstrap interval."""
+
+    value: float
+    """Mean over categories of the per-category mean (of one model's values, or of per-object
+    differences); every category weighs 1 / ``categories``, as in a report's mean row."""
+    low: float
+    """Lower end of the bootstrap interval."""
+    high: float
+    """Upper end of the bootstrap interval."""
+    objects: int
+    """Test objects that entered it."""
+    categories: int
+    """Categories with at least one such object."""
+
+    @property
+    def resolved(self) -> bool:
+        """True when the interval excludes zero (for a difference: the test objects order the two)."""
+        return self.low > 0.0 or self.high < 0.0
+
+
+@dataclass(frozen=True)
 class Difference:
-    """``model − baseline`` of one metric in one cell, with its bootstrap interval."""
+    """``model − baseline`` of one metric in one cell, over the objects both evaluated."""
 
     model: str
     """The model whose metric is the first term (e.g. ``3d43d``)."""
@@ -46,21 +68,8 @@ class Difference:
     """The number of input views and the viewpoint regime compared."""
     seen: bool | None
     """Seen categories only (True), unseen only (False), or all (None)."""
-    delta: float
-    """Mean over categories of the per-category mean of per-object differences."""
-    low: float
-    """Lower end of the bootstrap interval."""
-    high: float
-    """Upper end of the bootstrap interval."""
-    objects: int
-    """Test objects evaluated by both models."""
-    categories: int
-    """Categories with at least one such object (each weighs 1/categories in ``delta``)."""
-
-    @property
-    def resolved(self) -> bool:
-        """True when the interval excludes zero: the test objects order the two models."""
-        return self.low > 0.0 or self.high < 0.0
+    interval: Interval
+    """The mean difference and its interval."""
 
 
 def _per_object(records: list[dict], model: str, cell: Cell, seen: bool | None, metric: str) -> dict[tuple[str, str], float]:
@@ -95,7 +104,7 @@ def paired_difference(
     a = _per_object(records, model, cell, seen, metric)
     b = _per_object(records, baseline, cell, seen, metric)
     found = _stratified_bootstrap(_paired(a, b), resamples, level, seed)
-    return None if found is None else Difference(model, baseline, cell, seen, *found)
+    return None if found is None else Difference(model, baseline, cell, seen, found)
 
 
 @dataclass(frozen=True)
@@ -113,21 +122,8 @@ class RegimeDifference:
     """The regime subtracted: the study's first (e.g. the training band ``elevation:15:40``)."""
     seen: bool | None
     """Seen categories only (True), unseen only (False), or all (None)."""
-    delta: float
-    """Mean over categories of the per-category mean of per-object differences."""
-    low: float
-    """Lower end of the bootstrap interval."""
-    high: float
-    """Upper end of the bootstrap interval."""
-    objects: int
-    """Test objects evaluated in both regimes."""
-    categories: int
-    """Categories with at least one such object."""
-
-    @property
-    def resolved(self) -> bool:
-        """True when the interval excludes zero."""
-        return self.low > 0.0 or self.high < 0.0
+    interval: Interval
+    """The mean difference over the objects evaluated in both regimes, and its interval."""
 
 
 def regime_differences(
@@ -149,7 +145,7 @@ def regime_differences(
                     a = _per_object(records, model, Cell(views, regime), seen, metric)
                     found = _stratified_bootstrap(_paired(a, b), RESAMPLES, 0.95, seed)
                     if found is not None:
-                        out.append(RegimeDifference(model, views, regime, reference, seen, *found))
+                        out.append(RegimeDifference(model, views, regime, reference, seen, found))
     return out
 
 
@@ -161,22 +157,6 @@ def _paired(a: dict[tuple[str, str], float], b: dict[tuple[str, str], float]) ->
     return by_category
 
 
-@dataclass(frozen=True)
-class MeanInterval:
-    """One model's mean of one metric in one cell (a report's mean row), with its interval."""
-
-    mean: float
-    """Mean over categories of the per-category mean (:func:`pipelines.report.category_means`)."""
-    low: float
-    """Lower end of the bootstrap interval."""
-    high: float
-    """Upper end of the bootstrap interval."""
-    objects: int
-    """Test objects with a value."""
-    categories: int
-    """Categories with at least one such object."""
-
-
 def mean_interval(
     records: list[dict],
     model: str,
@@ -186,7 +166,7 @@ def mean_interval(
     resamples: int = RESAMPLES,
     level: float = 0.95,
     seed: int = 0,
-) -> MeanInterval | None:
+) -> Interval | None:
     """The mean row's value of ``model`` in ``cell`` with a stratified bootstrap interval (each
     category's objects drawn again); None when the model has no value there.
 
@@ -198,8 +178,7 @@ def mean_interval(
     by_category: dict[str, list[float]] = defaultdict(list)
     for (category, _), value in sorted(_per_object(records, model, cell, seen, metric).items()):
         by_category[category].append(value)
-    found = _stratified_bootstrap(by_category, resamples, level, seed)
-    return None if found is None else MeanInterval(*found)
+    return _stratified_bootstrap(by_category, resamples, level, seed)
 
 
 def _check_bootstrap(resamples: int, level: float) -> None:
@@ -211,8 +190,8 @@ def _check_bootstrap(resamples: int, level: float) -> None:
 
 def _stratified_bootstrap(
     by_category: dict[str, list[float]], resamples: int, level: float, seed: int
-) -> tuple[float, float, float, int, int] | None:
-    """``(mean of category means, low, high, values, categories)``; None without values.
+) -> Interval | None:
+    """The mean of category means of ``{category: values}`` and its interval; None without values.
 
     Every draw takes each category's values again with replacement (its size kept), so each
     category keeps its weight 1 / categories.
@@ -230,8 +209,8 @@ def _stratified_bootstrap(
     draws /= n_categories
     tail = (1.0 - level) / 2.0
     low, high = np.quantile(draws, [tail, 1.0 - tail])
-    return (float(estimate / n_categories), float(low), float(high),
-            sum(len(v) for v in by_category.values()), n_categories)
+    return Interval(float(estimate / n_categories), float(low), float(high),
+                    sum(len(v) for v in by_category.values()), n_categories)
 
 
 def compared_pairs(models: set[str] | list[str]) -> list[tuple[str, str]]:
@@ -276,10 +255,9 @@ def differences_section(records: list[dict], metric: str = "iou") -> list[str]:
         "|---|---|---|---:|---|---:|---|",
     ]
     for d in found:
-        kind = "all" if d.seen is None else ("seen" if d.seen else "unseen")
         lines.append(
-            f"| {kind} | {d.cell.label} | {model_label(d.model)} − {model_label(d.baseline)} | "
-            f"{d.delta:+.3f} | [{d.low:+.3f}, {d.high:+.3f}] | {d.objects} | {'yes' if d.resolved else 'no'} |"
+            f"| {_kind(d.seen)} | {d.cell.label} | {model_label(d.model)} − {model_label(d.baseline)} | "
+            f"{_interval_cells(d.interval)} |"
         )
     return lines + [""]
 
@@ -300,9 +278,17 @@ def regime_section(records: list[dict], regimes: list[str] | None = None, metric
         "|---|---|---:|---|---:|---|---:|---|",
     ]
     for d in found:
-        kind = "all" if d.seen is None else ("seen" if d.seen else "unseen")
         lines.append(
-            f"| {kind} | {model_label(d.model)} | {d.views} | `{d.regime}` | {d.delta:+.3f} | "
-            f"[{d.low:+.3f}, {d.high:+.3f}] | {d.objects} | {'yes' if d.resolved else 'no'} |"
+            f"| {_kind(d.seen)} | {model_label(d.model)} | {d.views} | `{d.regime}` | {_interval_cells(d.interval)} |"
         )
     return lines + [""]
+
+
+def _interval_cells(interval: Interval) -> str:
+    """``Δ | 95% interval | objects | resolved`` table cells."""
+    return (f"{interval.value:+.3f} | [{interval.low:+.3f}, {interval.high:+.3f}] | {interval.objects} | "
+            f"{'yes' if interval.resolved else 'no'}")
+
+
+def _kind(seen: bool | None) -> str:
+    return "all" if seen is None else ("seen" if seen else "unseen")

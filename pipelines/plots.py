@@ -58,9 +58,9 @@ def plot_metric_vs_views(records: list[dict], metric: str, path: Path, viewpoint
                 if found is None:
                     continue
                 xs.append(n + (k - (len(models) - 1) / 2) * spread / max(len(models) - 1, 1))
-                means.append(found.mean)
-                below.append(found.mean - found.low)
-                above.append(found.high - found.mean)
+                means.append(found.value)
+                below.append(found.value - found.low)
+                above.append(found.high - found.value)
             if xs:
                 ax.errorbar(xs, means, yerr=[below, above], marker="o", capsize=3, label=model_label(model), **styles[model])
         ax.set_title(title)

@@ -27,9 +27,9 @@ def test_constant_difference_has_a_zero_width_interval():
     recs = _records({"p": {"bench": [0.1, 0.3, 0.2], "lamp": [0.4, 0.0]},
                      "p+c": {"bench": [0.15, 0.35, 0.25], "lamp": [0.45, 0.05]}})
     d = paired_difference(recs, "p+c", "p", CELL, seen=False)
-    assert d.delta == pytest.approx(0.05)
-    assert d.low == pytest.approx(0.05) and d.high == pytest.approx(0.05)
-    assert d.resolved and d.objects == 5 and d.categories == 2
+    assert d.interval.value == pytest.approx(0.05)
+    assert d.interval.low == pytest.approx(0.05) and d.interval.high == pytest.approx(0.05)
+    assert d.interval.resolved and d.interval.objects == 5 and d.interval.categories == 2
 
 
 def test_delta_is_the_difference_of_the_report_means():
@@ -39,8 +39,8 @@ def test_delta_is_the_difference_of_the_report_means():
     recs = _records(data)
     means = report.headline(recs, seen=False)["4 views"]
     d = paired_difference(recs, "3d43d", "p", CELL, seen=False)
-    assert d.delta == pytest.approx(means["3d43d"] - means["p"])
-    assert d.low <= d.delta <= d.high
+    assert d.interval.value == pytest.approx(means["3d43d"] - means["p"])
+    assert d.interval.low <= d.interval.value <= d.interval.high
 
 
 def test_interval_matches_the_standard_error_of_a_mean():
@@ -51,8 +51,8 @@ def test_interval_matches_the_standard_error_of_a_mean():
     recs = _records({"p": {"sofa": list(base)}, "p+c": {"sofa": list(base + diffs)}})
     d = paired_difference(recs, "p+c", "p", CELL, seen=False, resamples=4000)
     half = 1.96 * diffs.std(ddof=1) / np.sqrt(len(diffs))
-    assert (d.high - d.low) / 2 == pytest.approx(half, rel=0.1)
-    assert d.delta == pytest.approx(diffs.mean())
+    assert (d.interval.high - d.interval.low) / 2 == pytest.approx(half, rel=0.1)
+    assert d.interval.value == pytest.approx(diffs.mean())
 
 
 def test_noise_around_zero_is_not_resolved_and_the_draw_is_seeded():
@@ -60,14 +60,14 @@ def test_noise_around_zero_is_not_resolved_and_the_draw_is_seeded():
     a = rng.uniform(0.2, 0.6, size=30)
     recs = _records({"p": {"sofa": list(a)}, "p+c": {"sofa": list(a + rng.normal(0.0, 0.1, size=30) - 0.0)}})
     d = paired_difference(recs, "p+c", "p", CELL, seen=False)
-    assert d.low < 0 < d.high and not d.resolved
+    assert d.interval.low < 0 < d.interval.high and not d.interval.resolved
     assert paired_difference(recs, "p+c", "p", CELL, seen=False) == d
 
 
 def test_only_objects_both_models_evaluated_count():
     recs = _records({"p": {"sofa": [0.2, 0.4, 0.9]}, "p+c": {"sofa": [0.3, 0.5]}})
     d = paired_difference(recs, "p+c", "p", CELL, seen=False)
-    assert d.objects == 2 and d.delta == pytest.approx(0.1)
+    assert d.interval.objects == 2 and d.interval.value == pytest.approx(0.1)
     assert paired_difference(recs, "p+c", "p", report.Cell(1, "default"), seen=False) is None
     assert paired_difference(recs, "p+c", "p", CELL, seen=True) is None
 
@@ -106,11 +106,11 @@ def test_mean_interval_is_the_report_mean_with_its_bootstrap():
     data = {"3d43d": {c: list(rng.uniform(0, 1, size=n)) for c, n in (("bench", 5), ("sofa", 9), ("lamp", 3))}}
     recs = _records(data)
     m = differences.mean_interval(recs, "3d43d", CELL, seen=False)
-    assert m.mean == pytest.approx(report.headline(recs, seen=False)["4 views"]["3d43d"])
-    assert m.low < m.mean < m.high and (m.objects, m.categories) == (17, 3)
+    assert m.value == pytest.approx(report.headline(recs, seen=False)["4 views"]["3d43d"])
+    assert m.low < m.value < m.high and (m.objects, m.categories) == (17, 3)
     # a constant model has no spread; a cell it was not evaluated in has no interval
     flat = differences.mean_interval(_records({"p": {"sofa": [0.3, 0.3], "lamp": [0.5]}}), "p", CELL, seen=False)
-    assert (flat.mean, flat.low, flat.high) == pytest.approx((0.4, 0.4, 0.4))
+    assert (flat.value, flat.low, flat.high) == pytest.approx((0.4, 0.4, 0.4))
     assert differences.mean_interval(recs, "3d43d", report.Cell(1, "default"), seen=False) is None
     with pytest.raises(InputError, match="level"):
         differences.mean_interval(recs, "3d43d", CELL, level=0.0)
@@ -136,11 +136,12 @@ def test_regimes_are_compared_with_the_first_on_the_same_objects():
     found = differences.regime_differences(_regime_records(), ["elevation:15:40", "elevation:50:75", "within:45"])
     assert [(d.regime, d.reference) for d in found] == [
         ("elevation:50:75", "elevation:15:40"), ("within:45", "elevation:15:40")]
-    assert found[0].delta == pytest.approx(-0.1) and found[0].low == pytest.approx(-0.1) and found[0].resolved
-    assert found[1].delta == pytest.approx(0.02) and (found[1].objects, found[1].categories) == (5, 2)
+    above, narrow = found[0].interval, found[1].interval
+    assert above.value == pytest.approx(-0.1) and above.low == pytest.approx(-0.1) and above.resolved
+    assert narrow.value == pytest.approx(0.02) and (narrow.objects, narrow.categories) == (5, 2)
     # the reference is the study's first regime, not the alphabetical first
     other = differences.regime_differences(_regime_records(), ["within:45", "elevation:15:40", "elevation:50:75"])
-    assert other[0].reference == "within:45" and other[0].delta == pytest.approx(-0.02)
+    assert other[0].reference == "within:45" and other[0].interval.value == pytest.approx(-0.02)
 
 
 def test_no_regime_section_with_one_regime():

@@ -45,8 +45,8 @@ def test_the_curve_plots_the_report_mean_with_its_interval(tmp_path, monkeypatch
     recs = _records()
     plots.plot_metric_vs_views(recs, "iou", tmp_path / "curve.png")
     means = report.headline([r for r in recs if not r["seen"]], seen=False)
-    assert any(m.mean == pytest.approx(means["5 views"]["3d43d"]) for m in drawn)
-    assert all(m.low <= m.mean <= m.high for m in drawn)
+    assert any(m.value == pytest.approx(means["5 views"]["3d43d"]) for m in drawn)
+    assert all(m.low <= m.value <= m.high for m in drawn)
     assert len(drawn) == 3 * 2 * 2  # models x view counts x (seen, unseen)
 
 
