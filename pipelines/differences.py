@@ -33,6 +33,11 @@ from recon.refinement import base_label
 #: bootstrap draws of every interval a report shows
 RESAMPLES = 2000
 
+#: below this many test objects per category a report warns that the interval is too narrow
+#: (a percentile bootstrap of n values spreads like the sample's standard error times
+#: sqrt((n - 1) / n) and cannot see values the sample missed)
+FEW_OBJECTS = 8
+
 
 @dataclass(frozen=True)
 class Interval:
@@ -259,7 +264,7 @@ def differences_section(records: list[dict], metric: str = "iou") -> list[str]:
             f"| {_kind(d.seen)} | {d.cell.label} | {model_label(d.model)} − {model_label(d.baseline)} | "
             f"{_interval_cells(d.interval)} |"
         )
-    return lines + [""]
+    return lines + [""] + _few_objects_note([d.interval for d in found])
 
 
 def regime_section(records: list[dict], regimes: list[str] | None = None, metric: str = "iou") -> list[str]:
@@ -281,13 +286,23 @@ def regime_section(records: list[dict], regimes: list[str] | None = None, metric
         lines.append(
             f"| {_kind(d.seen)} | {model_label(d.model)} | {d.views} | `{d.regime}` | {_interval_cells(d.interval)} |"
         )
-    return lines + [""]
+    return lines + [""] + _few_objects_note([d.interval for d in found])
 
 
 def _interval_cells(interval: Interval) -> str:
     """``Δ | 95% interval | objects | resolved`` table cells."""
     return (f"{interval.value:+.3f} | [{interval.low:+.3f}, {interval.high:+.3f}] | {interval.objects} | "
             f"{'yes' if interval.resolved else 'no'}")
+
+
+def _few_objects_note(intervals: list[Interval]) -> list[str]:
+    """A warning line when some interval rests on fewer than :data:`FEW_OBJECTS` objects per category."""
+    few = sorted({i.objects // i.categories for i in intervals if i.objects < FEW_OBJECTS * i.categories})
+    if not few:
+        return []
+    counts = ", ".join(str(n) for n in few)
+    return [f"Some rows rest on {counts} object(s) per category, fewer than {FEW_OBJECTS}: a bootstrap of so "
+            "few objects cannot see the spread they miss, so read those intervals as too narrow.", ""]
 
 
 def _kind(seen: bool | None) -> str:

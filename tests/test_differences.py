@@ -148,3 +148,10 @@ def test_no_regime_section_with_one_regime():
     assert differences.regime_section(_records({"p": {"sofa": [0.2]}})) == []
     lines = differences.regime_section(_regime_records(), ["elevation:15:40", "elevation:50:75", "within:45"])
     assert "| unseen | 3D43D | 4 | `elevation:50:75` | -0.100 | [-0.100, -0.100] | 5 | yes |" in lines
+
+
+def test_a_section_warns_when_few_objects_per_category_make_the_interval_too_narrow():
+    few = _records({"p": {"sofa": [0.2, 0.3]}, "3d43d": {"sofa": [0.5, 0.7]}})
+    assert any("2 object(s) per category" in line for line in differences.differences_section(few))
+    many = _records({"p": {"sofa": [0.2] * 8}, "3d43d": {"sofa": [0.5] * 8}})
+    assert not any("too narrow" in line for line in differences.differences_section(many))
