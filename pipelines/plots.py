@@ -13,13 +13,11 @@ from pathlib import Path
 
 from core.atomic import atomic_path
 from pipelines.differences import mean_interval
-from pipelines.report import METRIC_LABELS, Cell, category_means, model_label, ordered_models, slug
+from pipelines.report import METRIC_LABELS, Cell, category_means, cells, model_label, ordered_models, slug
 
 
 def write_plots(records: list[dict], study_dir: Path) -> list[tuple[str, Path]]:
     """Every plot of a report under ``study_dir/plots``: ``(title, path)`` in report order."""
-    from pipelines.report import cells
-
     plots: list[tuple[str, Path]] = []
     for regime in sorted({str(r.get("viewpoints", "default")) for r in records}):
         for metric in ("iou", "fscore"):
