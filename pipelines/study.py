@@ -237,12 +237,13 @@ def _number(value: str) -> float:
 
 def collect_records(plan: StudyPlan, data_root: Path, seen: set[str]) -> list[dict[str, Any]]:
     """Per-object rows of every evaluation stage, as results.json records."""
-    from recon.metrics import HEADLINE_FSCORE, MESH_METRIC_COLUMNS, POSE_COLUMNS, REPROJECTION_COLUMNS, fscore_column
+    from recon.metrics import (HEADLINE_FSCORE, MESH_METRIC_COLUMNS, POSE_COLUMNS, REPROJECTION_COLUMNS, TIMING_COLUMNS,
+                               fscore_column)
     from render import layout
 
     names = layout.category_names(data_root)
     headline_column = fscore_column(plan.cfg.evaluation.metrics.fscore_thresholds[0])
-    metric_keys = set(MESH_METRIC_COLUMNS + REPROJECTION_COLUMNS + POSE_COLUMNS)
+    metric_keys = set(MESH_METRIC_COLUMNS + REPROJECTION_COLUMNS + POSE_COLUMNS + TIMING_COLUMNS)
     records = []
     for ev in plan.evals:
         for row in _read_rows(ev.stage.folder(plan.cache)):

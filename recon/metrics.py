@@ -100,6 +100,9 @@ MESH_METRIC_COLUMNS = ("iou", "chamfer_l1", "chamfer_l2", "accuracy", "completen
 REPROJECTION_COLUMNS = ("reproj_iou", "reproj_depth")
 #: mean rotation error of the given camera poses, before and after pose refinement (noisy-pose regimes)
 POSE_COLUMNS = ("pose_error_deg", "pose_error_after_deg")
+#: seconds one object took in its evaluation worker, wall clock under whatever else ran: the
+#: prediction (with mesh extraction), the metrics, one refinement (refined rows only)
+TIMING_COLUMNS = ("predict_s", "metrics_s", "refine_s")
 
 
 def metric_columns(thresholds: tuple[float, ...]) -> tuple[str, ...]:

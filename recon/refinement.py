@@ -149,7 +149,9 @@ def refine_rows(scorer: Scorer, base_row: dict[str, Any], mesh, views, T_true: n
                 logger.warning("%s: refinement failed: %s", row["run"], exc)
                 row.update(refine_reason=f"failed: {str(exc).splitlines()[0]}")
         row["refine_s"] = round(time.perf_counter() - start, 3)
+        start = time.perf_counter()
         row.update(evaluate(refined))
+        row["metrics_s"] = round(time.perf_counter() - start, 4)  # the refined mesh's, not the base's
         out.append((row, refined))
     return out
 

@@ -86,3 +86,15 @@ def test_seen_vs_unseen_section_known_values():
     assert "| 1 view | 0.400 / 0.200 (50%) | 0.600 / 0.400 (67%) |" in lines
     assert "| 5 views | 0.500 / 0.300 (60%) | 0.700 / 0.500 (71%) |" in lines
     assert report.generalization_section([r for r in _records() if not r["seen"]]) == []
+
+
+def test_time_per_object_section_gives_medians_per_model_and_cell():
+    recs = _records()
+    for k, r in enumerate(recs):
+        r.update(predict_s=float(k % 2 + 1), metrics_s=0.5)  # 1 or 2 s: median 1.5 over the 4 objects
+    refined = [{**r, "model": "3d43d+refine-sil", "refine_s": 20.0 + 20.0 * (r["object"].endswith("1"))}
+               for r in recs if r["model"] == "3d43d"]
+    lines = report.timing_section(recs + refined)
+    assert "| 1 view | 3D43D | 4 | 1.5 | 0.5 | — |" in lines
+    assert "| 1 view | 3D43D + refine (sil) | 4 | 1.5 | 0.5 | 30.0 |" in lines
+    assert report.timing_section(_records()) == []

@@ -253,12 +253,14 @@ def test_refinement_adds_columns_scores_and_a_report_section(finished, tmp_path)
     base = {(r["model"], r["object"], r["views"]): r for r in records}
     for r in records:
         assert 0.0 <= r["reproj_iou"] <= 1.0
+        assert r["predict_s"] > 0 and r["metrics_s"] > 0
         if "+refine-" in r["model"]:
-            assert isinstance(r["refine_accepted"], bool)
+            assert isinstance(r["refine_accepted"], bool) and r["refine_s"] > 0
             if not r["refine_accepted"]:  # the guard kept the input: same metrics as the base row
                 assert r["iou"] == pytest.approx(base[(r["model"].split("+")[0], r["object"], r["views"])]["iou"])
     report = (refined.folder / "report.md").read_text()
     assert "Reprojection score and refinement" in report and "3D43D + refine (sil+depth)" in report
+    assert "## Time per object" in report
 
 
 def test_a_failed_run_leaves_no_report_that_looks_current(finished, tmp_path, monkeypatch):
