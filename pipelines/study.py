@@ -132,6 +132,37 @@ def check_plan_against_data(cfg: StudyConfig, eval_cfg: Any) -> None:
     if max(cfg.evaluation.views) > eval_cfg.render.views.count:
         raise InputError(f"evaluation.views asks for {max(cfg.evaluation.views)} input views, the evaluation data set "
                          f"renders {eval_cfg.render.views.count} per object")
+    short = regime_shortfalls(eval_cfg, cfg.evaluation) if eval_cfg.source == "procedural" else []
+    if short:
+        (model_id, regime, count), n_objects = short[0], len({s[0] for s in short})
+        raise InputError(f"viewpoint regime {regime!r} needs {count} views, and {n_objects} evaluation object(s) "
+                         f"(e.g. {model_id}) have fewer among the {eval_cfg.render.views.count} the evaluation data set "
+                         "renders: render more views (eval_dataset render.views.count) or widen the regime")
+
+
+def regime_shortfalls(data_cfg: Any, evaluation: Any) -> list[tuple[str, str, int]]:
+    """``(model_id, regime, views)`` of every object of ``data_cfg`` that cannot supply that many
+    views in that viewpoint regime (its prediction would fail), from the viewpoints its data set
+    will render: sampled, not rendered, so this runs before any work."""
+    if all(r.split("+")[0] == "all" for r in evaluation.viewpoints) or data_cfg.render.views.kind == "poses":
+        return []  # "all" needs only the count, checked above; explicit poses are the user's own
+    from pipelines.dataset import list_tasks
+    from recon.views import choose_views
+    from render.renderer import object_seed
+    from render.viewpoints import sample_viewpoints
+
+    short = []
+    for task in list_tasks(data_cfg):
+        # the object's diagonal moves r2n2 cameras along their rays only: directions do not depend on it
+        T = sample_viewpoints(data_cfg.render.views, object_seed(data_cfg.seed, task.category, task.model_id),
+                              object_diagonal=1.0).T
+        for regime in evaluation.viewpoints:
+            for count in evaluation.views:
+                try:
+                    choose_views(T, count, regime.split("+")[0], evaluation.seed, task.model_id)
+                except InputError:
+                    short.append((task.model_id, regime, count))
+    return short
 
 
 def describe_plan(plan: StudyPlan) -> str:

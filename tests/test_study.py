@@ -322,28 +322,21 @@ def test_summary_prints_a_table_only_for_the_kinds_of_category_evaluated(finishe
 
 
 def test_shipped_viewpoint_studies_give_every_object_its_views_in_every_regime(tmp_path):
-    """Each evaluated object must hold enough views in each regime, or its prediction fails and counts
-    with worst-case values: the elevation bands and view count of the shipped studies' evaluation
-    sets are checked on the very viewpoints their data sets will render (no rendering needed)."""
+    """An object without enough views in a regime would fail and count with worst-case values: the
+    shipped studies' evaluation sets are checked on the viewpoints their data sets will render."""
     from pathlib import Path
-
-    from pipelines.dataset import list_tasks
-    from recon.views import choose_views
-    from render.renderer import object_seed
-    from render.viewpoints import sample_viewpoints
 
     studies = Path(__file__).resolve().parent.parent / "studies"
     for name in ("viewpoint", "pose-noise"):
         plan = plan_study(load_study(studies / f"{name}.toml"), tmp_path / "out", tmp_path / "cache")
-        data, evaluation = plan.eval_dataset_config, plan.cfg.evaluation
-        short = []
-        for task in list_tasks(data):
-            T = sample_viewpoints(data.render.views, object_seed(data.seed, task.category, task.model_id),
-                                  object_diagonal=1.0).T  # the diagonal moves r2n2 cameras along their rays only
-            for regime in evaluation.viewpoints:
-                for count in evaluation.views:
-                    try:
-                        choose_views(T, count, regime.split("+")[0], evaluation.seed, task.model_id)
-                    except InputError:
-                        short.append((task.model_id, regime, count))
-        assert short == [], f"{name}: objects without enough views: {short[:5]} ({len(short)} in all)"
+        assert study_mod.regime_shortfalls(plan.eval_dataset_config, plan.cfg.evaluation) == []
+
+
+def test_a_regime_the_rendered_views_cannot_fill_fails_before_any_work(tmp_path):
+    from pathlib import Path
+
+    studies = Path(__file__).resolve().parent.parent / "studies"
+    text = (studies / "viewpoint.toml").read_text().replace("render.views.count = 96", "render.views.count = 32")
+    cfg = load_study(_write(tmp_path, text, "viewpoint.toml"))
+    with pytest.raises(InputError, match=r"regime 'elevation:50:75' needs 5 views, and 17 evaluation object"):
+        plan_study(cfg, tmp_path / "out", tmp_path / "cache")
