@@ -21,6 +21,7 @@ import html
 import json
 import math
 import re
+import statistics
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
@@ -320,30 +321,29 @@ def reprojection_section(records: list[dict]) -> list[str]:
 def timing_section(records: list[dict]) -> list[str]:
     """Markdown: median seconds per object of prediction, metrics and refinement (none for
     results written before records carried them)."""
-    timed = [r for r in records if not _nan(r.get("predict_s"))]
+    from recon.metrics import TIMING_COLUMNS
+
+    timed = [r for r in records if not r.get("failed") and not _nan(r.get("predict_s"))]
     if not timed:
         return []
     lines = ["## Time per object", "",
              "Median wall-clock seconds one object took in its evaluation worker, under whatever else ran "
-             "(a study runs two workers on two cores): the prediction with mesh extraction, the metrics, and "
-             "one refinement. A refined column's prediction is its base model's.",
+             "(the study's other workers included): the prediction with mesh extraction, the metrics, and "
+             "one refinement. A refined column's prediction is its base model's. Failed objects are left out.",
              "", "| cell | model | objects | prediction s | metrics s | refinement s |", "|---|---|---:|---:|---:|---:|"]
     for cell in cells(timed):
         in_cell = [r for r, _ in cell_values(timed, "predict_s", cell)]
         for model in ordered_models({r["model"] for r in in_cell}):
             rs = [r for r in in_cell if r["model"] == model]
             lines.append(f"| {cell.label} | {model_label(model)} | {len(rs)} | "
-                         + " | ".join(_fixed(_median([r.get(k) for r in rs]), 1) for k in ("predict_s", "metrics_s", "refine_s"))
+                         + " | ".join(_fixed(_median([r.get(k) for r in rs]), 1) for k in TIMING_COLUMNS)
                          + " |")
     return lines + [""]
 
 
 def _median(values: list[Any]) -> float:
-    finite = sorted(float(v) for v in values if not _nan(v))
-    if not finite:
-        return float("nan")
-    middle = len(finite) // 2
-    return finite[middle] if len(finite) % 2 else (finite[middle - 1] + finite[middle]) / 2
+    finite = [float(v) for v in values if not _nan(v)]
+    return statistics.median(finite) if finite else float("nan")
 
 
 def _rho(x: list[float], y: list[float]) -> str:

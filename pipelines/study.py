@@ -144,10 +144,11 @@ def regime_shortfalls(data_cfg: Any, evaluation: Any) -> list[tuple[str, str, in
     """``(model_id, regime, views)`` of every object of ``data_cfg`` that cannot supply that many
     views in that viewpoint regime (its prediction would fail), from the viewpoints its data set
     will render: sampled, not rendered, so this runs before any work."""
-    if all(r.split("+")[0] == "all" for r in evaluation.viewpoints) or data_cfg.render.views.kind == "poses":
+    from recon.views import choose_views, parse_regime
+
+    if all(parse_regime(r).kind == "all" for r in evaluation.viewpoints) or data_cfg.render.views.kind == "poses":
         return []  # "all" needs only the count, checked above; explicit poses are the user's own
     from pipelines.dataset import list_tasks
-    from recon.views import choose_views
     from render.renderer import object_seed
     from render.viewpoints import sample_viewpoints
 
@@ -159,7 +160,7 @@ def regime_shortfalls(data_cfg: Any, evaluation: Any) -> list[tuple[str, str, in
         for regime in evaluation.viewpoints:
             for count in evaluation.views:
                 try:
-                    choose_views(T, count, regime.split("+")[0], evaluation.seed, task.model_id)
+                    choose_views(T, count, regime, evaluation.seed, f"{task.category}/{task.model_id}")
                 except InputError:
                     short.append((task.model_id, regime, count))
     return short

@@ -94,7 +94,8 @@ def test_time_per_object_section_gives_medians_per_model_and_cell():
         r.update(predict_s=float(k % 2 + 1), metrics_s=0.5)  # 1 or 2 s: median 1.5 over the 4 objects
     refined = [{**r, "model": "3d43d+refine-sil", "refine_s": 20.0 + 20.0 * (r["object"].endswith("1"))}
                for r in recs if r["model"] == "3d43d"]
-    lines = report.timing_section(recs + refined)
+    failed = [{**recs[0], "object": "chair-9", "failed": True, "predict_s": 0.0, "metrics_s": 0.0}]
+    lines = report.timing_section(recs + refined + failed)  # a failed object's zero seconds are left out
     assert "| 1 view | 3D43D | 4 | 1.5 | 0.5 | — |" in lines
     assert "| 1 view | 3D43D + refine (sil) | 4 | 1.5 | 0.5 | 30.0 |" in lines
     assert report.timing_section(_records()) == []
