@@ -285,10 +285,15 @@ def provenance_lines(provenance: dict[str, Any] | None) -> list[str]:
              f"Command: `{provenance.get('command') or '?'}`.", ""]
     stages = provenance.get("stages") or []
     if stages:
-        lines += ["Wall time per stage (a stage cached from an earlier run shows when it finished): "
-                  + "; ".join(f"{s['kind']} {s['name']} {s['seconds'] / 60:.1f} min ({s['finished'][:16]})"
-                              for s in stages if s.get("seconds") is not None) + ".", ""]
+        lines += ["Wall time per stage (a stage cached from an earlier run shows when it finished, and with which "
+                  "code when its record says; older records do not): "
+                  + "; ".join(_stage_time(s) for s in stages if s.get("seconds") is not None) + ".", ""]
     return lines
+
+
+def _stage_time(stage: dict[str, Any]) -> str:
+    when = stage["finished"][:16] + (f", code {stage['code']}" if stage.get("code") else "")
+    return f"{stage['kind']} {stage['name']} {stage['seconds'] / 60:.1f} min ({when})"
 
 
 def reprojection_section(records: list[dict]) -> list[str]:

@@ -21,6 +21,7 @@ from typing import Any, Callable
 
 from core.atomic import write_json
 from core.configs import config_id
+from pipelines.provenance import code_commit
 
 MARKER = "stage.json"
 
@@ -66,6 +67,7 @@ class Stage:
             "kind": self.kind, "name": self.name, "id": self.id,
             "seconds": round(time.time() - start, 1),
             "finished": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "code": code_commit(),  # the checkout that finished it (a resumed stage may have begun under another)
             "outputs": outputs,
         })
         return outputs

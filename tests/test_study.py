@@ -8,6 +8,7 @@ import pytest
 
 from pipelines import study as study_mod
 from pipelines.cli import main
+from pipelines.provenance import code_commit
 from pipelines.study import describe_plan, plan_study, run_study
 from pipelines.study_config import load_study
 from core.errors import InputError
@@ -84,6 +85,15 @@ def test_every_stage_runs_and_report_holds_results(finished):
             assert f"{r['iou']:.3f}" in md or r["views"] not in (1, 2)
     assert (folder / "report.html").read_text().count("<table>") >= 2
     assert results["qualitative"] and (folder / results["qualitative"][0]["figure"]).is_file()
+
+
+def test_every_stage_records_the_code_that_finished_it_and_the_report_names_it(finished):
+    _, plan, results = finished
+    times = results["provenance"]["stages"]
+    assert len(times) == len(plan.stages()) and {t["code"] for t in times} == {code_commit()}
+    md = (plan.folder / "report.md").read_text()
+    first = times[0]
+    assert f"{first['kind']} {first['name']} {first['seconds'] / 60:.1f} min ({first['finished'][:16]}, code {code_commit()})" in md
 
 
 def test_second_run_recomputes_nothing(finished):
