@@ -35,6 +35,7 @@ from core.configs import apply_overrides, to_dict
 from core.errors import InputError
 from pipelines.stages import Stage
 from pipelines.study_config import ExecutorConfig, StudyConfig
+from recon.views import NOISE_DRAWS, base_regime
 
 log = logging.getLogger(__name__)
 
@@ -102,11 +103,14 @@ def plan_study(cfg: StudyConfig, out: str | Path, cache: str | Path) -> StudyPla
             for viewpoints in ev.viewpoints:
                 eval_cfg = dataclasses.replace(ev, views=(views,), viewpoints=(viewpoints,))
                 cell = f"{views}v-{viewpoints.replace(':', '_')}"
-                stage = Stage("evaluate", f"{model}-{cell}", {
+                inputs = {
                     "train": train.stage.id, "dataset": eval_dataset.id,
                     "evaluation": to_dict(dataclasses.replace(eval_cfg, device="auto", save_meshes=False)),
                     "categories": list(cfg.test_categories), "seen": scope.seen_categories,
-                }, [train.stage, eval_dataset])
+                }
+                if viewpoints != base_regime(viewpoints):  # a noise cell: its draws changed with NOISE_DRAWS
+                    inputs["noise_draws"] = NOISE_DRAWS
+                stage = Stage("evaluate", f"{model}-{cell}", inputs, [train.stage, eval_dataset])
                 plan.evals.append(EvalPlan(model, views, viewpoints, stage, eval_cfg))
     return plan
 

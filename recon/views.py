@@ -8,8 +8,14 @@ Viewpoint regimes (``viewpoints``), chosen among an object's stored views:
   origin) of the first one, a narrow baseline;
 * any of these followed by ``+noise:DEG:FRACTION`` (e.g. ``all+noise:3:0.01``): the cameras given
   to the model (and to refinement) are perturbed, views 1.. by a rotation of DEG degrees about a
-  random axis and a move of FRACTION × their distance (:func:`render.poses.perturb`, seeded like
-  the view choice); view 0 stays exact, as the reference frame of the user's cameras.
+  random axis and a move of FRACTION × their distance (:func:`render.poses.perturb`); view 0 stays
+  exact, as the reference frame of the user's cameras.
+
+A noise regime is paired with its base regime: both the view choice and the noise's random axes
+and directions are seeded by the base regime (``all`` for ``all+noise:3:0.01``), so ``all``,
+``all+noise:1:0.01`` and ``all+noise:3:0.01`` give the same views, and the two noisy cells move
+each camera about the same axis, by 1 and by 3 degrees. A difference between these cells is the
+noise's, not another draw of views.
 """
 
 from __future__ import annotations
@@ -39,6 +45,16 @@ class ViewpointRegime:
     """Camera rotation noise (degrees) of views 1.., from a '+noise:DEG:FRACTION' suffix."""
     noise_fraction: float = 0.0
     """Camera centre noise as a fraction of its distance to the origin, views 1.."""
+
+
+NOISE_DRAWS = 2
+"""How noise regimes draw views and noise, recorded in their cached evaluation stages: 1 seeded
+both by the whole regime string (other views than the base regime's), 2 by the base regime."""
+
+
+def base_regime(spec: str) -> str:
+    """The regime without its camera noise: ``'all+noise:3:0.01'`` -> ``'all'``."""
+    return spec.partition("+")[0]
 
 
 def parse_regime(spec: str) -> ViewpointRegime:
@@ -76,7 +92,8 @@ def camera_noise(T: np.ndarray, regime: str, seed: int, key: str) -> np.ndarray:
     spec = parse_regime(regime)
     if spec.noise_deg == 0 and spec.noise_fraction == 0:
         return T
-    rng = np.random.default_rng([seed, zlib.crc32(key.encode()), len(T), zlib.crc32(regime.encode()), 1])
+    # seeded by the base regime, not the noise level: every level moves a view about the same axis
+    rng = np.random.default_rng([seed, zlib.crc32(key.encode()), len(T), zlib.crc32(base_regime(regime).encode()), 1])
     noisy = np.array(T, np.float64)
     for k in range(1, len(T)):
         noisy[k] = perturb(noisy[k], spec.noise_deg, spec.noise_fraction, rng)
@@ -92,12 +109,12 @@ def view_directions(T: np.ndarray) -> np.ndarray:
 def choose_views(T: np.ndarray, count: int, regime: str, seed: int, key: str) -> list[int]:
     """Seeded choice of ``count`` distinct views among the V stored ones (T (V, 3, 4)).
 
-    The generator depends only on ``seed``, ``key`` (the object), ``count`` and ``regime``, never
-    on the model, so every run gets the same views. InputError when the object has too few views
-    in the regime.
+    The generator depends only on ``seed``, ``key`` (the object), ``count`` and the base regime
+    (camera noise does not change the views), never on the model, so every run gets the same views.
+    InputError when the object has too few views in the regime.
     """
     spec = parse_regime(regime)
-    rng = np.random.default_rng([seed, zlib.crc32(key.encode()), count, zlib.crc32(regime.encode())])
+    rng = np.random.default_rng([seed, zlib.crc32(key.encode()), count, zlib.crc32(base_regime(regime).encode())])
     directions = view_directions(T)
     candidates = np.arange(len(T))
     if spec.kind == "elevation":

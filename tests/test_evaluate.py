@@ -44,6 +44,28 @@ def test_choose_views_is_seeded_distinct_and_respects_regimes():
         choose_views(T, 3, "within:1", seed=0, key="cat/obj")
 
 
+def test_a_noise_regime_gives_its_base_regimes_views_and_every_level_the_same_axes():
+    from render.poses import rotation_error_deg
+    from recon.views import camera_noise
+
+    T = _T(12)
+    for base in ("all", "elevation:30:60", "within:40"):
+        clean = choose_views(T, 3, base, seed=0, key="cat/obj")
+        assert choose_views(T, 3, f"{base}+noise:1:0.01", seed=0, key="cat/obj") == clean
+        assert choose_views(T, 3, f"{base}+noise:5:0.02", seed=0, key="cat/obj") == clean
+    chosen = T[choose_views(T, 4, "all", seed=0, key="cat/obj")]
+    assert camera_noise(chosen, "all", 0, "cat/obj") is chosen
+    one, three = (camera_noise(chosen, f"all+noise:{deg}:0.01", 0, "cat/obj") for deg in (1, 3))
+    assert np.array_equal(one[0], chosen[0]) and np.array_equal(three[0], chosen[0])  # view 0: the reference
+    for k in range(1, 4):
+        assert rotation_error_deg(one[k], chosen[k]) == pytest.approx(1.0)
+        assert rotation_error_deg(three[k], chosen[k]) == pytest.approx(3.0)
+        # the same axis at both levels: the 3-degree rotation is the 1-degree one applied three times
+        step = one[k][:, :3] @ chosen[k][:, :3].T
+        assert np.allclose(three[k][:, :3] @ chosen[k][:, :3].T, step @ step @ step, atol=1e-9)
+    assert rotation_error_deg(camera_noise(chosen, "all+noise:1:0.01", 0, "cat/other")[1], one[1]) > 0.01
+
+
 def test_run_labels_name_the_model_and_the_folder_only_when_needed():
     from recon.evaluate import label_folder, run_labels
 

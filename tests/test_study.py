@@ -11,6 +11,7 @@ from pipelines.cli import main
 from pipelines.provenance import code_commit
 from pipelines.study import describe_plan, plan_study, run_study
 from pipelines.study_config import load_study
+from recon.views import NOISE_DRAWS
 from core.errors import InputError
 
 TINY = """
@@ -306,6 +307,9 @@ def test_camera_noise_regime_with_pose_refinement(finished, tmp_path):
     text = text.replace("qualitative_per_category = 1", "qualitative_per_category = 0").replace(
         'models = ["3d43d", "occnet"]', 'models = ["3d43d"]')
     noisy = plan_study(load_study(_write(tmp_path, text, "poses.toml")), tmp_path / "out", plan.cache)
+    # a noise cell's cached stage names how its views and noise were drawn; clean cells' ids do not change
+    assert [e.stage.inputs.get("noise_draws") for e in noisy.evals] == [NOISE_DRAWS]
+    assert all("noise_draws" not in e.stage.inputs for e in plan.evals)
     records = run_study(noisy, workers=1, progress=False)["records"]
     assert {r["model"] for r in records} == {"3d43d", "3d43d+refine-sil+depth+poses"}
     for r in records:
