@@ -10,7 +10,9 @@ which item a worker holds:
   most ``2 * workers`` times, then the run raises instead of looping forever;
 - ``recycle_every=N`` restarts a worker after N items, which bounds memory that ``init``'s state
   leaks (Mitsuba's ``load_dict`` does);
-- ``progress(n)`` calls inside ``work`` reach ``on_progress(n)`` in the parent (per-view bars).
+- ``progress(n)`` calls inside ``work`` reach ``on_progress(n)`` in the parent (per-view bars);
+- on Linux a worker is killed (SIGTERM) when the parent dies, so a killed command leaves no
+  worker finishing its item in the background.
 
 The start method is spawn (Dr.Jit/LLVM threads make fork unsafe), so ``init`` and ``work`` must
 be picklable: top-level functions, or :func:`functools.partial` of them.
@@ -18,7 +20,11 @@ be picklable: top-level functions, or :func:`functools.partial` of them.
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing as mp
+import os
+import signal
+import sys
 from collections import deque
 from dataclasses import dataclass
 from multiprocessing.connection import Connection, wait
@@ -36,8 +42,26 @@ Progress = Callable[[int], None]
 """``progress(n)``: n more units (views) of the current item are done."""
 
 
-def _worker_loop(init: Callable[[], S], work: Callable[[S, T, Progress], R], conn: Connection) -> None:
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """Linux: ask the kernel for SIGTERM when the parent dies (it would otherwise only notice at its
+    next item). Elsewhere, or without ``prctl``, the worker still ends at its next item."""
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+        except (OSError, AttributeError):
+            return
+        if os.getppid() != parent_pid:  # the parent died before the request was in place
+            os._exit(0)
+
+
+def _worker_loop(init: Callable[[], S], work: Callable[[S, T, Progress], R], conn: Connection,
+                 parent_pid: int | None = None) -> None:
     """A worker process: make the state, then ``work`` each item received until a None (or EOF)."""
+    if parent_pid is not None:
+        _die_with_parent(parent_pid)
     state = init()
     conn.send(("ready", None))
     try:
@@ -94,7 +118,7 @@ def run_in_workers(init: Callable[[], S], work: Callable[[S, T, Progress], R], i
 
     def spawn() -> None:
         parent, child = ctx.Pipe()
-        process = ctx.Process(target=_worker_loop, args=(init, work, child), daemon=True)
+        process = ctx.Process(target=_worker_loop, args=(init, work, child, os.getpid()), daemon=True)
         process.start()
         child.close()  # so the parent's end reads EOF once the worker is gone
         live[parent] = _Worker(process, parent)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import sys
 from collections import Counter
 from functools import partial
 
@@ -90,3 +91,63 @@ def test_bad_arguments_and_no_items():
     with pytest.raises(ValueError, match="recycle_every >= 0"):
         _run(_add, [1], recycle_every=-1)
     assert _run(_add, []) == ({}, [], [])
+
+
+def _write_pid_and_wait(folder: str, state: int, item: int, progress) -> int:
+    import time
+    from pathlib import Path
+
+    (Path(folder) / f"worker-{item}.pid").write_text(str(os.getpid()))
+    time.sleep(120)
+    return item
+
+
+_PARENT = """
+from functools import partial
+from core.workers import run_in_workers
+from test_workers import _offset, _write_pid_and_wait
+run_in_workers(partial(_offset, 0), partial(_write_pid_and_wait, {folder!r}), [0, 1], 2,
+               on_result=lambda i, r: None, on_death=lambda i, c: None)
+"""
+
+
+def _gone(pid: int) -> bool:
+    """True once ``pid`` has exited (a zombie waiting for its new parent to reap it counts)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] == "Z"
+    except FileNotFoundError:
+        return True
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the parent-death signal is Linux's prctl")
+def test_killing_the_parent_ends_its_workers_mid_item(tmp_path):
+    """A command killed with SIGKILL (no chance to clean up) leaves no worker running its item on."""
+    import signal
+    import subprocess
+    import time
+    from pathlib import Path
+
+    tests = Path(__file__).parent
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tests), str(tests.parent), os.environ.get("PYTHONPATH", "")])}
+    parent = subprocess.Popen([sys.executable, "-c", _PARENT.format(folder=str(tmp_path))], env=env)
+    try:
+        deadline = time.monotonic() + 120
+        while len(list(tmp_path.glob("worker-*.pid"))) < 2:
+            assert parent.poll() is None and time.monotonic() < deadline, "the workers never started their items"
+            time.sleep(0.2)
+        pids = [int(p.read_text()) for p in tmp_path.glob("worker-*.pid")]
+        parent.send_signal(signal.SIGKILL)
+        parent.wait(timeout=10)
+        deadline = time.monotonic() + 20
+        while not all(_gone(pid) for pid in pids) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert all(_gone(pid) for pid in pids), "workers outlived their killed parent"
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+        for p in tmp_path.glob("worker-*.pid"):
+            try:
+                os.kill(int(p.read_text()), signal.SIGKILL)
+            except ProcessLookupError:
+                pass
