@@ -291,6 +291,11 @@ def provenance_lines(provenance: dict[str, Any] | None) -> list[str]:
     return lines
 
 
+def _present(values: list[Any]) -> list[float]:
+    """The values that are there (not None, not NaN), as floats."""
+    return [float(v) for v in values if v is not None and not _nan(v)]
+
+
 def _stage_time(stage: dict[str, Any]) -> str:
     when = stage["finished"][:16] + (f", code {stage['code']}" if stage.get("code") else "")
     return f"{stage['kind']} {stage['name']} {stage['seconds'] / 60:.1f} min ({when})"
@@ -304,22 +309,27 @@ def reprojection_section(records: list[dict]) -> list[str]:
     lines = ["## Reprojection score and refinement", "",
              "`reproj IoU`: mask IoU of the mesh against its own input views (no ground truth). ρ: Spearman rank "
              "correlation across objects between the reprojection IoU and the 3D IoU (1: the score orders objects "
-             "exactly as the ground truth does). `kept`: refined meshes the guard kept (score improved, inside the cube).",
-             "", "| cell | model | objects | 3D IoU | F-score | reproj IoU | ρ(reproj IoU, 3D IoU) | kept | pose error ° |",
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+             "exactly as the ground truth does). `kept`: refined meshes the guard kept (score improved, inside the cube). "
+             "Pose errors (mean over the views, against the true cameras): the rotation, and the camera centre's "
+             "distance from the true one as a percentage of its distance to the object; a pose-refined row gives them "
+             "after refinement, the others as given.",
+             "", "| cell | model | objects | 3D IoU | F-score | reproj IoU | ρ(reproj IoU, 3D IoU) | kept | rotation error ° "
+             "| centre error % |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for cell in cells(scored):
         in_cell = [r for r in scored if int(r["views"]) == cell.views and str(r.get("viewpoints", "default")) == cell.viewpoints]
         for model in ordered_models({r["model"] for r in in_cell}):
             rs = [r for r in in_cell if r["model"] == model]
             kept = [r for r in rs if "refine_accepted" in r]
-            errors = [float(r.get("pose_error_after_deg", r.get("pose_error_deg", float("nan")))) for r in rs]
-            errors = [e for e in errors if not _nan(e)]
+            rotation, centre = (_present([r.get(after, r.get(before)) for r in rs])
+                                for before, after in (("pose_error_deg", "pose_error_after_deg"),
+                                                      ("centre_error", "centre_error_after")))
             lines.append(
                 f"| {cell.label} | {model_label(model)} | {len(rs)} | {_mean([float(r['iou']) for r in rs]):.3f} | "
                 f"{_mean([float(r['fscore']) for r in rs]):.3f} | {_mean([float(r['reproj_iou']) for r in rs]):.3f} | "
                 f"{_rho([float(r['reproj_iou']) for r in rs], [float(r['iou']) for r in rs])} | "
                 + (f"{sum(bool(r['refine_accepted']) for r in kept)}/{len(kept)}" if kept else "—") + " | "
-                + (f"{_mean(errors):.2f}" if errors else "—") + " |")
+                + (f"{_mean(rotation):.2f}" if rotation else "—") + " | "
+                + (f"{100 * _mean(centre):.2f}" if centre else "—") + " |")
     return lines + [""]
 
 

@@ -47,6 +47,7 @@ from recon.metrics import (
     evaluate_mesh,
     load_ground_truth,
     metric_columns,
+    pose_errors,
     worst_case_metrics,
 )
 from recon.refinement import RefineEvaluation, Scorer
@@ -158,7 +159,6 @@ def evaluate_object(run: RunHandle, record, config: EvaluationConfig, out: Path,
     from recon.data import read_stored_views
     from recon.predict import predict_stored
     from recon.refinement import observed_views, refine_rows, reprojection_columns
-    from render.poses import rotation_error_deg
 
     image_folder = run.config.data.image_folder
     key = f"{record.category}/{record.model_id}"
@@ -198,7 +198,7 @@ def evaluate_object(run: RunHandle, record, config: EvaluationConfig, out: Path,
                                            device, T_given=T_given)
                 mesh, n_queries = result.mesh, result.n_queries
                 if not np.array_equal(T_given, T_true):
-                    row["pose_error_deg"] = float(np.mean([rotation_error_deg(a, b) for a, b in zip(T_given, T_true)]))
+                    row["pose_error_deg"], row["centre_error"] = pose_errors(T_given, T_true)
             except (InputError, RuntimeError, ValueError) as exc:
                 logger.warning("%s %s, %d views, %s: prediction failed: %s", run.label, key, count, regime, exc)
                 mesh, n_queries, row["status"], row["reason"] = None, 0, "failed", str(exc).splitlines()[0]
@@ -224,10 +224,7 @@ def evaluate_object(run: RunHandle, record, config: EvaluationConfig, out: Path,
                 columns.pop("empty")
                 return {**columns, "faces": 0 if refined is None else len(refined.faces)}
 
-            spec = parse_regime(regime)
-            noisy = spec.noise_deg > 0 or spec.noise_fraction > 0
-            for refined_row, refined in refine_rows(scorer, row, mesh, observed, T_true if noisy else None,
-                                                    config.refine, refined_columns):
+            for refined_row, refined in refine_rows(scorer, row, mesh, observed, T_true, config.refine, refined_columns):
                 save(refined_row, refined)
                 rows.append(refined_row)
     return rows

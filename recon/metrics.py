@@ -98,8 +98,21 @@ HEADLINE_FSCORE = "fscore"
 MESH_METRIC_COLUMNS = ("iou", "chamfer_l1", "chamfer_l2", "accuracy", "completeness", "normal_consistency")
 #: how well a prediction explains its input views (:mod:`recon.refinement`; NaN where not computed)
 REPROJECTION_COLUMNS = ("reproj_iou", "reproj_depth")
-#: mean rotation error of the given camera poses, before and after pose refinement (noisy-pose regimes)
-POSE_COLUMNS = ("pose_error_deg", "pose_error_after_deg")
+#: errors of the given camera poses against the true ones, means over the views: rotation (degrees)
+#: and camera-centre distance as a fraction of the centre's distance to the origin (the noise
+#: regimes' FRACTION); before (noisy-pose regimes) and after pose refinement (every regime)
+POSE_COLUMNS = ("pose_error_deg", "centre_error", "pose_error_after_deg", "centre_error_after")
+
+
+def pose_errors(T_given, T_true) -> tuple[float, float]:
+    """(mean rotation error in degrees, mean camera-centre error / centre distance) of the cameras
+    ``T_given`` (V, 3, 4) against ``T_true`` (V, 3, 4)."""
+    from render.cameras import camera_center
+    from render.poses import centre_error, rotation_error_deg
+
+    rotation = [rotation_error_deg(a, b) for a, b in zip(T_given, T_true)]
+    centre = [centre_error(a, b) / float(np.linalg.norm(camera_center(b))) for a, b in zip(T_given, T_true)]
+    return float(np.mean(rotation)), float(np.mean(centre))
 #: seconds one object took in its evaluation worker, wall clock under whatever else ran: the
 #: prediction (with mesh extraction), the metrics, one refinement (refined rows only)
 TIMING_COLUMNS = ("predict_s", "metrics_s", "refine_s")

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from core.errors import InputError
-from recon.metrics import REPROJECTION_COLUMNS
+from recon.metrics import REPROJECTION_COLUMNS, pose_errors
 from render.refine import RefineConfig
 
 logger = logging.getLogger(__name__)
@@ -122,7 +122,6 @@ def refine_rows(scorer: Scorer, base_row: dict[str, Any], mesh, views, T_true: n
     """One (row, refined trimesh or None) per variant; ``evaluate(mesh)`` returns the metric columns."""
     import trimesh
 
-    from render.poses import rotation_error_deg
     from render.refine import refine_mesh
 
     out = []
@@ -143,8 +142,8 @@ def refine_rows(scorer: Scorer, base_row: dict[str, Any], mesh, views, T_true: n
                 kept = result.after if result.accepted else result.before
                 row.update(refine_accepted=result.accepted, refine_reason=result.reason,
                            reproj_iou=kept.mask_iou, reproj_depth=kept.depth_mae)
-                if T_true is not None and VARIANTS[variant][1]:
-                    row["pose_error_after_deg"] = float(np.mean([rotation_error_deg(a, b) for a, b in zip(result.T, T_true)]))
+                if T_true is not None and VARIANTS[variant][1]:  # pose variants, noisy or exact cameras
+                    row["pose_error_after_deg"], row["centre_error_after"] = pose_errors(result.T, T_true)
             except (InputError, RuntimeError, ValueError) as exc:
                 logger.warning("%s: refinement failed: %s", row["run"], exc)
                 row.update(refine_reason=f"failed: {str(exc).splitlines()[0]}")

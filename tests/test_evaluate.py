@@ -45,8 +45,9 @@ def test_choose_views_is_seeded_distinct_and_respects_regimes():
 
 
 def test_a_noise_regime_gives_its_base_regimes_views_and_every_level_the_same_axes():
-    from render.poses import rotation_error_deg
+    from recon.metrics import pose_errors
     from recon.views import camera_noise
+    from render.poses import rotation_error_deg
 
     T = _T(12)
     for base in ("all", "elevation:30:60", "within:40"):
@@ -64,6 +65,9 @@ def test_a_noise_regime_gives_its_base_regimes_views_and_every_level_the_same_ax
         step = one[k][:, :3] @ chosen[k][:, :3].T
         assert np.allclose(three[k][:, :3] @ chosen[k][:, :3].T, step @ step @ step, atol=1e-9)
     assert rotation_error_deg(camera_noise(chosen, "all+noise:1:0.01", 0, "cat/other")[1], one[1]) > 0.01
+    # the recorded pose errors: means over the 4 views, view 0 exact
+    assert pose_errors(one, chosen) == pytest.approx((3 * 1.0 / 4, 3 * 0.01 / 4))
+    assert pose_errors(chosen, chosen) == (0.0, 0.0)
 
 
 def test_run_labels_name_the_model_and_the_folder_only_when_needed():
