@@ -103,6 +103,10 @@ REPROJECTION_COLUMNS = ("reproj_iou", "reproj_depth")
 #: regimes' FRACTION); before (noisy-pose regimes) and after pose refinement (every regime)
 POSE_COLUMNS = ("pose_error_deg", "centre_error", "pose_error_after_deg", "centre_error_after")
 
+#: seconds one object took in its evaluation worker, wall clock under whatever else ran: the
+#: prediction (with mesh extraction), the metrics, one refinement (refined rows only)
+TIMING_COLUMNS = ("predict_s", "metrics_s", "refine_s")
+
 
 def pose_errors(T_given, T_true) -> tuple[float, float]:
     """(mean rotation error in degrees, mean camera-centre error / centre distance) of the cameras
@@ -113,9 +117,6 @@ def pose_errors(T_given, T_true) -> tuple[float, float]:
     rotation = [rotation_error_deg(a, b) for a, b in zip(T_given, T_true)]
     centre = [centre_error(a, b) / float(np.linalg.norm(camera_center(b))) for a, b in zip(T_given, T_true)]
     return float(np.mean(rotation)), float(np.mean(centre))
-#: seconds one object took in its evaluation worker, wall clock under whatever else ran: the
-#: prediction (with mesh extraction), the metrics, one refinement (refined rows only)
-TIMING_COLUMNS = ("predict_s", "metrics_s", "refine_s")
 
 
 def metric_columns(thresholds: tuple[float, ...]) -> tuple[str, ...]:
