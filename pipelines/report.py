@@ -320,7 +320,7 @@ def reprojection_section(records: list[dict]) -> list[str]:
         for model in ordered_models({r["model"] for r in in_cell}):
             rs = [r for r in in_cell if r["model"] == model]
             kept = [r for r in rs if "refine_accepted" in r]
-            rotation, centre = (_present([r.get(after, r.get(before)) for r in rs])
+            rotation, centre = (_present([r.get(before) if _nan(r.get(after)) else r.get(after) for r in rs])
                                 for before, after in (("pose_error_deg", "pose_error_after_deg"),
                                                       ("centre_error", "centre_error_after")))
             lines.append(
