@@ -58,10 +58,9 @@ def _die_with_parent(parent_pid: int) -> None:
 
 
 def _worker_loop(init: Callable[[], S], work: Callable[[S, T, Progress], R], conn: Connection,
-                 parent_pid: int | None = None) -> None:
+                 parent_pid: int) -> None:
     """A worker process: make the state, then ``work`` each item received until a None (or EOF)."""
-    if parent_pid is not None:
-        _die_with_parent(parent_pid)
+    _die_with_parent(parent_pid)
     state = init()
     conn.send(("ready", None))
     try:

@@ -293,7 +293,7 @@ def provenance_lines(provenance: dict[str, Any] | None) -> list[str]:
 
 def _present(values: list[Any]) -> list[float]:
     """The values that are there (not None, not NaN), as floats."""
-    return [float(v) for v in values if v is not None and not _nan(v)]
+    return [float(v) for v in values if not _nan(v)]
 
 
 def _stage_time(stage: dict[str, Any]) -> str:
@@ -357,7 +357,7 @@ def timing_section(records: list[dict]) -> list[str]:
 
 
 def _median(values: list[Any]) -> float:
-    finite = [float(v) for v in values if not _nan(v)]
+    finite = _present(values)
     return statistics.median(finite) if finite else float("nan")
 
 
