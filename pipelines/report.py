@@ -310,26 +310,29 @@ def reprojection_section(records: list[dict]) -> list[str]:
              "`reproj IoU`: mask IoU of the mesh against its own input views (no ground truth). ρ: Spearman rank "
              "correlation across objects between the reprojection IoU and the 3D IoU (1: the score orders objects "
              "exactly as the ground truth does). `kept`: refined meshes the guard kept (score improved, inside the cube). "
-             "Pose errors (mean over the views, against the true cameras): the rotation, and the camera centre's "
-             "distance from the true one as a percentage of its distance to the object; a pose-refined row gives them "
-             "after refinement, the others as given.",
+             "Pose errors (mean over the views, against the true cameras): the rotation, the camera centre's "
+             "distance from the true one as a percentage of its distance to the object, and the reprojection error: "
+             "how far (pixels of the input views) ground-truth surface points land from where the true camera puts "
+             "them; a pose-refined row gives them after refinement, the others as given.",
              "", "| cell | model | objects | 3D IoU | F-score | reproj IoU | ρ(reproj IoU, 3D IoU) | kept | rotation error ° "
-             "| centre error % |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "| centre error % | reprojection error px |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for cell in cells(scored):
         in_cell = [r for r in scored if int(r["views"]) == cell.views and str(r.get("viewpoints", "default")) == cell.viewpoints]
         for model in ordered_models({r["model"] for r in in_cell}):
             rs = [r for r in in_cell if r["model"] == model]
             kept = [r for r in rs if "refine_accepted" in r]
-            rotation, centre = (_present([r.get(before) if _nan(r.get(after)) else r.get(after) for r in rs])
-                                for before, after in (("pose_error_deg", "pose_error_after_deg"),
-                                                      ("centre_error", "centre_error_after")))
+            rotation, centre, pixels = (_present([r.get(before) if _nan(r.get(after)) else r.get(after) for r in rs])
+                                        for before, after in (("pose_error_deg", "pose_error_after_deg"),
+                                                              ("centre_error", "centre_error_after"),
+                                                              ("pose_error_px", "pose_error_px_after")))
             lines.append(
                 f"| {cell.label} | {model_label(model)} | {len(rs)} | {_mean([float(r['iou']) for r in rs]):.3f} | "
                 f"{_mean([float(r['fscore']) for r in rs]):.3f} | {_mean([float(r['reproj_iou']) for r in rs]):.3f} | "
                 f"{_rho([float(r['reproj_iou']) for r in rs], [float(r['iou']) for r in rs])} | "
                 + (f"{sum(bool(r['refine_accepted']) for r in kept)}/{len(kept)}" if kept else "—") + " | "
                 + (f"{_mean(rotation):.2f}" if rotation else "—") + " | "
-                + (f"{100 * _mean(centre):.2f}" if centre else "—") + " |")
+                + (f"{100 * _mean(centre):.2f}" if centre else "—") + " | "
+                + (f"{_mean(pixels):.2f}" if pixels else "—") + " |")
     return lines + [""]
 
 

@@ -198,7 +198,7 @@ def evaluate_object(run: RunHandle, record, config: EvaluationConfig, out: Path,
                                            device, T_given=T_given)
                 mesh, n_queries = result.mesh, result.n_queries
                 if not np.array_equal(T_given, T_true):
-                    row["pose_error_deg"], row["centre_error"] = pose_errors(T_given, T_true)
+                    row.update(pose_errors(T_given, T_true, stored.K[ids], truth.surface_points).columns())
             except (InputError, RuntimeError, ValueError) as exc:
                 logger.warning("%s %s, %d views, %s: prediction failed: %s", run.label, key, count, regime, exc)
                 mesh, n_queries, row["status"], row["reason"] = None, 0, "failed", str(exc).splitlines()[0]
@@ -224,7 +224,8 @@ def evaluate_object(run: RunHandle, record, config: EvaluationConfig, out: Path,
                 columns.pop("empty")
                 return {**columns, "faces": 0 if refined is None else len(refined.faces)}
 
-            for refined_row, refined in refine_rows(scorer, row, mesh, observed, T_true, config.refine, refined_columns):
+            for refined_row, refined in refine_rows(scorer, row, mesh, observed, T_true, config.refine, refined_columns,
+                                                      truth.surface_points):
                 save(refined_row, refined)
                 rows.append(refined_row)
     return rows

@@ -98,25 +98,65 @@ HEADLINE_FSCORE = "fscore"
 MESH_METRIC_COLUMNS = ("iou", "chamfer_l1", "chamfer_l2", "accuracy", "completeness", "normal_consistency")
 #: how well a prediction explains its input views (:mod:`recon.refinement`; NaN where not computed)
 REPROJECTION_COLUMNS = ("reproj_iou", "reproj_depth")
-#: errors of the given camera poses against the true ones, means over the views: rotation (degrees)
-#: and camera-centre distance as a fraction of the centre's distance to the origin (the noise
-#: regimes' FRACTION); before (noisy-pose regimes) and after pose refinement (every regime)
-POSE_COLUMNS = ("pose_error_deg", "centre_error", "pose_error_after_deg", "centre_error_after")
+#: errors of the given camera poses against the true ones, means over the views: rotation (degrees),
+#: camera-centre distance as a fraction of the centre's distance to the origin (the noise regimes'
+#: FRACTION) and the reprojection error in pixels of the input views (ground-truth surface points
+#: projected with the given and with the true camera); before (noisy-pose regimes) and after pose
+#: refinement (every regime)
+POSE_COLUMNS = ("pose_error_deg", "centre_error", "pose_error_px",
+                "pose_error_after_deg", "centre_error_after", "pose_error_px_after")
+
+#: ground-truth surface points the pixel reprojection error projects (an even subset of them)
+POSE_ERROR_POINTS = 2000
 
 #: seconds one object took in its evaluation worker, wall clock under whatever else ran: the
 #: prediction (with mesh extraction), the metrics, one refinement (refined rows only)
 TIMING_COLUMNS = ("predict_s", "metrics_s", "refine_s")
 
 
-def pose_errors(T_given, T_true) -> tuple[float, float]:
-    """(mean rotation error in degrees, mean camera-centre error / centre distance) of the cameras
-    ``T_given`` (V, 3, 4) against ``T_true`` (V, 3, 4)."""
-    from render.cameras import camera_center
+@dataclass(frozen=True)
+class PoseErrors:
+    """Errors of cameras against the true ones, means over the views (:func:`pose_errors`)."""
+
+    rotation_deg: float
+    """Angle of the relative rotation (degrees)."""
+    centre: float
+    """Camera-centre distance as a fraction of the true centre's distance to the origin."""
+    pixels: float
+    """Mean distance (pixels) between surface points projected with the cameras and with the true
+    ones; NaN without points."""
+
+    def columns(self, suffix: str = "") -> dict[str, float]:
+        """The :data:`POSE_COLUMNS` entries, ``suffix`` ``""`` (as given) or ``"_after"``."""
+        return {f"pose_error{suffix}_deg": self.rotation_deg, f"centre_error{suffix}": self.centre,
+                f"pose_error_px{suffix}": self.pixels}
+
+
+def pose_errors(T_given, T_true, K=None, points=None) -> PoseErrors:
+    """Errors of the cameras ``T_given`` (V, 3, 4) against ``T_true`` (V, 3, 4).
+
+    Rotation and centre errors are independent of the object; the pixel error projects ``points``
+    (N, 3) (ground-truth surface samples, normalized frame) with intrinsics ``K`` (V, 3, 3). It is
+    the one that says how well the cameras explain the images: a turn of the camera about the
+    object together with a sideways move changes the image of a small object far less than either
+    alone (weak perspective), so two cameras degrees apart can agree to a fraction of a pixel.
+    """
+    from render.cameras import camera_center, project
     from render.poses import centre_error, rotation_error_deg
 
+    T_given, T_true = np.asarray(T_given, np.float64), np.asarray(T_true, np.float64)
+    if T_given.shape != T_true.shape or T_given.ndim != 3 or T_given.shape[1:] != (3, 4):
+        raise ValueError(f"pose_errors: expected two (V, 3, 4) camera arrays of one shape, got {T_given.shape} and {T_true.shape}")
     rotation = [rotation_error_deg(a, b) for a, b in zip(T_given, T_true)]
     centre = [centre_error(a, b) / float(np.linalg.norm(camera_center(b))) for a, b in zip(T_given, T_true)]
-    return float(np.mean(rotation)), float(np.mean(centre))
+    pixels = float("nan")
+    if K is not None and points is not None and len(points):
+        K = np.broadcast_to(np.asarray(K, np.float64), (len(T_true), 3, 3))
+        points = np.asarray(points, np.float64)
+        points = points[np.linspace(0, len(points) - 1, min(len(points), POSE_ERROR_POINTS)).astype(int)]
+        pixels = float(np.mean([np.linalg.norm(project(points, k, a)[0] - project(points, k, b)[0], axis=1).mean()
+                                for k, a, b in zip(K, T_given, T_true)]))
+    return PoseErrors(float(np.mean(rotation)), float(np.mean(centre)), pixels)
 
 
 def metric_columns(thresholds: tuple[float, ...]) -> tuple[str, ...]:

@@ -118,8 +118,11 @@ def reprojection_columns(scorer: Scorer, mesh, views) -> dict[str, float]:
 
 
 def refine_rows(scorer: Scorer, base_row: dict[str, Any], mesh, views, T_true: np.ndarray | None,
-                config: RefineEvaluation, evaluate) -> list[tuple[dict[str, Any], Any]]:
-    """One (row, refined trimesh or None) per variant; ``evaluate(mesh)`` returns the metric columns."""
+                config: RefineEvaluation, evaluate, surface_points: np.ndarray | None = None) -> list[tuple[dict[str, Any], Any]]:
+    """One (row, refined trimesh or None) per variant; ``evaluate(mesh)`` returns the metric columns.
+
+    Pose variants record their cameras' errors against ``T_true`` (V, 3, 4), the pixel error with
+    the ground-truth ``surface_points`` (N, 3) projected through ``views.K``."""
     import trimesh
 
     from render.refine import refine_mesh
@@ -143,7 +146,7 @@ def refine_rows(scorer: Scorer, base_row: dict[str, Any], mesh, views, T_true: n
                 row.update(refine_accepted=result.accepted, refine_reason=result.reason,
                            reproj_iou=kept.mask_iou, reproj_depth=kept.depth_mae)
                 if T_true is not None and VARIANTS[variant][1]:  # pose variants, noisy or exact cameras
-                    row["pose_error_after_deg"], row["centre_error_after"] = pose_errors(result.T, T_true)
+                    row.update(pose_errors(result.T, T_true, views.K, surface_points).columns("_after"))
             except (InputError, RuntimeError, ValueError) as exc:
                 logger.warning("%s: refinement failed: %s", row["run"], exc)
                 row.update(refine_reason=f"failed: {str(exc).splitlines()[0]}")

@@ -66,8 +66,11 @@ def test_a_noise_regime_gives_its_base_regimes_views_and_every_level_the_same_ax
         assert np.allclose(three[k][:, :3] @ chosen[k][:, :3].T, step @ step @ step, atol=1e-9)
     assert rotation_error_deg(camera_noise(chosen, "all+noise:1:0.01", 0, "cat/other")[1], one[1]) > 0.01
     # the recorded pose errors: means over the 4 views, view 0 exact
-    assert pose_errors(one, chosen) == pytest.approx((3 * 1.0 / 4, 3 * 0.01 / 4))
-    assert pose_errors(chosen, chosen) == (0.0, 0.0)
+    errors = pose_errors(one, chosen)
+    assert (errors.rotation_deg, errors.centre) == pytest.approx((3 * 1.0 / 4, 3 * 0.01 / 4))
+    assert np.isnan(errors.pixels)  # no points: no pixel error
+    exact = pose_errors(chosen, chosen, np.eye(3), np.ones((5, 3)))
+    assert (exact.rotation_deg, exact.centre, exact.pixels) == (0.0, 0.0, 0.0)
 
 
 def test_run_labels_name_the_model_and_the_folder_only_when_needed():

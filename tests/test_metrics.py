@@ -152,3 +152,28 @@ def test_metric_columns_are_listed_once():
     assert metric_columns(thresholds)[len(MESH_METRIC_COLUMNS)] == HEADLINE_FSCORE
     assert row[HEADLINE_FSCORE] == row["fscore@0.02"]
     assert {g.key for g in METRIC_GROUPS} <= set(MESH_METRIC_COLUMNS)  # tables show a subset, by these names
+
+
+def test_pose_errors_known_answers():
+    from recon.metrics import POSE_COLUMNS, pose_errors
+    from render.cameras import look_at
+    from render.poses import correct
+
+    d, f = 2.0, 100.0
+    K = np.array([[f, 0, 32], [0, f, 32], [0, 0, 1.0]])
+    T = look_at(np.array([0.0, 0.0, d]))[None]
+    points = np.array([[0.1, 0.0, 0.0], [0.0, 0.1, 0.0], [-0.1, 0.0, 0.0], [0.0, -0.1, 0.0]])  # in the plane z_cam = d
+    shifted = correct(T[0], np.zeros(3), np.array([0.02, 0.0, 0.0]))[None]  # 1% of d sideways
+    errors = pose_errors(shifted, T, K, points)
+    assert errors.rotation_deg == pytest.approx(0.0, abs=1e-9)
+    assert errors.centre == pytest.approx(0.01)
+    assert errors.pixels == pytest.approx(f * 0.02 / d)  # every point moves f * dx / z pixels
+    assert set(errors.columns("_after")) | set(errors.columns()) == set(POSE_COLUMNS)
+    # a turn about the object with the sideways move that keeps its centre in place: degrees of
+    # rotation and per cent of centre error, but small objects barely move in the image
+    turned = correct(T[0], np.array([0.0, np.radians(3.0), 0.0]), np.zeros(3))[None]
+    weak = pose_errors(turned, T, K, points * 0.5)
+    assert weak.rotation_deg == pytest.approx(3.0, rel=1e-3) and weak.centre > 0.05
+    assert weak.pixels < 0.4  # against f * sin(3 deg) = 5.2 px for a turn about the camera centre
+    with pytest.raises(ValueError, match=r"expected two \(V, 3, 4\)"):
+        pose_errors(T[0], T)

@@ -105,15 +105,15 @@ def test_reprojection_section_gives_pose_errors_as_given_and_after_pose_refineme
     nan = float("nan")
     base = {"views": 5, "viewpoints": "all+noise:3:0.01", "category": "lamp", "seen": False, "failed": False,
             "iou": 0.2, "fscore": 0.1, "reproj_iou": 0.6, "pose_error_deg": 2.4, "centre_error": 0.008,
-            "pose_error_after_deg": nan, "centre_error_after": nan}  # records hold NaN where a row has no value
+            "pose_error_px": 3.5, "pose_error_after_deg": nan, "centre_error_after": nan, "pose_error_px_after": nan}  # records hold NaN where a row has no value
     rows = []
     for k in range(3):
         scores = {"iou": 0.2 + 0.1 * k, "reproj_iou": 0.6 + 0.1 * k}
         rows.append({**base, **scores, "model": "3d43d", "object": f"lamp-{k}"})
         rows.append({**base, **scores, "model": "3d43d+refine-sil+depth", "object": f"lamp-{k}", "refine_accepted": True})
         rows.append({**base, **scores, "model": "3d43d+refine-sil+depth+poses", "object": f"lamp-{k}", "refine_accepted": True,
-                     "pose_error_after_deg": 1.0 + k, "centre_error_after": 0.01 * (k + 1)})
+                     "pose_error_after_deg": 1.0 + k, "centre_error_after": 0.01 * (k + 1), "pose_error_px_after": 0.5 * k})
     lines = "\n".join(report.reprojection_section(rows))
-    assert "| 3D43D | 3 | 0.300 | 0.100 | 0.700 | 1.00 |" in lines and "| — | 2.40 | 0.80 |" in lines  # as given
-    assert "| 3/3 | 2.40 | 0.80 |" in lines  # silhouettes + depth keeps the given cameras
-    assert "| 3/3 | 2.00 | 2.00 |" in lines  # after pose refinement: means of 1, 2, 3 deg and 1, 2, 3 %
+    assert "| 3D43D | 3 | 0.300 | 0.100 | 0.700 | 1.00 |" in lines and "| — | 2.40 | 0.80 | 3.50 |" in lines  # as given
+    assert "| 3/3 | 2.40 | 0.80 | 3.50 |" in lines  # silhouettes + depth keeps the given cameras
+    assert "| 3/3 | 2.00 | 2.00 | 0.50 |" in lines  # after pose refinement: means of 1, 2, 3 deg, 1, 2, 3 %, 0, 0.5, 1 px

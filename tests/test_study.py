@@ -316,10 +316,11 @@ def test_camera_noise_regime_with_pose_refinement(finished, tmp_path):
         assert r["viewpoints"] == "all+noise:4:0.01"
         assert r["pose_error_deg"] == pytest.approx(4.0 / 2, abs=1e-6)  # view 1 of 2 is off by 4 degrees
         assert r["centre_error"] == pytest.approx(0.01 / 2, abs=1e-6)  # ... and its centre by 1% of its distance
+        assert r["pose_error_px"] > 0.0  # surface points of the true object land elsewhere in view 1
         if "+refine-" in r["model"]:
-            assert r["pose_error_after_deg"] >= 0.0 and r["centre_error_after"] >= 0.0
-    assert "rotation error" in (noisy.folder / "report.md").read_text()
-    assert "centre error %" in (noisy.folder / "report.md").read_text()
+            assert r["pose_error_after_deg"] >= 0.0 and r["centre_error_after"] >= 0.0 and r["pose_error_px_after"] >= 0.0
+    text = (noisy.folder / "report.md").read_text()
+    assert "rotation error" in text and "centre error %" in text and "reprojection error px" in text
 
 
 def test_summary_prints_a_table_only_for_the_kinds_of_category_evaluated(finished):
