@@ -231,11 +231,11 @@ def test_shipped_studies_that_promise_to_share_runs_plan_the_same_data_and_runs(
 
     studies = Path(__file__).resolve().parent.parent / "studies"
     plans = {name: plan_study(load_study(studies / f"{name}.toml"), tmp_path / "out", tmp_path / "cache")
-             for name in ("unseen-categories", "ablation", "view-count", "refinement")}
+             for name in ("unseen-categories", "ablation", "view-count", "refinement", "pose-noise")}
     assert len({p.dataset.id for p in plans.values()}) == 1
-    assert plans["ablation"].eval_dataset.id == plans["refinement"].eval_dataset.id == plans["unseen-categories"].eval_dataset.id
+    assert len({plans[n].eval_dataset.id for n in ("ablation", "refinement", "pose-noise", "unseen-categories")}) == 1
     runs = {model: t.stage.id for p in plans.values() for model, t in p.trains.items()}
-    for p in plans.values():  # a model is trained once for all four
+    for p in plans.values():  # a model is trained once for all of them
         assert all(runs[model] == t.stage.id for model, t in p.trains.items())
     assert set(plans["view-count"].trains) <= set(plans["unseen-categories"].trains) | set(plans["ablation"].trains)
 

@@ -143,3 +143,24 @@ def test_shipped_ablation_seeds_share_runs_with_ablation_and_the_gap_sweep(tmp_p
     assert len({i for v in ids.values() for i in v.values()}) == 9
     _, gap = load_sweep(studies_dir / "gap.toml")
     assert plan_study(gap["seed-1"], tmp_path / "out", tmp_path / "cache").trains["3d43d"].stage.id == ids["seed-1"]["3d43d"]
+
+
+def test_shipped_pose_schedule_baseline_is_the_pose_noise_study(tmp_path):
+    """studies/pose-schedule.toml: its baseline's two cells are pose-noise.toml's cached stages, and
+    each other variant changes only the pose settings (new evaluations, the same trained run)."""
+    from pathlib import Path
+
+    from pipelines.study import plan_study
+    from pipelines.study_config import load_study
+
+    studies_dir = Path(__file__).resolve().parents[1] / "studies"
+    cfg, studies = load_sweep(studies_dir / "pose-schedule.toml")
+    noise = plan_study(load_study(studies_dir / "pose-noise.toml"), tmp_path / "out", tmp_path / "cache")
+    plans = {n: plan_study(s, tmp_path / "out", tmp_path / "cache") for n, s in studies.items()}
+    noise_ids = {e.stage.id for e in noise.evals}
+    base = {e.stage.id for e in plans[cfg.variants[0].name].evals}
+    assert len(base) == 2 and base <= noise_ids
+    for name, plan in plans.items():
+        assert plan.trains["3d43d"].stage.id == noise.trains["3d43d"].stage.id
+        if name != cfg.variants[0].name:
+            assert not {e.stage.id for e in plan.evals} & (base | noise_ids)
