@@ -6,6 +6,8 @@ Viewpoint regimes (``viewpoints``), chosen among an object's stored views:
 * ``elevation:LO:HI``: views whose elevation (degrees above the xz-plane) lies in [LO, HI];
 * ``within:DEG``: all chosen views within DEG degrees (angle between viewing directions from the
   origin) of the first one, a narrow baseline;
+* ``elevation:LO:HI+within:DEG``: both, a narrow baseline inside an elevation band (the views
+  within DEG of the first are sought among the band's only);
 * any of these followed by ``+noise:DEG:FRACTION`` (e.g. ``all+noise:3:0.01``): the cameras given
   to the model (and to refinement) are perturbed, views 1.. by a rotation of DEG degrees about a
   random axis and a move of FRACTION × their distance (:func:`render.poses.perturb`); view 0 stays
@@ -39,8 +41,9 @@ class ViewpointRegime:
     """Elevation range start (degrees), for 'elevation'."""
     high: float = 90.0
     """Elevation range end (degrees), for 'elevation'."""
-    degrees: float = 180.0
-    """Largest angle to the first view, for 'within'."""
+    degrees: float = 0.0
+    """Largest angle to the first view (degrees), for 'within' or an elevation band's '+within:DEG'
+    modifier; 0: no such constraint."""
     noise_deg: float = 0.0
     """Camera rotation noise (degrees) of views 1.., from a '+noise:DEG:FRACTION' suffix."""
     noise_fraction: float = 0.0
@@ -53,13 +56,15 @@ both by the whole regime string (other views than the base regime's), 2 by the b
 
 
 def base_regime(spec: str) -> str:
-    """The regime without its camera noise: ``'all+noise:3:0.01'`` -> ``'all'``."""
-    return spec.partition("+")[0]
+    """The regime without its camera noise: ``'all+noise:3:0.01'`` -> ``'all'``,
+    ``'elevation:15:40+within:45+noise:1:0.01'`` -> ``'elevation:15:40+within:45'``."""
+    return "+".join(part for part in spec.split("+") if not part.startswith("noise:"))
 
 
 def parse_regime(spec: str) -> ViewpointRegime:
-    """'all' | 'elevation:LO:HI' | 'within:DEG', optionally '+noise:DEG:FRACTION' -> :class:`ViewpointRegime`."""
-    base, plus, noise = spec.partition("+")
+    """'all' | 'elevation:LO:HI' | 'within:DEG', optionally '+within:DEG' (after an elevation band)
+    and '+noise:DEG:FRACTION' -> :class:`ViewpointRegime`."""
+    base, *modifiers = spec.split("+")
     parts = base.split(":")
     regime = None
     try:
@@ -71,17 +76,24 @@ def parse_regime(spec: str) -> ViewpointRegime:
                 regime = ViewpointRegime("elevation", low=low, high=high)
         if parts[0] == "within" and len(parts) == 2 and float(parts[1]) > 0:
             regime = ViewpointRegime("within", degrees=float(parts[1]))
-        if regime is not None and plus:
-            kind, *values = noise.split(":")
-            if kind != "noise" or len(values) != 2 or float(values[0]) < 0 or not 0 <= float(values[1]) < 1:
-                regime = None
-            else:
+        kinds = [m.split(":")[0] for m in modifiers]
+        if len(set(kinds)) != len(kinds) or ("within" in kinds and kinds[0] != "within"):
+            regime = None  # each modifier once, a narrow baseline before the noise
+        for modifier in modifiers if regime is not None else ():
+            kind, *values = modifier.split(":")
+            if kind == "within" and regime.kind == "elevation" and len(values) == 1 and float(values[0]) > 0:
+                regime = dataclasses.replace(regime, degrees=float(values[0]))
+            elif kind == "noise" and len(values) == 2 and float(values[0]) >= 0 and 0 <= float(values[1]) < 1:
                 regime = dataclasses.replace(regime, noise_deg=float(values[0]), noise_fraction=float(values[1]))
+            else:
+                regime = None
+                break
     except ValueError:
         regime = None
     if regime is None:
         raise InputError(f"viewpoint regime {spec!r} is not 'all', 'elevation:LO:HI' (LO <= HI) or 'within:DEG', "
-                         "optionally followed by '+noise:DEG:FRACTION' (FRACTION in [0, 1))")
+                         "optionally followed by '+within:DEG' (after an elevation band) and then "
+                         "'+noise:DEG:FRACTION' (FRACTION in [0, 1))")
     return regime
 
 
@@ -120,14 +132,15 @@ def choose_views(T: np.ndarray, count: int, regime: str, seed: int, key: str) ->
     if spec.kind == "elevation":
         _, elevation, _ = position_to_spherical(directions)
         candidates = candidates[(elevation >= spec.low - 1e-6) & (elevation <= spec.high + 1e-6)]
-    if spec.kind == "within":
-        close = np.degrees(np.arccos(np.clip(directions @ directions.T, -1, 1))) <= spec.degrees + 1e-6
-        anchors = candidates[close.sum(axis=1) >= count]
+    if spec.degrees > 0:  # a narrow baseline among the candidates (for 'within' they are all views)
+        inside = directions[candidates]
+        close = np.degrees(np.arccos(np.clip(inside @ inside.T, -1, 1))) <= spec.degrees + 1e-6
+        anchors = np.flatnonzero(close.sum(axis=1) >= count)
         if len(anchors) == 0:
-            raise InputError(f"no {count} views lie within {spec.degrees:g} degrees of each other", key)
+            raise InputError(f"no {count} views of regime {regime!r} lie within {spec.degrees:g} degrees of one of them", key)
         anchor = int(rng.choice(anchors))
-        others = np.setdiff1d(candidates[close[anchor]], [anchor])
-        return [anchor] + [int(v) for v in rng.choice(others, size=count - 1, replace=False)]
+        others = np.setdiff1d(np.flatnonzero(close[anchor]), [anchor])
+        return [int(candidates[anchor])] + [int(candidates[v]) for v in rng.choice(others, size=count - 1, replace=False)]
     if len(candidates) < count:
         raise InputError(f"{count} views wanted in regime {regime!r}, the object has {len(candidates)}", key)
     return [int(v) for v in rng.choice(candidates, size=count, replace=False)]

@@ -83,7 +83,28 @@ def test_run_labels_name_the_model_and_the_folder_only_when_needed():
     assert label_folder("3D43D (x)-2") == "3D43D_x_-2" and label_folder("P+C") == "P+C"
 
 
-@pytest.mark.parametrize("spec", ["some", "elevation:10", "elevation:30:10", "within:-3", "within:x"])
+def test_a_narrow_baseline_inside_an_elevation_band():
+    from recon.views import base_regime
+
+    T = _T(24)  # elevations 0..60 deg
+    elevation = np.degrees(np.arcsin(view_directions(T)[:, 1]))
+    regime = "elevation:15:45+within:40"
+    spec = parse_regime(regime)
+    assert (spec.kind, spec.low, spec.high, spec.degrees) == ("elevation", 15.0, 45.0, 40.0)
+    assert base_regime(regime + "+noise:3:0.01") == regime and base_regime("all+noise:3:0.01") == "all"
+    for key in ("cat/a", "cat/b", "cat/c"):
+        chosen = choose_views(T, 3, regime, seed=0, key=key)
+        assert len(set(chosen)) == 3 and all(15 - 1e-6 <= elevation[v] <= 45 + 1e-6 for v in chosen)
+        d = view_directions(T)[chosen]
+        assert (np.degrees(np.arccos(np.clip(d[1:] @ d[0], -1, 1))) <= 40 + 1e-6).all()  # all near the first
+        assert choose_views(T, 3, regime + "+noise:1:0.01", seed=0, key=key) == chosen
+    with pytest.raises(InputError, match="lie within 1 degrees"):
+        choose_views(T, 2, "elevation:15:45+within:1", seed=0, key="cat/a")
+
+
+@pytest.mark.parametrize("spec", ["some", "elevation:10", "elevation:30:10", "within:-3", "within:x", "all+within:45",
+                                  "within:45+within:30", "elevation:0:9+within:0", "elevation:0:9+noise:1:0.01+within:5",
+                                  "all+noise:1", "all+noise:-1:0.01", "all+noise:1:0.01+noise:2:0.01"])
 def test_bad_regimes_are_input_errors(spec):
     with pytest.raises(InputError, match="viewpoint regime"):
         parse_regime(spec)
