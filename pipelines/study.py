@@ -138,7 +138,7 @@ def check_plan_against_data(cfg: StudyConfig, eval_cfg: Any) -> None:
                          f"renders {eval_cfg.render.views.count} per object")
     short = regime_shortfalls(eval_cfg, cfg.evaluation) if eval_cfg.source == "procedural" else []
     if short:
-        (model_id, regime, count), n_objects = short[0], len({s[0] for s in short})
+        (model_id, regime, count), n_objects = short[0], len({s[0] for s in short if s[1:] == short[0][1:]})
         raise InputError(f"viewpoint regime {regime!r} needs {count} views, and {n_objects} evaluation object(s) "
                          f"(e.g. {model_id}) have fewer among the {eval_cfg.render.views.count} the evaluation data set "
                          "renders: render more views (eval_dataset render.views.count) or widen the regime")

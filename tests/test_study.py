@@ -354,6 +354,10 @@ def test_a_regime_the_rendered_views_cannot_fill_fails_before_any_work(tmp_path)
 
     studies = Path(__file__).resolve().parent.parent / "studies"
     text = (studies / "viewpoint.toml").read_text().replace("render.views.count = 96", "render.views.count = 32")
-    cfg = load_study(_write(tmp_path, text, "viewpoint.toml"))
+    cfg = load_study(_write(tmp_path, text.replace(', "elevation:15:40+within:45"]', "]"), "viewpoint.toml"))
     with pytest.raises(InputError, match=r"regime 'elevation:50:75' needs 5 views, and 17 evaluation object"):
+        plan_study(cfg, tmp_path / "out", tmp_path / "cache")
+    # the count is the named regime's own (11; 25 objects fall short in some regime)
+    cfg = load_study(_write(tmp_path, text, "viewpoint.toml"))
+    with pytest.raises(InputError, match=r"regime 'elevation:15:40\+within:45' needs 5 views, and 11 evaluation object"):
         plan_study(cfg, tmp_path / "out", tmp_path / "cache")
