@@ -20,15 +20,6 @@ import time
 import numpy as np
 
 
-def _views(renderer, mesh, K, T, size):
-    from render.observations import ObservedViews
-
-    renderer.set_mesh(mesh.vertices, mesh.faces)
-    renderer.set_views(K, T, (size, size))
-    masks, depths = zip(*(renderer.cast(k) for k in range(len(K))))
-    return ObservedViews(K, T, np.stack(masks).astype(np.float32), np.stack(depths), tuple(map(str, range(len(K)))))
-
-
 def _cameras(mesh, seed: int, size: int, count: int):
     from render import cameras
     from render.viewpoints import ViewpointConfig, sample_viewpoints
@@ -66,7 +57,7 @@ def main() -> None:
     for i, category in enumerate(args.objects.split(",")):
         mesh = normalize_mesh(shapes.generate(category, 100000 + i))[0]
         K, T = _cameras(mesh, i, args.size, 5)
-        views = _views(renderer, mesh, K, T, args.size)
+        views = renderer.observe(mesh.vertices, mesh.faces, K, T, (args.size, args.size))
         rng = np.random.default_rng(i)
         noisy = T.copy()
         for k in range(1, 5):

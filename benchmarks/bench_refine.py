@@ -48,15 +48,6 @@ def _target() -> trimesh.Trimesh:
     return normalize_mesh(shapes.generate("sofa", 3))[0]
 
 
-def _views(renderer, mesh, K, T, size):
-    from render.observations import ObservedViews
-
-    renderer.set_mesh(mesh.vertices, mesh.faces)
-    renderer.set_views(K, T, (size, size))
-    masks, depths = zip(*(renderer.cast(k) for k in range(len(K))))
-    return ObservedViews(K, T, np.stack(masks).astype(np.float32), np.stack(depths), tuple(map(str, range(len(K)))))
-
-
 def _median_time(fn, rounds: int) -> float:
     times = []
     for _ in range(rounds):
@@ -87,7 +78,7 @@ def main() -> None:
     rows = []
     for size in (64, 128):
         K, T = _cameras(size, args.views)
-        views = _views(renderer, target, K, T, size)
+        views = renderer.observe(target.vertices, target.faces, K, T, (size, size))
         prepared = prepare_mesh(start_mesh.vertices, start_mesh.faces, RefineConfig())
         renderer.set_views(K, T, (size, size))
         renderer.set_mesh(*prepared)
@@ -124,7 +115,7 @@ def main() -> None:
               f"{cold:>20.2f} s {first:>18.2f} s")
 
     K, T = _cameras(64, args.views)
-    views = _views(renderer, target, K, T, 64)
+    views = renderer.observe(target.vertices, target.faces, K, T, (64, 64))
     start = time.perf_counter()
     cpu = time.process_time()
     result = refine_mesh(start_mesh.vertices, start_mesh.faces, views, RefineConfig(), renderer)

@@ -76,8 +76,7 @@ def parse_regime(spec: str) -> ViewpointRegime:
                 regime = ViewpointRegime("elevation", low=low, high=high)
         if parts[0] == "within" and len(parts) == 2 and float(parts[1]) > 0:
             regime = ViewpointRegime("within", degrees=float(parts[1]))
-        kinds = [m.split(":")[0] for m in modifiers]
-        if len(set(kinds)) != len(kinds) or ("within" in kinds and kinds[0] != "within"):
+        if [m.split(":")[0] for m in modifiers] not in ([], ["within"], ["noise"], ["within", "noise"]):
             regime = None  # each modifier once, a narrow baseline before the noise
         for modifier in modifiers if regime is not None else ():
             kind, *values = modifier.split(":")

@@ -213,3 +213,15 @@ class DiffRenderer:
         mask = np.asarray(hit, bool).reshape(height, width)
         depth = np.where(mask, np.asarray(z, np.float32).reshape(height, width), np.float32(0.0))
         return mask, depth.astype(np.float32)
+
+    def observe(self, vertices: np.ndarray, faces: np.ndarray, K: np.ndarray, T: np.ndarray, size: tuple[int, int]):
+        """What a data set would store of a mesh (V, 3), (F, 3) in the views K (N, 3, 3), T (N, 3, 4)
+        at ``size`` (W, H): :class:`render.observations.ObservedViews` with pixel-centre masks and
+        z-depth (views named ``000``, ``001``, ...). Leaves that mesh and those views set."""
+        from render.observations import ObservedViews
+
+        self.set_mesh(vertices, faces)
+        self.set_views(K, T, size)
+        masks, depths = zip(*(self.cast(k) for k in range(len(K))))
+        return ObservedViews(np.asarray(K), np.asarray(T), np.stack(masks).astype(np.float32), np.stack(depths),
+                             tuple(f"{k:03d}" for k in range(len(K))))

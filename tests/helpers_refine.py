@@ -54,12 +54,8 @@ def renderer():
 
 def observe(mesh: trimesh.Trimesh, K: np.ndarray, T: np.ndarray, size: int = SIZE, depth: bool = True) -> ObservedViews:
     """The pixel-centre masks and depth of ``mesh`` in the given views (what a data set stores)."""
-    r = renderer()
-    r.set_mesh(mesh.vertices, mesh.faces)
-    r.set_views(K, T, (size, size))
-    masks, depths = zip(*(r.cast(k) for k in range(len(K))))
-    return ObservedViews(K, T, np.stack(masks).astype(np.float32), np.stack(depths) if depth else None,
-                         tuple(f"{k:03d}" for k in range(len(K))))
+    views = renderer().observe(mesh.vertices, mesh.faces, K, T, (size, size))
+    return views if depth else views.without_depth()
 
 
 def voxel_iou(a: trimesh.Trimesh, b: trimesh.Trimesh, n: int = 60000) -> float:
