@@ -18,6 +18,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--only", default="", metavar="A,B", help="run only these variants (comma-separated names)")
     parser.add_argument("--workers", type=int, default=2, help="processes for data-set building and evaluation (default: %(default)s)")
     parser.add_argument("--dry-run", action="store_true", help="print each variant's plan and what is cached, do nothing")
+    parser.add_argument("--report-only", action="store_true",
+                        help="run nothing: write the sweep's report from the variants already finished under --out "
+                             "(reports made from today's inputs, e.g. committed ones under docs/results)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
@@ -34,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
                 print(describe_plan(plan_study(study, args.out, args.cache)))
         return 0
     result = run_sweep(cfg, studies, args.out, args.cache, only=only, workers=args.workers,
-                       progress=not args.quiet, command=command_line(args))
+                       progress=not args.quiet, command=command_line(args), report_only=args.report_only)
     done = len(result["summaries"])
     print(f"{done} of {len(studies)} variants done; report: {result['report']}")
     for name, error in result["errors"].items():

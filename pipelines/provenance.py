@@ -55,7 +55,8 @@ def machine_line(info: dict[str, Any] | None = None) -> str:
 
 
 def stage_times(stages: list[tuple[Any, Path]]) -> list[dict[str, Any]]:
-    """Kind, name, seconds, finish time and finishing code commit of every done stage (``(Stage, root)`` pairs).
+    """Kind, name, id, seconds, finish time and finishing code commit of every done stage
+    (``(Stage, root)`` pairs).
 
     ``code`` is None for stages finished before stage records carried it."""
     out = []
@@ -63,6 +64,6 @@ def stage_times(stages: list[tuple[Any, Path]]) -> list[dict[str, Any]]:
         marker = stage.folder(root) / "stage.json"
         if marker.is_file():
             done = json.loads(marker.read_text())
-            out.append({"kind": stage.kind, "name": stage.name, "seconds": done.get("seconds"),
+            out.append({"kind": stage.kind, "name": stage.name, "id": stage.id, "seconds": done.get("seconds"),
                         "finished": done.get("finished"), "code": done.get("code")})
     return out

@@ -372,6 +372,24 @@ def run_study(plan: StudyPlan, workers: int = 2, progress: bool = True, until: s
     return results
 
 
+def results_match_plan(results: dict[str, Any], plan: StudyPlan) -> bool:
+    """Whether a study's ``results.json`` was made from exactly ``plan``'s inputs, so that it
+    stands for the plan even when the cached stages behind it are gone (a committed report).
+
+    Reports that record every stage id (``provenance.stages[].id``) are compared stage by stage;
+    older ones by the study config, the data set id and each training's stage id, which fix
+    every evaluation's inputs too."""
+    recorded = results.get("provenance", {}).get("stages", [])
+    if recorded and all("id" in s for s in recorded):
+        return ({(s["kind"], s["name"], s["id"]) for s in recorded}
+                == {(stage.kind, stage.name, stage.id) for stage, _ in plan.stages()})
+    runs = results.get("runs", {})
+    return (results.get("config") == to_dict(plan.cfg)
+            and results.get("dataset", {}).get("id") == plan.dataset.id
+            and set(runs) == set(plan.trains)
+            and all(runs[m].get("stage") == t.stage.id for m, t in plan.trains.items()))
+
+
 def _describe_dataset(cfg: StudyConfig) -> str:
     d, r = cfg.dataset, cfg.dataset.render
     return (f"source {d.source}, per_category {d.per_category}, views {r.views.count}, resolution {r.width}x{r.height}, "

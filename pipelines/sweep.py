@@ -17,11 +17,14 @@ dotted overrides of that study (the first variant is the baseline the others are
 
 Each variant is an ordinary study named ``<sweep>-<variant>`` (its own folder, report and cache
 entries: data sets and trained runs are shared with every other study of the same config), run one
-after another; a finished variant (its report written, every stage of its plan cached) is never
-recomputed, so an interrupted sweep resumes where it stopped, and a variant whose settings changed
-runs again.  After each variant the sweep writes ``<out>/<sweep>/report.md`` and ``results.json``: per
-variant and model, mean unseen IoU and F-score per view count, the difference from the baseline,
-and the wall time of each stage.
+after another; a finished variant (a report in ``<out>/<sweep>-<variant>/`` made from exactly
+today's inputs: the same stage ids) is never recomputed, even when the cached stages behind it
+are gone, so an interrupted sweep resumes where it stopped, committed variant reports stand for
+themselves, and a variant whose settings changed runs again.  After each variant the sweep writes
+``<out>/<sweep>/report.md`` and ``results.json``: per variant and model, mean unseen IoU and
+F-score per view count, the difference from the baseline, the wall time of each training, and
+the machine, code and date each variant ran with.  ``3d43d sweep FILE --report-only --out DIR``
+rebuilds that table from the finished variants under ``DIR`` (say ``docs/results``) alone.
 """
 
 from __future__ import annotations
@@ -115,7 +118,10 @@ def variant_summary(results: dict[str, Any]) -> dict[str, Any]:
     """Mean unseen IoU / F-score per model and view count of one study's results, and its stage times."""
     from pipelines.report import category_means, cells, ordered_models
 
-    out: dict[str, Any] = {"metrics": {}, "stages": results.get("provenance", {}).get("stages", [])}
+    provenance = results.get("provenance", {})
+    out: dict[str, Any] = {"metrics": {}, "stages": provenance.get("stages", []),
+                           "ran": {"machine": provenance.get("machine"), "commit": provenance.get("commit"),
+                                   "generated": results.get("generated")}}
     records = results["records"]
     for metric in ("iou", "fscore"):
         for cell in cells(records):
@@ -180,6 +186,18 @@ def sweep_table(cfg: SweepConfig, summaries: dict[str, dict[str, Any]], paper_ta
     return "\n".join(lines)
 
 
+def _ran_line(summary: dict[str, Any] | None) -> str:
+    """``; ran 2026-12-15 on 2 CPU cores (...), no GPU; code 1c76ce5`` for a finished variant."""
+    from pipelines.provenance import machine_line
+
+    ran = (summary or {}).get("ran") or {}
+    if not ran.get("machine"):
+        return ""
+    when = (ran.get("generated") or "")[:10]
+    where = machine_line({**ran["machine"], "commit": ran.get("commit") or "unknown"}).removeprefix("Machine: ")
+    return f"; ran {when} on {where}" if when else f"; ran on {where}"
+
+
 def write_sweep_report(cfg: SweepConfig, folder: Path, summaries: dict[str, dict[str, Any]],
                        errors: dict[str, str], command: str, paper_tables: tuple[str, ...] = ()) -> Path:
     """``folder/report.md`` and ``folder/results.json`` of the variants done so far; ``paper_tables``:
@@ -187,7 +205,8 @@ def write_sweep_report(cfg: SweepConfig, folder: Path, summaries: dict[str, dict
     from pipelines.provenance import machine_line
 
     described = "\n".join(f"* `{v.name}` ({v.factor}): {v.description or 'as the base study'}"
-                          + (f" — `{v.set}`" if v.set else "") for v in cfg.variants)
+                          + (f" — `{v.set}`" if v.set else "") + _ran_line(summaries.get(v.name))
+                          for v in cfg.variants)
     failed = "".join(f"\n* `{name}` failed: {error}" for name, error in errors.items())
     text = (f"# Sweep `{cfg.name}`\n\n{cfg.description}\n\n"
             f"Command: `{command}`. {machine_line()}. Written "
@@ -195,7 +214,8 @@ def write_sweep_report(cfg: SweepConfig, folder: Path, summaries: dict[str, dict
             f"{len(summaries)} of {len(cfg.variants)} variants done.\n\n"
             f"Base study `{cfg.study}`; every number is the mean over the unseen categories of the "
             "per-category means (as the study reports); in brackets the difference from the baseline "
-            f"`{cfg.variants[0].name}`. Each variant's full report is in its study folder.\n\n"
+            f"`{cfg.variants[0].name}`. Each variant's full report is in its study folder; the machine, "
+            "code and date each variant ran with are listed under Variants.\n\n"
             + (f"`{cfg.noise_variant}` repeats the baseline with another seed: its difference is one sample "
                "of training noise, and every other difference no larger than it (same model and column) "
                "is in *italics*.\n\n" if cfg.noise_variant else "")
@@ -205,13 +225,28 @@ def write_sweep_report(cfg: SweepConfig, folder: Path, summaries: dict[str, dict
     return folder / "report.md"
 
 
+def finished_variants(plans: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """The summary of every variant whose folder holds a finished report (no re-run under way)
+    made from exactly its plan's inputs (:func:`pipelines.study.results_match_plan`)."""
+    from pipelines.report import load_results
+    from pipelines.study import STALE, results_match_plan
+
+    summaries = {}
+    for name, plan in plans.items():
+        if (plan.folder / "results.json").is_file() and not (plan.folder / STALE).exists():
+            results = load_results(plan.folder)
+            if results_match_plan(results, plan):
+                summaries[name] = variant_summary(results)
+    return summaries
+
+
 def run_sweep(
     cfg: SweepConfig, studies: dict[str, StudyConfig], out: Path, cache: Path, only: tuple[str, ...] = (),
-    workers: int = 2, progress: bool = True, command: str = "",
+    workers: int = 2, progress: bool = True, command: str = "", report_only: bool = False,
 ) -> dict[str, Any]:
     """Run the variants (``only``: a subset, by name) one after another; a failing variant is
-    reported and the next one runs.  Returns ``{"summaries", "errors", "report"}``."""
-    from pipelines.report import load_results
+    reported and the next one runs.  ``report_only``: run nothing, only write the report of the
+    variants already finished under ``out``.  Returns ``{"summaries", "errors", "report"}``."""
     from pipelines.study import plan_study, run_study
 
     unknown = [name for name in only if name not in studies]
@@ -220,18 +255,14 @@ def run_sweep(
     plans = {name: plan_study(study, out, cache) for name, study in studies.items()}  # every plan checked first
     folder = Path(out) / cfg.name
     paper = studies[cfg.variants[0].name].paper_tables if cfg.variants else ()
-    summaries: dict[str, dict[str, Any]] = {}
+    summaries = finished_variants(plans)
     errors: dict[str, str] = {}
-    for name, plan in plans.items():  # finished: a current report, and every stage of today's plan cached
-        if ((plan.folder / "results.json").is_file() and not (plan.folder / "stale").exists()
-                and all(stage.is_done(root) for stage, root in plan.stages())):
-            summaries[name] = variant_summary(load_results(plan.folder))
-    for name, plan in plans.items():
-        if name in summaries or (only and name not in only):
-            continue
+    to_run = [] if report_only else [n for n in plans if n not in summaries and (not only or n in only)]
+    for name in to_run:
         log.info("sweep %s: variant %s (%d of %d)", cfg.name, name, list(plans).index(name) + 1, len(plans))
         try:
-            summaries[name] = variant_summary(run_study(plan, workers=workers, progress=progress, command=command))
+            summaries[name] = variant_summary(run_study(plans[name], workers=workers, progress=progress,
+                                                        command=command))
         except InputError as exc:
             errors[name] = str(exc)
             log.error("variant %s failed: %s", name, exc)

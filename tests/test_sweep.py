@@ -66,6 +66,41 @@ def test_sweep_runs_each_variant_once_and_tabulates_the_difference(tmp_path, cap
     assert len(after) == 7 and {p: after[p] for p in marks} == marks
 
 
+def test_a_committed_variant_report_stands_without_its_cache(tmp_path, capsys):
+    """A variant's report made from today's inputs counts as finished when the cache behind it is
+    gone (a fresh clone with committed results): --report-only tabulates it and a sweep does not
+    retrain it; a report from other inputs does not count."""
+    import shutil
+
+    path = _write(tmp_path)
+    out, cache = tmp_path / "out", tmp_path / "cache"
+    assert main(["sweep", str(path), "--out", str(out), "--cache", str(cache), "--quiet", "--only", "baseline"]) == 0
+    shutil.rmtree(cache)
+    committed = tmp_path / "committed"
+    shutil.copytree(out / "tiny-sweep-baseline", committed / "tiny-sweep-baseline")
+    argv = ["sweep", str(path), "--out", str(committed), "--cache", str(cache), "--quiet"]
+    assert main(argv + ["--report-only"]) == 0
+    assert "1 of 2 variants done" in capsys.readouterr().out and not cache.exists()
+    report = (committed / "tiny-sweep" / "report.md").read_text()
+    assert "| `longer` | not run yet" in report
+    ran = next(line for line in report.splitlines() if line.startswith("* `baseline`"))
+    assert "; ran 20" in ran and "CPU cores" in ran and "code " in ran
+    # a sweep over the committed folder runs only the missing variant (its data set is rebuilt)
+    assert main(argv + ["--only", "baseline,longer"]) == 0
+    assert "2 of 2 variants done" in capsys.readouterr().out
+    assert [p.name.split("-")[0] for p in (cache / "train").iterdir()] == ["occnet"]  # one training: longer's
+    # the same report with another study config no longer stands for the baseline
+    results_path = committed / "tiny-sweep-baseline" / "results.json"
+    results = json.loads(results_path.read_text())
+    for stage in results["provenance"]["stages"]:
+        stage.pop("id")  # an older report: compared by config, data set and runs
+    results_path.write_text(json.dumps(results))
+    assert main(argv + ["--report-only"]) == 0 and "2 of 2" in capsys.readouterr().out
+    results["config"]["evaluation"]["seed"] = 7
+    results_path.write_text(json.dumps(results))
+    assert main(argv + ["--report-only"]) == 0 and "1 of 2" in capsys.readouterr().out
+
+
 def test_bad_sweeps_fail_before_any_work(tmp_path):
     path = _write(tmp_path, SWEEP.replace('"train.max_steps" = 6', '"train.max_stepz" = 6'))
     with pytest.raises(InputError, match="variant 'longer'.*max_stepz"):
