@@ -10,7 +10,8 @@ stratified bootstrap: the test objects of each category are drawn again with rep
 same draw for both models, and Δ recomputed.  It answers "would other test objects of the same
 categories order these models the same way?".  It does **not** cover training noise: another
 training seed gives another model, and that spread comes on top (a second seed moved 3D43D's
-five-view mean unseen IoU by 0.034 under the ``cpu`` preset: ``docs/results/gap/report.md``).
+five-view mean unseen IoU by 0.020 to 0.034 under the ``cpu`` preset, against two trainings of
+the baseline: ``docs/results/gap/report.md``).
 
 Which pairs: consecutive models in the paper's column order (OccNet-v − OccNet, P+C − P,
 3D43D − P+C, ...), and each refinement variant against the model it refines.  Where a study
@@ -108,8 +109,23 @@ def paired_difference(
             raise InputError(f"no records of model {name!r} (have {', '.join(sorted(known)) or 'none'})")
     a = _per_object(records, model, cell, seen, metric)
     b = _per_object(records, baseline, cell, seen, metric)
-    found = _stratified_bootstrap(_paired(a, b), resamples, level, seed)
+    found = paired_interval(a, b, resamples, level, seed)
     return None if found is None else Difference(model, baseline, cell, seen, found)
+
+
+def paired_interval(
+    a: dict[tuple[str, str], float],
+    b: dict[tuple[str, str], float],
+    resamples: int = RESAMPLES,
+    level: float = 0.95,
+    seed: int = 0,
+) -> Interval | None:
+    """``a − b`` over the objects both have (keys ``(category, object)``): the mean of
+    per-category mean differences and its paired, stratified bootstrap interval; None when they
+    share no object.  The test behind every difference a report shows, also between two runs
+    of one model (a sweep's variant against its baseline)."""
+    _check_bootstrap(resamples, level)
+    return _stratified_bootstrap(_paired(a, b), resamples, level, seed)
 
 
 @dataclass(frozen=True)
@@ -254,7 +270,8 @@ def differences_section(records: list[dict], metric: str = "iou") -> list[str]:
         "means), with a 95% paired bootstrap interval that draws each category's objects again "
         f"({RESAMPLES} draws). *resolved*: the interval excludes zero. The interval covers the choice of test "
         "objects only, not training noise: a second training seed moved 3D43D's five-view mean unseen "
-        "IoU by 0.034 under the cpu preset (the gap study, docs/results/gap/report.md).",
+        "IoU by 0.020 to 0.034 under the cpu preset, against two trainings of the baseline (the gap study, "
+        "docs/results/gap/report.md).",
         "",
         "| categories | views | difference | Δ | 95% interval | objects | resolved |",
         "|---|---|---|---:|---|---:|---|",

@@ -116,7 +116,7 @@ def load_sweep(path: str | Path) -> tuple[SweepConfig, dict[str, StudyConfig]]:
 
 def variant_summary(results: dict[str, Any]) -> dict[str, Any]:
     """Mean unseen IoU / F-score per model and view count of one study's results, and its stage times."""
-    from pipelines.report import category_means, cells, ordered_models
+    from pipelines.report import category_means, cell_values, cells, ordered_models
 
     provenance = results.get("provenance", {})
     out: dict[str, Any] = {"metrics": {}, "stages": provenance.get("stages", []),
@@ -126,11 +126,59 @@ def variant_summary(results: dict[str, Any]) -> dict[str, Any]:
     for metric in ("iou", "fscore"):
         for cell in cells(records):
             table = category_means(records, metric, cell, False)
-            key = f"{metric}@{cell.views}v" + ("" if cell.viewpoints in ("all", "default") else f"/{cell.viewpoints}")
+            key = _cell_key(metric, cell)
             for model in ordered_models({m for t in table.values() for m in t}):
                 values = [t[model] for t in table.values() if model in t]
                 out["metrics"].setdefault(model, {})[key] = sum(values) / len(values)
+    objects: dict[str, dict[str, dict[str, float]]] = {}  # model → IoU cell → "category/object" → IoU
+    for cell in cells(records):
+        for r, value in cell_values(records, "iou", cell, False):
+            objects.setdefault(r["model"], {}).setdefault(_cell_key("iou", cell), {})[
+                f"{r['category']}/{r['object']}"] = value
+    out["objects"] = objects
     return out
+
+
+def _cell_key(metric: str, cell: Any) -> str:
+    """``iou@5v`` (or ``iou@5v/elevation:50:75`` outside the default viewpoints)."""
+    return f"{metric}@{cell.views}v" + ("" if cell.viewpoints in ("all", "default") else f"/{cell.viewpoints}")
+
+
+def baseline_differences(cfg: SweepConfig, summaries: dict[str, dict[str, Any]], seed: int = 0) -> list[dict[str, Any]]:
+    """Every variant's IoU minus the baseline's, per model and cell, paired over the unseen test
+    objects both evaluated, with the 95% stratified bootstrap interval of
+    :func:`pipelines.differences.paired_interval` (it covers the choice of test objects, not
+    training noise: that is what the noise variant's own row measures)."""
+    from pipelines.differences import paired_interval
+
+    base = summaries.get(cfg.variants[0].name, {}).get("objects", {})
+    rows = []
+    for variant in cfg.variants[1:]:
+        objects = summaries.get(variant.name, {}).get("objects", {})
+        for model in (m for m in objects if m in base):
+            for key in (k for k in objects[model] if k in base[model]):
+                a, b = ({tuple(name.split("/", 1)): v for name, v in side[model][key].items()}
+                        for side in (objects, base))
+                found = paired_interval(a, b, seed=seed)
+                if found is not None:
+                    rows.append({"variant": variant.name, "model": model, "cell": key, "interval": found})
+    return rows
+
+
+def differences_table(cfg: SweepConfig, summaries: dict[str, dict[str, Any]]) -> str:
+    """Markdown lines of :func:`baseline_differences` (empty without a baseline to pair with)."""
+    from pipelines.report import model_label
+
+    rows = baseline_differences(cfg, summaries)
+    if not rows:
+        return ""
+    lines = ["| variant | model | cell | Δ IoU | 95% interval | objects | resolved |",
+             "|---|---|---|---:|---|---:|---|"]
+    for row in rows:
+        i = row["interval"]
+        lines.append(f"| `{row['variant']}` | {model_label(row['model'])} | {row['cell'].removeprefix('iou@')} | "
+                     f"{i.value:+.3f} | [{i.low:+.3f}, {i.high:+.3f}] | {i.objects} | {'yes' if i.resolved else 'no'} |")
+    return "\n".join(lines)
 
 
 def _fmt(value: float | None, baseline: float | None = None) -> str:
@@ -186,6 +234,18 @@ def sweep_table(cfg: SweepConfig, summaries: dict[str, dict[str, Any]], paper_ta
     return "\n".join(lines)
 
 
+def _differences_section(cfg: SweepConfig, summaries: dict[str, dict[str, Any]]) -> str:
+    table = differences_table(cfg, summaries)
+    if not table:
+        return ""
+    return ("## Differences from the baseline\n\nEach variant's mean unseen IoU minus the baseline's, "
+            "paired over the test objects both evaluated (mean of per-category means), with a 95% "
+            "bootstrap interval that draws each category's objects again. *resolved*: the interval "
+            "excludes zero. It covers the choice of test objects only; one training's own noise comes "
+            f"on top{f' (the `{cfg.noise_variant}` rows measure it)' if cfg.noise_variant else ''}.\n\n"
+            f"{table}\n\n")
+
+
 def _ran_line(summary: dict[str, Any] | None) -> str:
     """``; ran 2026-12-15 on 2 CPU cores (...), no GPU; code 1c76ce5`` for a finished variant."""
     from pipelines.provenance import machine_line
@@ -219,7 +279,8 @@ def write_sweep_report(cfg: SweepConfig, folder: Path, summaries: dict[str, dict
             + (f"`{cfg.noise_variant}` repeats the baseline with another seed: its difference is one sample "
                "of training noise, and every other difference no larger than it (same model and column) "
                "is in *italics*.\n\n" if cfg.noise_variant else "")
-            + f"{sweep_table(cfg, summaries, paper_tables)}\n\n## Variants\n\n{described}{failed}\n")
+            + f"{sweep_table(cfg, summaries, paper_tables)}\n\n" + _differences_section(cfg, summaries)
+            + f"## Variants\n\n{described}{failed}\n")
     write_json(folder / "results.json", {"sweep": cfg.name, "variants": summaries, "errors": errors})
     write_text(folder / "report.md", text)
     return folder / "report.md"

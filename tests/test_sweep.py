@@ -49,6 +49,8 @@ def test_sweep_runs_each_variant_once_and_tabulates_the_difference(tmp_path, cap
     row = next(line for line in report.splitlines() if "`longer`" in line)
     assert f"{longer:.3f} ({longer - base:+.3f})" in row and "training length" in row
     assert "Machine:" in report and "Command: `3d43d" in report
+    paired = next(line for line in report.splitlines() if line.startswith("| `longer` | OccNet | 1v |"))
+    assert f"| {longer - base:+.3f} |" in paired  # the paired mean is the difference of the means
     # each variant is a study of its own, with its own report naming machine, commit and stage times
     study = (tmp_path / "out" / "tiny-sweep-longer" / "report.md").read_text()
     assert "Wall time per stage" in study and "train occnet" in study and "Command: `3d43d sweep" in study
@@ -128,6 +130,27 @@ def test_differences_within_the_seed_variants_own_are_in_italics(tmp_path):
     for name in ("base", "nope"):  # the yardstick must be another variant of the sweep
         with pytest.raises(InputError, match="noise_variant"):
             load_sweep(_write(tmp_path, f'noise_variant = "{name}"\n' + SWEEP))
+
+
+def test_variants_are_paired_with_the_baseline_over_the_objects_both_evaluated():
+    """Known answer: a variant 0.1 better on every shared object is +0.100 with a zero-width
+    interval; objects only one side has do not count; the model both lack is left out."""
+    from pipelines.sweep import baseline_differences, differences_table
+
+    cfg = SweepConfig(name="s", variants=(SweepVariant("base"), SweepVariant("better")))
+    base = {"a/1": 0.2, "a/2": 0.4, "b/3": 0.6, "b/4": 0.1}
+    better = {k: v + 0.1 for k, v in base.items() if k != "b/4"} | {"c/5": 0.9}
+    summaries = {"base": {"metrics": {}, "stages": [], "objects": {"3d43d": {"iou@5v": base}}},
+                 "better": {"metrics": {}, "stages": [], "objects": {"3d43d": {"iou@5v": better},
+                                                                     "occnet": {"iou@5v": better}}}}
+    (row,) = baseline_differences(cfg, summaries)
+    assert (row["variant"], row["model"], row["cell"]) == ("better", "3d43d", "iou@5v")
+    i = row["interval"]
+    assert i.value == pytest.approx(0.1) and i.low == pytest.approx(0.1) and i.high == pytest.approx(0.1)
+    assert (i.objects, i.categories, i.resolved) == (3, 2, True)
+    assert "| `better` | 3D43D | 5v | +0.100 | [+0.100, +0.100] | 3 | yes |" in differences_table(cfg, summaries)
+    del summaries["base"]
+    assert differences_table(cfg, summaries) == ""
 
 
 def test_paper_row_holds_the_papers_means():
