@@ -115,7 +115,9 @@ def load_sweep(path: str | Path) -> tuple[SweepConfig, dict[str, StudyConfig]]:
 
 
 def variant_summary(results: dict[str, Any]) -> dict[str, Any]:
-    """Mean unseen IoU / F-score per model and view count of one study's results, and its stage times."""
+    """Mean unseen IoU / F-score per model and view count of one study's results, its stage
+    times, the machine, code and date it ran with, and each unseen test object's IoU (``objects``:
+    model → cell → ``"category/object"`` → IoU, for :func:`baseline_differences`)."""
     from pipelines.report import category_means, cell_values, cells, ordered_models
 
     provenance = results.get("provenance", {})
@@ -269,7 +271,7 @@ def write_sweep_report(cfg: SweepConfig, folder: Path, summaries: dict[str, dict
                           for v in cfg.variants)
     failed = "".join(f"\n* `{name}` failed: {error}" for name, error in errors.items())
     text = (f"# Sweep `{cfg.name}`\n\n{cfg.description}\n\n"
-            f"Command: `{command}`. {machine_line()}. Written "
+            f"Command: `{command}`. This report: {machine_line()}. Written "
             f"{_dt.datetime.now(_dt.timezone.utc).isoformat(timespec='seconds')}; "
             f"{len(summaries)} of {len(cfg.variants)} variants done.\n\n"
             f"Base study `{cfg.study}`; every number is the mean over the unseen categories of the "
