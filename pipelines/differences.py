@@ -234,12 +234,18 @@ def _stratified_bootstrap(
                     sum(len(v) for v in by_category.values()), n_categories)
 
 
+#: pairs shown besides the consecutive ones when both models are there: the single-view-trained
+#: 3D43D against OccNet is the paper's Table 2 comparison.
+EXTRA_PAIRS: tuple[tuple[str, str], ...] = (("3d43d-sv", "occnet"),)
+
+
 def compared_pairs(models: set[str] | list[str]) -> list[tuple[str, str]]:
     """``(model, baseline)`` pairs a report shows: consecutive base models in the paper's column
-    order, then each refinement variant against its base."""
+    order, then :data:`EXTRA_PAIRS`, then each refinement variant against its base."""
     ordered = ordered_models(models)
     bases = [m for m in ordered if base_label(m) == m]
     pairs = list(zip(bases[1:], bases[:-1]))
+    pairs += [p for p in EXTRA_PAIRS if set(p) <= set(bases) and p not in pairs]
     pairs += [(m, base_label(m)) for m in ordered if base_label(m) != m]
     return pairs
 

@@ -162,10 +162,34 @@ def resolve_paper_tables(names: tuple[str, ...] | list[str]) -> list[PaperTable]
     return out
 
 
+#: our models that stand for one of the paper's in some of its cells: 3D43D-sv (3D43D trained on
+#: single views) is the paper's 3D43D at one view, where the paper trained on single views (Table
+#: 2's caption). The 4-view-trained 3D43D stays beside it, so a report shows both.
+PAPER_COUNTERPARTS: dict[str, str] = {"3d43d-sv": "3d43d"}
+
+
+def paper_model(table: PaperTable, model: str) -> str | None:
+    """The paper's model that ``model`` is compared with in ``table``: itself when the table has it,
+    its :data:`PAPER_COUNTERPARTS` entry in a one-view table, else None."""
+    if model in table.models:
+        return model
+    counterpart = PAPER_COUNTERPARTS.get(model)
+    return counterpart if table.views == 1 and counterpart in table.models else None
+
+
+def compared_models(table: PaperTable) -> tuple[str, ...]:
+    """Our model ids a study can set beside ``table``: the table's own, then the counterparts."""
+    return table.models + tuple(m for m in PAPER_COUNTERPARTS if m not in table.models and paper_model(table, m))
+
+
 def paper_values(table: PaperTable, metric: str, model: str) -> dict[str, float]:
-    """``{category: value}`` of one metric and model in raw units (as results.json), ``mean`` included."""
+    """``{category: value}`` of one metric in raw units (as results.json), ``mean`` included, for one
+    of :func:`compared_models` (a counterpart reads the paper's model it stands for)."""
     scale = TABLE_SCALES.get(metric, 1.0)
-    return {c: v / scale for c, v in table.values[metric][model].items()}
+    paper = paper_model(table, model)
+    if paper is None:
+        raise KeyError(f"{table.key} has no value for model {model!r}")
+    return {c: v / scale for c, v in table.values[metric][paper].items()}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -212,7 +236,7 @@ def study_means(records: list[dict], table: PaperTable, metrics: tuple[str, ...]
     shared = [c for c in sorted(per_category[metrics[0]]) if not table.categories or c in table.categories]
     means: dict[str, dict[str, float]] = {m: {} for m in metrics}
     for metric in metrics:
-        for model in table.models:
+        for model in compared_models(table):
             values = [per_category[metric][c][model] for c in shared if model in per_category[metric].get(c, {})]
             if values and len(values) == len(shared):
                 means[metric][model] = sum(values) / len(values)
@@ -230,7 +254,7 @@ def comparison_lines(records: list[dict], table: PaperTable) -> list[str]:
     from recon.refinement import spearman
 
     shared, ours, our_means = study_means(records, table, table.metrics)
-    models = [m for m in table.models if any(m in row for row in ours[table.metrics[0]].values())]
+    models = [m for m in compared_models(table) if any(m in row for row in ours[table.metrics[0]].values())]
     title = f"### {table.title}"
     if not models:
         return [title, "", f"_this study has no {table.views}-view {'seen' if table.seen else 'unseen'} "
@@ -252,7 +276,12 @@ def comparison_lines(records: list[dict], table: PaperTable) -> list[str]:
         lines.append(f"| {model_label(model)} | " + " | ".join(
             f"{_fmt(our_mean(m, model), m)} | {_fmt(paper_mean(m, model), m)}" for m in table.metrics) + " |")
     lines += ["", f"Order by mean IoU: ours {_ranking({m: our_mean('iou', m) for m in models})}; "
-                  f"paper {_ranking({m: paper_mean('iou', m) for m in models})}.", ""]
+                  f"paper {_ranking({m: paper_mean('iou', m) for m in models if m in table.models})}.", ""]
+    stand_ins = [m for m in models if m not in table.models]
+    if stand_ins:
+        lines += ["Beside the paper's " + ", ".join(
+            f"{model_label(paper_model(table, m))} its row is our {model_label(m)}'s as well" for m in stand_ins)
+            + ": trained on single views, as the paper's one-view models are (Table 2's caption).", ""]
     if per_category and len(shared) >= 3:
         lines += ["| category | " + " | ".join(f"IoU · {model_label(m)} ours | paper" for m in models) + " |",
                   "|---|" + "---:|---:|" * len(models)]
@@ -296,7 +325,7 @@ def paper_mean_over(table: PaperTable, metric: str, model: str, categories: list
 def paper_mean(tables: list[PaperTable], metric: str, model: str, views: int, seen: bool) -> float | None:
     """The paper's printed mean of ``metric`` for ``model`` in the cell (views, seen), raw units; None if absent."""
     for table in tables:
-        if table.views == views and table.seen == seen and metric in table.metrics and model in table.models:
+        if table.views == views and table.seen == seen and metric in table.metrics and paper_model(table, model):
             return paper_mean_over(table, metric, model, table.categories)
     return None
 
@@ -317,7 +346,7 @@ def summary_lines(studies: list[tuple[str, dict]], metrics: tuple[str, ...] = ("
         names = results.get("config", {}).get("paper_tables", ()) if paper_tables is None else paper_tables
         for table in resolve_paper_tables(names):
             shared, _, ours = study_means(records, table, metrics)
-            for model in table.models:
+            for model in compared_models(table):
                 row = []
                 for metric in metrics:
                     mine = ours[metric].get(model)

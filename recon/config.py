@@ -13,7 +13,7 @@ from typing import Any, Literal
 
 from core.configs import apply_overrides, from_dict, load_toml, to_dict
 
-ModelName = Literal["3d43d", "p", "p+c", "occnet", "occnet-v"]
+ModelName = Literal["3d43d", "3d43d-sv", "p", "p+c", "occnet", "occnet-v"]
 """The model ids (the names of :data:`MODELS`, checked equal by the tests)."""
 
 
@@ -39,14 +39,17 @@ class ModelSpec:
 _PIXEL = "recon.models:PixelAlignedOccupancy"
 _GLOBAL = "recon.models:GlobalFeatureOccupancy"
 #: The model table, in the paper's column order. OccNet is a single-view model in training
-#: (multi-view at inference by averaging its global features, as the paper did). Adding a model:
-#: a row here and its module.
+#: (multi-view at inference by averaging its global features, as the paper did). 3D43D-sv is 3D43D
+#: trained on one view per step: the paper's Table 2 protocol ("trained with single views"), where
+#: the 4-view-trained 3D43D would meet a variance feature of 0 that it never saw in training.
+#: Adding a model: a row here and its module.
 MODELS: tuple[ModelSpec, ...] = (
     ModelSpec("occnet", "OccNet", "global-feature", _GLOBAL, overrides=(("data.num_views", 1),)),
     ModelSpec("occnet-v", "OccNet-v", "global-feature", _GLOBAL, ("view_centric",), (("data.num_views", 1),)),
     ModelSpec("p", "P", "pixel-aligned", _PIXEL),
     ModelSpec("p+c", "P+C", "pixel-aligned", _PIXEL, ("camera_centre",)),
     ModelSpec("3d43d", "3D43D", "pixel-aligned", _PIXEL, ("camera_centre", "variance")),
+    ModelSpec("3d43d-sv", "3D43D-sv", "pixel-aligned", _PIXEL, ("camera_centre", "variance"), (("data.num_views", 1),)),
 )
 MODEL_SPECS: dict[str, ModelSpec] = {m.name: m for m in MODELS}
 MODEL_NAMES: tuple[str, ...] = tuple(m.name for m in MODELS)

@@ -87,6 +87,10 @@ def test_pairs_follow_the_paper_order_and_refinements_their_base():
     assert compared_pairs({"3d43d", "occnet", "3d43d+refine-sil"}) == [
         ("3d43d", "occnet"), ("3d43d+refine-sil", "3d43d")]
     assert compared_pairs({"3d43d"}) == []
+    # the single-view-trained 3D43D: against the 4-view one (training views) and OccNet (Table 2)
+    assert compared_pairs({"3d43d", "3d43d-sv", "occnet"}) == [
+        ("3d43d", "occnet"), ("3d43d-sv", "3d43d"), ("3d43d-sv", "occnet")]
+    assert compared_pairs({"3d43d-sv", "occnet"}) == [("3d43d-sv", "occnet")]
 
 
 def test_section_lists_each_pair_per_cell_and_kind():

@@ -37,9 +37,13 @@ def test_the_model_table_is_the_one_source():
     from recon.config import MODEL_DISPLAY_NAMES, MODEL_SPECS, MODELS, ModelName
 
     assert set(get_args(ModelName)) == set(MODEL_NAMES) == set(MODEL_SPECS) == set(MODEL_DISPLAY_NAMES)
-    assert [m.display for m in MODELS] == ["OccNet", "OccNet-v", "P", "P+C", "3D43D"]  # the paper's columns
+    # the paper's columns, then 3D43D trained on single views (its one-view protocol, Table 2)
+    assert [m.display for m in MODELS] == ["OccNet", "OccNet-v", "P", "P+C", "3D43D", "3D43D-sv"]
     assert resolve_config("cpu", "occnet").data.num_views == 1  # a row's overrides apply
     assert resolve_config("cpu", "3d43d").data.num_views == 4
+    single = resolve_config("cpu", "3d43d-sv")
+    assert single.data.num_views == 1 and single.model.name == "3d43d-sv"
+    assert MODEL_SPECS["3d43d-sv"].options == MODEL_SPECS["3d43d"].options
     with pytest.raises(InputError, match="unknown model 'pix2vox'"):
         resolve_config("cpu", "pix2vox")
 

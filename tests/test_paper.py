@@ -82,6 +82,26 @@ def test_comparison_known_answer():
     assert "| sofa | 0.263 | 0.525 |" in text
 
 
+def test_single_view_trained_model_stands_for_the_papers_at_one_view():
+    table2, table3 = paper.PAPER_TABLES["table-2"], paper.PAPER_TABLES["table-3"]
+    assert paper.compared_models(table2) == ("occnet", "3d43d", "3d43d-sv")
+    assert paper.compared_models(table3) == ("occnet", "3d43d")  # 5 views: the paper trained on 4
+    assert paper.paper_model(table3, "3d43d-sv") is None
+    with pytest.raises(KeyError, match="3d43d-sv"):
+        paper.paper_values(table3, "iou", "3d43d-sv")
+    assert paper.paper_values(table2, "iou", "3d43d-sv") == paper.paper_values(table2, "iou", "3d43d")
+    ours = {"occnet": {"car": 0.6, "sofa": 0.5, "lamp": 0.2}, "3d43d": {"car": 0.3, "sofa": 0.3, "lamp": 0.1},
+            "3d43d-sv": {"car": 0.5, "sofa": 0.4, "lamp": 0.3}}
+    text = "\n".join(paper.comparison_lines(_records(ours, views=1, seen=True), table2))
+    # both 3D43D rows against the paper's 3D43D (mean of car 0.741, sofa 0.718, lamp 0.453 = 0.637)
+    assert "| 3D43D | 0.233 | 0.637 |" in text and "| 3D43D-sv | 0.400 | 0.637 |" in text
+    assert "Order by mean IoU: ours OccNet > 3D43D-sv > 3D43D; paper 3D43D > OccNet." in text
+    assert "3D43D its row is our 3D43D-sv's as well" in text
+    summary = "\n".join(paper.summary_lines([("seen", {"records": _records(ours, views=1, seen=True)})],
+                                            paper_tables=("table-2",)))
+    assert "| seen | Table 2, 1 view, seen | 3D43D-sv | 0.400 | 0.637 |" in summary
+
+
 def test_comparison_over_shared_categories_only():
     table = paper.PAPER_TABLES["table-4-1v"]
     lines = paper.comparison_lines(_records({"3d43d": {"sofa": 0.4, "lamp": 0.2}}, views=1), table)
