@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from functools import cached_property
 
 from core.errors import InputError
+from recon.config import MODEL_SPECS, MODELS
 from recon.metrics import CHAMFER_L1_TABLE_SCALE
 
 #: displayed value = scale × raw value (the study's results.json holds raw values).
@@ -162,19 +163,21 @@ def resolve_paper_tables(names: tuple[str, ...] | list[str]) -> list[PaperTable]
     return out
 
 
-#: our models that stand for one of the paper's in some of its cells: 3D43D-sv (3D43D trained on
-#: single views) is the paper's 3D43D at one view, where the paper trained on single views (Table
-#: 2's caption). The 4-view-trained 3D43D stays beside it, so a report shows both.
-PAPER_COUNTERPARTS: dict[str, str] = {"3d43d-sv": "3d43d"}
+#: our models that stand for one of the paper's in some of its cells, from the model table
+#: (``ModelSpec.protocol_of``): 3D43D-sv (3D43D trained on single views) is the paper's 3D43D at
+#: one view, where the paper trained on single views (Table 2's caption). The 4-view-trained 3D43D
+#: stays beside it, so a report shows both.
+PAPER_COUNTERPARTS: dict[str, str] = {m.name: m.protocol_of for m in MODELS if m.protocol_of}
 
 
 def paper_model(table: PaperTable, model: str) -> str | None:
     """The paper's model that ``model`` is compared with in ``table``: itself when the table has it,
-    its :data:`PAPER_COUNTERPARTS` entry in a one-view table, else None."""
+    its :data:`PAPER_COUNTERPARTS` entry in a table with as many views as it trains on, else None."""
     if model in table.models:
         return model
     counterpart = PAPER_COUNTERPARTS.get(model)
-    return counterpart if table.views == 1 and counterpart in table.models else None
+    trained_views = dict(MODEL_SPECS[model].overrides).get("data.num_views") if counterpart else None
+    return counterpart if table.views == trained_views and counterpart in table.models else None
 
 
 def compared_models(table: PaperTable) -> tuple[str, ...]:

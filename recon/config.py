@@ -34,6 +34,9 @@ class ModelSpec:
     conditions the decoder), ``view_centric`` (points in view 0's camera frame)."""
     overrides: tuple[tuple[str, Any], ...] = ()
     """What choosing the model changes besides ``model.name`` (dotted keys)."""
+    protocol_of: str = ""
+    """The row this one retrains under another protocol (its ``overrides``), the same network:
+    the paper's model it stands for in the paper's cells with as many input views as it trains on."""
 
 
 _PIXEL = "recon.models:PixelAlignedOccupancy"
@@ -49,7 +52,8 @@ MODELS: tuple[ModelSpec, ...] = (
     ModelSpec("p", "P", "pixel-aligned", _PIXEL),
     ModelSpec("p+c", "P+C", "pixel-aligned", _PIXEL, ("camera_centre",)),
     ModelSpec("3d43d", "3D43D", "pixel-aligned", _PIXEL, ("camera_centre", "variance")),
-    ModelSpec("3d43d-sv", "3D43D-sv", "pixel-aligned", _PIXEL, ("camera_centre", "variance"), (("data.num_views", 1),)),
+    ModelSpec("3d43d-sv", "3D43D-sv", "pixel-aligned", _PIXEL, ("camera_centre", "variance"), (("data.num_views", 1),),
+              protocol_of="3d43d"),
 )
 MODEL_SPECS: dict[str, ModelSpec] = {m.name: m for m in MODELS}
 MODEL_NAMES: tuple[str, ...] = tuple(m.name for m in MODELS)

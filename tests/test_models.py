@@ -44,6 +44,8 @@ def test_the_model_table_is_the_one_source():
     single = resolve_config("cpu", "3d43d-sv")
     assert single.data.num_views == 1 and single.model.name == "3d43d-sv"
     assert MODEL_SPECS["3d43d-sv"].options == MODEL_SPECS["3d43d"].options
+    assert MODEL_SPECS["3d43d-sv"].protocol_of == "3d43d" and all(
+        MODEL_SPECS[m.protocol_of].builder == m.builder for m in MODELS if m.protocol_of)
     with pytest.raises(InputError, match="unknown model 'pix2vox'"):
         resolve_config("cpu", "pix2vox")
 
