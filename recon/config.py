@@ -202,6 +202,9 @@ PRESETS: dict[str, dict[str, Any]] = {
         "data.surface_fraction": 0.5,
         "data.val_objects": 32,
         "data.val_points": 4096,
+        # measured in studies/gap.toml (jitter-off and its seed repeat): without jitter 3D43D's
+        # five-view unseen IoU is 0.460 and 0.460 against 0.408 and 0.428 with it
+        "data.color_jitter": (0.0, 0.0, 0.0, 0.0),
         "train.batch_size": 8,
         "train.lr": 3e-4,
         "train.max_steps": 1500,
