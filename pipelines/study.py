@@ -378,13 +378,19 @@ def results_match_plan(results: dict[str, Any], plan: StudyPlan) -> bool:
 
     Reports that record every stage id (``provenance.stages[].id``) are compared stage by stage;
     older ones by the study config, the data set id and each training's stage id, which fix
-    every evaluation's inputs too."""
+    every evaluation's inputs too. The config's training overrides are left out of that
+    comparison: they reach nothing but the trainings, whose ids (made from the resolved training
+    configs) are compared instead, so overrides written another way for the same trainings match."""
     recorded = results.get("provenance", {}).get("stages", [])
     if recorded and all("id" in s for s in recorded):
         return ({(s["kind"], s["name"], s["id"]) for s in recorded}
                 == {(stage.kind, stage.name, stage.id) for stage, _ in plan.stages()})
     runs = results.get("runs", {})
-    return (results.get("config") == to_dict(plan.cfg)
+
+    def beyond_training(config: dict[str, Any]) -> dict[str, Any]:
+        return {k: v for k, v in config.items() if k not in ("train", "model_overrides")}
+
+    return (beyond_training(results.get("config", {})) == beyond_training(to_dict(plan.cfg))
             and results.get("dataset", {}).get("id") == plan.dataset.id
             and set(runs) == set(plan.trains)
             and all(runs[m].get("stage") == t.stage.id for m, t in plan.trains.items()))

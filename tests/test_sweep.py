@@ -98,6 +98,17 @@ def test_a_committed_variant_report_stands_without_its_cache(tmp_path, capsys):
         stage.pop("id")  # an older report: compared by config, data set and runs
     results_path.write_text(json.dumps(results))
     assert main(argv + ["--report-only"]) == 0 and "2 of 2" in capsys.readouterr().out
+    # training overrides written another way for the same trainings (a preset value pinned in the
+    # sweep file after the preset changed): the training ids still match, so the report stands
+    results["config"]["train"] = {"train.max_steps": 4}
+    results_path.write_text(json.dumps(results))
+    assert main(argv + ["--report-only"]) == 0 and "2 of 2" in capsys.readouterr().out
+    results["runs"]["occnet"]["stage"] = "0" * 12  # another training: it no longer stands
+    results_path.write_text(json.dumps(results))
+    assert main(argv + ["--report-only"]) == 0 and "1 of 2" in capsys.readouterr().out
+    results = json.loads(results_path.read_text())
+    results["runs"]["occnet"]["stage"] = json.loads(
+        (out / "tiny-sweep-baseline" / "results.json").read_text())["runs"]["occnet"]["stage"]
     results["config"]["evaluation"]["seed"] = 7
     results_path.write_text(json.dumps(results))
     assert main(argv + ["--report-only"]) == 0 and "1 of 2" in capsys.readouterr().out
