@@ -195,7 +195,8 @@ def test_shipped_sweep_loads_and_steps_2x_can_be_seeded_from_steps_4x(tmp_path):
 
 def test_shipped_ablation_seeds_share_runs_with_ablation_and_the_gap_sweep(tmp_path):
     """studies/ablation-seeds.toml: its seed-0 is studies/ablation.toml (no new training), its
-    seeds train different runs, and seed-1's 3D43D is the gap sweep's seed-1 run."""
+    seeds train different runs, and seed-1's 3D43D is the gap sweep's jitter-off-seed-1 run (the gap
+    sweep keeps the jittered preset it started from; jitter-off is today's cpu preset)."""
     from pathlib import Path
 
     from pipelines.study import plan_study
@@ -211,7 +212,11 @@ def test_shipped_ablation_seeds_share_runs_with_ablation_and_the_gap_sweep(tmp_p
     assert set(ids) == {"seed-0", "seed-1", "seed-2"} and all(set(v) == {"p", "p+c", "3d43d"} for v in ids.values())
     assert len({i for v in ids.values() for i in v.values()}) == 9
     _, gap = load_sweep(studies_dir / "gap.toml")
-    assert plan_study(gap["seed-1"], tmp_path / "out", tmp_path / "cache").trains["3d43d"].stage.id == ids["seed-1"]["3d43d"]
+    def gap_3d43d(variant: str) -> str:
+        return plan_study(gap[variant], tmp_path / "out", tmp_path / "cache").trains["3d43d"].stage.id
+
+    assert gap_3d43d("jitter-off-seed-1") == ids["seed-1"]["3d43d"] != gap_3d43d("seed-1")
+    assert gap_3d43d("jitter-off") == ids["seed-0"]["3d43d"]
 
 
 def test_shipped_pose_schedule_baseline_is_the_pose_noise_study(tmp_path):
