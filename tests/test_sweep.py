@@ -103,12 +103,11 @@ def test_a_committed_variant_report_stands_without_its_cache(tmp_path, capsys):
     results["config"]["train"] = {"train.max_steps": 4}
     results_path.write_text(json.dumps(results))
     assert main(argv + ["--report-only"]) == 0 and "2 of 2" in capsys.readouterr().out
+    trained = results["runs"]["occnet"]["stage"]
     results["runs"]["occnet"]["stage"] = "0" * 12  # another training: it no longer stands
     results_path.write_text(json.dumps(results))
     assert main(argv + ["--report-only"]) == 0 and "1 of 2" in capsys.readouterr().out
-    results = json.loads(results_path.read_text())
-    results["runs"]["occnet"]["stage"] = json.loads(
-        (out / "tiny-sweep-baseline" / "results.json").read_text())["runs"]["occnet"]["stage"]
+    results["runs"]["occnet"]["stage"] = trained
     results["config"]["evaluation"]["seed"] = 7
     results_path.write_text(json.dumps(results))
     assert main(argv + ["--report-only"]) == 0 and "1 of 2" in capsys.readouterr().out
