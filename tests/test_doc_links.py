@@ -1,4 +1,4 @@
-"""Relative links in the README and docs/ point at files that exist.
+"""Relative links in the README and every page under docs/ point at files that exist.
 
 Re-running a study renames its figures (their names carry a hash of the views), so a committed
 page can keep a link to a figure that no longer exists; this test catches such a link.
@@ -12,7 +12,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 # Markdown links and images: ](target) with an optional "title"; targets with no spaces.
 LINK = re.compile(r"\]\(([^)\s]+)(?:\s+\"[^\"]*\")?\)")
-PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), *sorted((ROOT / "docs" / "notes").glob("*.md"))]
+# Every page under docs/, the committed study reports in docs/results/ included.
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
 
 
 def relative_targets(text: str) -> list[str]:
@@ -30,7 +31,7 @@ def test_relative_targets_parses_links_and_skips_urls():
     assert relative_targets(text) == ["docs/a.md", "plots/b.png", "f.md"]
 
 
-@pytest.mark.parametrize("page", [p for p in PAGES if p.exists()], ids=lambda p: str(p.relative_to(ROOT)))
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(ROOT)))
 def test_every_relative_link_exists(page):
     missing = [t for t in relative_targets(page.read_text(encoding="utf-8")) if not (page.parent / t).exists()]
     assert not missing, f"{page.relative_to(ROOT)} links to missing files: {missing}"
