@@ -55,6 +55,15 @@ class SweepVariant:
     """What changed, in words (shown in the report)."""
     set: dict[str, Any] = field(default_factory=dict)
     """Dotted overrides of the base study (dict values of ``train`` / ``eval_dataset`` merge with the common ``set``)."""
+    against: str = ""
+    """An earlier variant this one changes one factor of (empty: the baseline, the first variant):
+    it starts from that variant's settings (its own ``set`` on top of theirs), and the report's
+    differences for it are from that variant. Lets a sweep go on from another starting point (say
+    the preset a factor changed) without retraining what it already has."""
+    noise_variant: str = ""
+    """For a variant that others are measured ``against``: a variant that repeats it with another
+    seed (measured against it), the yardstick of their differences as the sweep's own
+    ``noise_variant`` is the baseline's."""
 
 
 @dataclass(frozen=True)
@@ -74,7 +83,40 @@ class SweepConfig:
     noise_variant: str = ""
     """A variant that repeats the baseline with another seed (empty: none). Its difference from
     the baseline is one sample of run-to-run noise; the report sets in italics every other
-    difference no larger than it (same model and column)."""
+    difference from the baseline no larger than it (same model and column). A variant that others
+    are measured ``against`` names its own repeat in its own ``noise_variant``."""
+
+    def reference(self, variant: SweepVariant) -> str:
+        """The name of the variant ``variant`` is compared with ("" for the baseline itself)."""
+        first = self.variants[0].name
+        return "" if variant.name == first else (variant.against or first)
+
+    def noise_of(self, reference: str) -> str:
+        """The seed repeat of the variant named ``reference`` ("" when it has none)."""
+        if reference == self.variants[0].name:
+            return self.noise_variant
+        return next((v.noise_variant for v in self.variants if v.name == reference), "")
+
+
+def _check_references(cfg: SweepConfig, path: Path) -> None:
+    """``against`` names an earlier variant; every ``noise_variant`` is measured against its owner."""
+    names = [v.name for v in cfg.variants]
+    for i, variant in enumerate(cfg.variants):
+        if variant.against and variant.against not in names[:i]:
+            raise InputError(f"variant {variant.name!r}: against = {variant.against!r} must name an earlier "
+                             f"variant (choose from {', '.join(names[:i]) or 'none'})", path)
+    owners = [(cfg.variants[0], cfg.noise_variant)] + [(v, v.noise_variant) for v in cfg.variants[1:]]
+    if cfg.variants[0].noise_variant:
+        raise InputError(f"the baseline's seed repeat is the sweep's own noise_variant, not variant "
+                         f"{names[0]!r}'s", path)
+    for owner, repeat in owners:
+        if not repeat:
+            continue
+        measured = [v.name for v in cfg.variants if cfg.reference(v) == owner.name]
+        if repeat not in measured:
+            whose = "the baseline" if owner is cfg.variants[0] else f"variant {owner.name!r}"
+            raise InputError(f"noise_variant {repeat!r} of {whose} must name a variant measured against it "
+                             f"(choose from {', '.join(measured) or 'none'})", path)
 
 
 def load_sweep(path: str | Path) -> tuple[SweepConfig, dict[str, StudyConfig]]:
@@ -93,14 +135,13 @@ def load_sweep(path: str | Path) -> tuple[SweepConfig, dict[str, StudyConfig]]:
     names = [v.name for v in cfg.variants]
     if len(set(names)) != len(names) or not all(names):
         raise InputError(f"variant names must be non-empty and distinct, got {names}", path)
-    if cfg.noise_variant and cfg.noise_variant not in names[1:]:
-        raise InputError(f"noise_variant {cfg.noise_variant!r} must name a variant other than the baseline "
-                         f"(choose from {', '.join(names[1:]) or 'none'})", path)
+    _check_references(cfg, path)
     base = (path.parent / cfg.study).resolve()
-    studies = {}
+    studies, settings = {}, {}
     for variant in cfg.variants:
-        overrides = merge_tables(cfg.set, variant.set)  # train / eval_dataset tables merge key by key
-        overrides["name"] = f"{cfg.name}-{variant.name}"
+        start = settings[variant.against] if variant.against else cfg.set  # its reference's settings
+        settings[variant.name] = merge_tables(start, variant.set)  # train / eval_dataset tables merge key by key
+        overrides = {**settings[variant.name], "name": f"{cfg.name}-{variant.name}"}
         try:
             studies[variant.name] = load_study(base, overrides)
             plan_study(studies[variant.name], Path("."), Path("."))  # training configs resolve (no disk access)
@@ -117,7 +158,7 @@ def load_sweep(path: str | Path) -> tuple[SweepConfig, dict[str, StudyConfig]]:
 def variant_summary(results: dict[str, Any]) -> dict[str, Any]:
     """Mean unseen IoU / F-score per model and view count of one study's results, its stage
     times, the machine, code and date it ran with, and each unseen test object's IoU (``objects``:
-    model → cell → ``"category/object"`` → IoU, for :func:`baseline_differences`)."""
+    model → cell → ``"category/object"`` → IoU, for :func:`reference_differences`)."""
     from pipelines.report import category_means, cell_values, cells, ordered_models
 
     provenance = results.get("provenance", {})
@@ -146,16 +187,17 @@ def _cell_key(metric: str, cell: Any) -> str:
     return f"{metric}@{cell.views}v" + ("" if cell.viewpoints in ("all", "default") else f"/{cell.viewpoints}")
 
 
-def baseline_differences(cfg: SweepConfig, summaries: dict[str, dict[str, Any]], seed: int = 0) -> list[dict[str, Any]]:
-    """Every variant's IoU minus the baseline's, per model and cell, paired over the unseen test
-    objects both evaluated, with the 95% stratified bootstrap interval of
-    :func:`pipelines.differences.paired_interval` (it covers the choice of test objects, not
-    training noise: that is what the noise variant's own row measures)."""
+def reference_differences(cfg: SweepConfig, summaries: dict[str, dict[str, Any]], seed: int = 0) -> list[dict[str, Any]]:
+    """Every variant's IoU minus its reference's (the baseline's, or the variant it is
+    ``against``), per model and cell, paired over the unseen test objects both evaluated, with the
+    95% stratified bootstrap interval of :func:`pipelines.differences.paired_interval` (it covers
+    the choice of test objects, not training noise: that is what the noise variants' rows measure)."""
     from pipelines.differences import paired_interval
 
-    base = summaries.get(cfg.variants[0].name, {}).get("objects", {})
     rows = []
     for variant in cfg.variants[1:]:
+        against = cfg.reference(variant)
+        base = summaries.get(against, {}).get("objects", {})
         objects = summaries.get(variant.name, {}).get("objects", {})
         for model in (m for m in objects if m in base):
             for key in (k for k in objects[model] if k in base[model]):
@@ -163,24 +205,32 @@ def baseline_differences(cfg: SweepConfig, summaries: dict[str, dict[str, Any]],
                         for side in (objects, base))
                 found = paired_interval(a, b, seed=seed)
                 if found is not None:
-                    rows.append({"variant": variant.name, "model": model, "cell": key, "interval": found})
+                    rows.append({"variant": variant.name, "against": against, "model": model, "cell": key,
+                                 "interval": found})
     return rows
 
 
 def differences_table(cfg: SweepConfig, summaries: dict[str, dict[str, Any]]) -> str:
-    """Markdown lines of :func:`baseline_differences` (empty without a baseline to pair with)."""
+    """Markdown lines of :func:`reference_differences` (empty without a reference to pair with)."""
     from pipelines.report import model_label
 
-    rows = baseline_differences(cfg, summaries)
+    rows = reference_differences(cfg, summaries)
     if not rows:
         return ""
     lines = ["| variant | model | cell | Δ IoU | 95% interval | objects | resolved |",
              "|---|---|---|---:|---|---:|---|"]
     for row in rows:
         i = row["interval"]
-        lines.append(f"| `{row['variant']}` | {model_label(row['model'])} | {row['cell'].removeprefix('iou@')} | "
+        lines.append(f"| {_variant_cell(cfg, row['variant'])} | {model_label(row['model'])} | {row['cell'].removeprefix('iou@')} | "
                      f"{i.value:+.3f} | [{i.low:+.3f}, {i.high:+.3f}] | {i.objects} | {'yes' if i.resolved else 'no'} |")
     return "\n".join(lines)
+
+
+def _variant_cell(cfg: SweepConfig, name: str) -> str:
+    """The variant's name in backticks, followed by ``vs`` and its reference when that is not the baseline."""
+    variant = next(v for v in cfg.variants if v.name == name)
+    against = cfg.reference(variant)
+    return f"`{name}`" + (f" vs `{against}`" if against and against != cfg.variants[0].name else "")
 
 
 def _fmt(value: float | None, baseline: float | None = None) -> str:
@@ -192,7 +242,9 @@ def _fmt(value: float | None, baseline: float | None = None) -> str:
 
 
 def sweep_table(cfg: SweepConfig, summaries: dict[str, dict[str, Any]], paper_tables: tuple[str, ...] = ()) -> str:
-    """Markdown: one row per variant, per model mean unseen IoU and F-score per cell (Δ vs baseline);
+    """Markdown: one row per variant, per model mean unseen IoU and F-score per cell (Δ from its
+    reference: the baseline or the variant it is ``against``; in italics when no larger than the
+    reference's own seed repeat's);
     a last row with the paper's means where ``paper_tables`` (the base study's) have the cell."""
     from pipelines.paper import paper_mean, resolve_paper_tables
     from pipelines.report import model_label, ordered_models
@@ -200,10 +252,9 @@ def sweep_table(cfg: SweepConfig, summaries: dict[str, dict[str, Any]], paper_ta
     models = ordered_models({m for s in summaries.values() for m in s["metrics"]})
     keys = sorted({k for s in summaries.values() for m in s["metrics"].values() for k in m},
                   key=lambda k: (not k.startswith("iou"), k))
-    base = summaries.get(cfg.variants[0].name)
-    noise = summaries.get(cfg.noise_variant) if cfg.noise_variant else None
+    repeats = {cfg.noise_of(v.name) for v in cfg.variants} - {""}
 
-    def within_noise(m: str, k: str, value: float | None, ref: float | None) -> bool:
+    def within_noise(noise: dict[str, Any] | None, m: str, k: str, value: float | None, ref: float | None) -> bool:
         repeat = None if noise is None else noise["metrics"].get(m, {}).get(k)
         return None not in (value, ref, repeat) and abs(value - ref) <= abs(repeat - ref)
 
@@ -213,16 +264,19 @@ def sweep_table(cfg: SweepConfig, summaries: dict[str, dict[str, Any]], paper_ta
     lines = ["| " + " | ".join(header) + " | train min |", "|" + "---|" * 2 + "---:|" * (len(header) - 1)]
     for variant in cfg.variants:
         summary = summaries.get(variant.name)
-        cells = [variant.factor, f"`{variant.name}`"]
+        against = cfg.reference(variant)
+        base = summaries.get(against) if against else None
+        noise = summaries.get(cfg.noise_of(against)) if against else None
+        cells = [variant.factor, _variant_cell(cfg, variant.name)]
         if summary is None:
             cells += ["not run yet"] * (len(header) - 2) + [""]
         else:
             for m in models:
                 for k in keys:
-                    ref = None if summary is base or base is None else base["metrics"].get(m, {}).get(k)
+                    ref = None if base is None else base["metrics"].get(m, {}).get(k)
                     value = summary["metrics"].get(m, {}).get(k)
                     text = _fmt(value, ref)
-                    if summary is not noise and within_noise(m, k, value, ref):
+                    if variant.name not in repeats and within_noise(noise, m, k, value, ref):
                         text = f"*{text}*"
                     cells.append(text)
             minutes = [f"{s['name']} {s['seconds'] / 60:.0f}" for s in summary["stages"] if s["kind"] == "train"]
@@ -240,12 +294,19 @@ def _differences_section(cfg: SweepConfig, summaries: dict[str, dict[str, Any]])
     table = differences_table(cfg, summaries)
     if not table:
         return ""
-    return ("## Differences from the baseline\n\nEach variant's mean unseen IoU minus the baseline's, "
+    return ("## Differences from the baseline\n\nEach variant's mean unseen IoU minus the baseline's "
+            "(or, for a row that says *vs*, that variant's), "
             "paired over the test objects both evaluated (mean of per-category means), with a 95% "
             "bootstrap interval that draws each category's objects again. *resolved*: the interval "
             "excludes zero. It covers the choice of test objects only; one training's own noise comes "
-            f"on top{f' (the `{cfg.noise_variant}` rows measure it)' if cfg.noise_variant else ''}.\n\n"
+            f"on top{f' (the {_repeats_list(cfg)} rows measure it)' if _repeats_list(cfg) else ''}.\n\n"
             f"{table}\n\n")
+
+
+def _repeats_list(cfg: SweepConfig) -> str:
+    """Every seed repeat of the sweep in backticks, comma-separated, in file order."""
+    repeats = {cfg.noise_of(v.name) for v in cfg.variants} - {""}
+    return ", ".join(f"`{v.name}`" for v in cfg.variants if v.name in repeats)
 
 
 def _ran_line(summary: dict[str, Any] | None) -> str:
@@ -260,13 +321,27 @@ def _ran_line(summary: dict[str, Any] | None) -> str:
     return f"; ran {when} on {where}" if when else f"; ran on {where}"
 
 
+def _noise_paragraph(cfg: SweepConfig) -> str:
+    """Which variant repeats which with another seed, and what the italics mean."""
+    pairs = [(cfg.noise_of(v.name), v.name) for v in cfg.variants if cfg.noise_of(v.name)]
+    if not pairs:
+        return ""
+    said = "; ".join(f"`{repeat}` repeats " + ("the baseline" if ref == cfg.variants[0].name else f"`{ref}`")
+                     for repeat, ref in pairs)
+    return (f"{said} with another seed: each such difference is one sample of training noise, and every "
+            "other difference from the same reference no larger than it (same model and column) is in "
+            "*italics*.\n\n")
+
+
 def write_sweep_report(cfg: SweepConfig, folder: Path, summaries: dict[str, dict[str, Any]],
                        errors: dict[str, str], command: str, paper_tables: tuple[str, ...] = ()) -> Path:
     """``folder/report.md`` and ``folder/results.json`` of the variants done so far; ``paper_tables``:
     the base study's, for a row of the paper's numbers."""
     from pipelines.provenance import machine_line
 
-    described = "\n".join(f"* `{v.name}` ({v.factor}): {v.description or 'as the base study'}"
+    described = "\n".join(f"* `{v.name}` ({v.factor}"
+                          + (f", against `{v.against}`" if v.against and v.against != cfg.variants[0].name else "")
+                          + f"): {v.description or 'as the base study'}"
                           + (f" — `{v.set}`" if v.set else "") + _ran_line(summaries.get(v.name))
                           for v in cfg.variants)
     failed = "".join(f"\n* `{name}` failed: {error}" for name, error in errors.items())
@@ -276,11 +351,9 @@ def write_sweep_report(cfg: SweepConfig, folder: Path, summaries: dict[str, dict
             f"{len(summaries)} of {len(cfg.variants)} variants done.\n\n"
             f"Base study `{cfg.study}`; every number is the mean over the unseen categories of the "
             "per-category means (as the study reports); in brackets the difference from the baseline "
-            f"`{cfg.variants[0].name}`. Each variant's full report is in its study folder; the machine, "
+            f"`{cfg.variants[0].name}` (in a row that says *vs*, from the variant named there). Each variant's full report is in its study folder; the machine, "
             "code and date each variant ran with are listed under Variants.\n\n"
-            + (f"`{cfg.noise_variant}` repeats the baseline with another seed: its difference is one sample "
-               "of training noise, and every other difference no larger than it (same model and column) "
-               "is in *italics*.\n\n" if cfg.noise_variant else "")
+            + _noise_paragraph(cfg)
             + f"{sweep_table(cfg, summaries, paper_tables)}\n\n" + _differences_section(cfg, summaries)
             + f"## Variants\n\n{described}{failed}\n")
     write_json(folder / "results.json", {"sweep": cfg.name, "variants": summaries, "errors": errors})

@@ -142,10 +142,53 @@ def test_differences_within_the_seed_variants_own_are_in_italics(tmp_path):
             load_sweep(_write(tmp_path, f'noise_variant = "{name}"\n' + SWEEP))
 
 
+def test_a_variant_against_another_is_measured_from_it_with_that_ones_seed_repeat():
+    """Known answer: ``steps`` is against ``off`` (0.50), so its Δ is +0.010, within ``off``'s own
+    repeat (+0.020) and in italics, though 0.110 from the baseline is larger than ``seed``'s; the
+    paired rows name the reference, and each repeat row stays plain."""
+    from pipelines.sweep import reference_differences
+
+    cfg = SweepConfig(name="s", noise_variant="seed", variants=(
+        SweepVariant("base"), SweepVariant("seed"), SweepVariant("off", noise_variant="off-seed"),
+        SweepVariant("off-seed", against="off"), SweepVariant("steps", against="off"),
+        SweepVariant("wide", against="off")))
+    iou = {"base": 0.40, "seed": 0.41, "off": 0.50, "off-seed": 0.52, "steps": 0.51, "wide": 0.45}
+    objects = {n: {"a/1": v, "b/2": v} for n, v in iou.items()}
+    summaries = {n: {"metrics": {"3d43d": {"iou@1v": v}}, "stages": [], "objects": {"3d43d": {"iou@1v": objects[n]}}}
+                 for n, v in iou.items()}
+    rows = {line.split("|")[2].strip(): line.split("|")[3].strip() for line in sweep_table(cfg, summaries).splitlines()[2:]}
+    assert rows["`off`"] == "0.500 (+0.100)" and rows["`off-seed` vs `off`"] == "0.520 (+0.020)"
+    assert rows["`steps` vs `off`"] == "*0.510 (+0.010)*" and rows["`wide` vs `off`"] == "0.450 (-0.050)"
+    paired = {(r["variant"], r["against"]): r["interval"].value for r in reference_differences(cfg, summaries)}
+    assert paired == pytest.approx({("seed", "base"): 0.01, ("off", "base"): 0.10, ("off-seed", "off"): 0.02,
+                                    ("steps", "off"): 0.01, ("wide", "off"): -0.05})
+
+
+def test_a_variant_against_another_starts_from_its_settings(tmp_path):
+    """``later`` is against ``longer``: it keeps longer's 6 steps and adds its own seed; the common
+    ``set`` still holds for both."""
+    text = SWEEP + '\n[[variants]]\nname = "later"\nagainst = "longer"\nset = { train = { "train.seed" = 3 } }\n'
+    _, studies = load_sweep(_write(tmp_path, text))
+    assert studies["later"].train == {"train.max_steps": 6, "train.seed": 3}
+    assert studies["later"].models == studies["baseline"].models == ("occnet",)
+    assert studies["longer"].train == {"train.max_steps": 6}
+
+
+def test_bad_references_fail_when_the_sweep_is_read(tmp_path):
+    longer = 'name = "longer"\nfactor'
+    for text, message in (
+            (SWEEP.replace(longer, 'name = "longer"\nagainst = "shorter"\nfactor'), "earlier variant"),
+            (SWEEP.replace(longer, 'name = "longer"\nagainst = "longer"\nfactor'), "earlier variant"),
+            (SWEEP.replace('name = "baseline"', 'name = "baseline"\nnoise_variant = "longer"'), "sweep's own"),
+            (SWEEP.replace(longer, 'name = "longer"\nnoise_variant = "baseline"\nfactor'), "measured against it")):
+        with pytest.raises(InputError, match=message):
+            load_sweep(_write(tmp_path, text))
+
+
 def test_variants_are_paired_with_the_baseline_over_the_objects_both_evaluated():
     """Known answer: a variant 0.1 better on every shared object is +0.100 with a zero-width
     interval; objects only one side has do not count; the model both lack is left out."""
-    from pipelines.sweep import baseline_differences, differences_table
+    from pipelines.sweep import reference_differences, differences_table
 
     cfg = SweepConfig(name="s", variants=(SweepVariant("base"), SweepVariant("better")))
     base = {"a/1": 0.2, "a/2": 0.4, "b/3": 0.6, "b/4": 0.1}
@@ -153,7 +196,7 @@ def test_variants_are_paired_with_the_baseline_over_the_objects_both_evaluated()
     summaries = {"base": {"metrics": {}, "stages": [], "objects": {"3d43d": {"iou@5v": base}}},
                  "better": {"metrics": {}, "stages": [], "objects": {"3d43d": {"iou@5v": better},
                                                                      "occnet": {"iou@5v": better}}}}
-    (row,) = baseline_differences(cfg, summaries)
+    (row,) = reference_differences(cfg, summaries)
     assert (row["variant"], row["model"], row["cell"]) == ("better", "3d43d", "iou@5v")
     i = row["interval"]
     assert i.value == pytest.approx(0.1) and i.low == pytest.approx(0.1) and i.high == pytest.approx(0.1)
