@@ -52,7 +52,7 @@ test-loop: setup
 # variants (runs/studies, cache in runs/cache). Many CPU hours; every stage is cached, so running
 # it again resumes where the last run stopped.
 # STUDIES=... runs a subset; SWEEP= skips the sweeps.
-STUDIES ?= unseen-categories seen-categories seen-categories-single-view ablation view-count viewpoint refinement pose-noise
+STUDIES ?= unseen-categories seen-categories ablation view-count viewpoint refinement pose-noise
 SWEEP   ?= studies/ablation-seeds.toml studies/gap.toml
 studies: setup
 	@for s in $(STUDIES); do echo "== study $$s"; $(BIN)/3d43d study studies/$$s.toml || exit 1; done
