@@ -1,7 +1,8 @@
 """One factor at a time: a sweep runs a base study once per variant and tabulates the headline.
 
 A sweep file (TOML, ``studies/gap.toml``) names a base study and the variants, each a set of
-dotted overrides of that study (the first variant is the baseline the others are compared with)::
+dotted overrides of that study (the first variant is the baseline the others are compared with,
+unless a variant names an earlier one as its start: ``against = "res-96"``)::
 
     name = "gap"
     study = "unseen-categories.toml"       # relative to this file
