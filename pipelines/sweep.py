@@ -98,6 +98,10 @@ class SweepConfig:
             return self.noise_variant
         return next((v.noise_variant for v in self.variants if v.name == reference), "")
 
+    def seed_repeats(self) -> set[str]:
+        """The names of every variant that is some reference's seed repeat."""
+        return {self.noise_of(v.name) for v in self.variants} - {""}
+
 
 def _check_references(cfg: SweepConfig, path: Path) -> None:
     """``against`` names an earlier variant; every ``noise_variant`` is measured against its owner."""
@@ -253,7 +257,7 @@ def sweep_table(cfg: SweepConfig, summaries: dict[str, dict[str, Any]], paper_ta
     models = ordered_models({m for s in summaries.values() for m in s["metrics"]})
     keys = sorted({k for s in summaries.values() for m in s["metrics"].values() for k in m},
                   key=lambda k: (not k.startswith("iou"), k))
-    repeats = {cfg.noise_of(v.name) for v in cfg.variants} - {""}
+    repeats = cfg.seed_repeats()
 
     def within_noise(noise: dict[str, Any] | None, m: str, k: str, value: float | None, ref: float | None) -> bool:
         repeat = None if noise is None else noise["metrics"].get(m, {}).get(k)
@@ -295,18 +299,19 @@ def _differences_section(cfg: SweepConfig, summaries: dict[str, dict[str, Any]])
     table = differences_table(cfg, summaries)
     if not table:
         return ""
+    repeats = _repeats_list(cfg)
     return ("## Differences from the baseline\n\nEach variant's mean unseen IoU minus the baseline's "
             "(or, for a row that says *vs*, that variant's), "
             "paired over the test objects both evaluated (mean of per-category means), with a 95% "
             "bootstrap interval that draws each category's objects again. *resolved*: the interval "
             "excludes zero. It covers the choice of test objects only; one training's own noise comes "
-            f"on top{f' (the {_repeats_list(cfg)} rows measure it)' if _repeats_list(cfg) else ''}.\n\n"
+            f"on top{f' (the {repeats} rows measure it)' if repeats else ''}.\n\n"
             f"{table}\n\n")
 
 
 def _repeats_list(cfg: SweepConfig) -> str:
     """Every seed repeat of the sweep in backticks, comma-separated, in file order."""
-    repeats = {cfg.noise_of(v.name) for v in cfg.variants} - {""}
+    repeats = cfg.seed_repeats()
     return ", ".join(f"`{v.name}`" for v in cfg.variants if v.name in repeats)
 
 
