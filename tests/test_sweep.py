@@ -237,7 +237,8 @@ def test_shipped_sweep_loads_and_steps_2x_can_be_seeded_from_steps_4x(tmp_path):
 
 def test_shipped_ablation_seeds_share_runs_with_ablation_and_the_gap_sweep(tmp_path):
     """studies/ablation-seeds.toml: its seed-0 is studies/ablation.toml (no new training), its
-    seeds train different runs, and seed-1's 3D43D is the gap sweep's jitter-off-seed-1 run (the gap
+    seeds train different runs, and seed-1's and seed-2's 3D43D are the gap sweep's jitter-off-seed-1 and
+    jitter-off-seed-2 runs (the gap
     sweep keeps the jittered preset it started from; jitter-off is today's cpu preset)."""
     from pathlib import Path
 
@@ -258,6 +259,7 @@ def test_shipped_ablation_seeds_share_runs_with_ablation_and_the_gap_sweep(tmp_p
         return plan_study(gap[variant], tmp_path / "out", tmp_path / "cache").trains["3d43d"].stage.id
 
     assert gap_3d43d("jitter-off-seed-1") == ids["seed-1"]["3d43d"] != gap_3d43d("seed-1")
+    assert gap_3d43d("jitter-off-seed-2") == ids["seed-2"]["3d43d"]
     assert gap_3d43d("jitter-off") == ids["seed-0"]["3d43d"]
 
 
