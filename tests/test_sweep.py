@@ -237,9 +237,9 @@ def test_shipped_sweep_loads_and_steps_2x_can_be_seeded_from_steps_4x(tmp_path):
 
 def test_shipped_ablation_seeds_share_runs_with_ablation_and_the_gap_sweep(tmp_path):
     """studies/ablation-seeds.toml: its seed-0 is studies/ablation.toml (no new training), its
-    seeds train different runs, and seed-1's and seed-2's 3D43D are the gap sweep's jitter-off-seed-1 and
-    jitter-off-seed-2 runs (the gap
-    sweep keeps the jittered preset it started from; jitter-off is today's cpu preset)."""
+    seeds train different runs, and seed-1's and seed-2's 3D43D are the gap sweep's jitter-off-seed-1
+    and jitter-off-seed-2 runs (the gap sweep keeps the jittered preset it started from; jitter-off
+    is today's cpu preset)."""
     from pathlib import Path
 
     from pipelines.study import plan_study
