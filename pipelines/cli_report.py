@@ -16,6 +16,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--summary", action="store_true",
                         help="print one markdown table of the studies' means beside the paper's (each study's "
                              "paper_tables) instead of rebuilding reports")
+    parser.add_argument("--differences", action="store_true",
+                        help="print each study's paired model differences (P+C − P, 3D43D − P+C, ...) instead of "
+                             "rebuilding reports; with several STUDY_DIRs (the same study trained with other "
+                             "seeds) also those of each object's mean over them")
+    parser.add_argument("--without", metavar="CATEGORY,...", default="",
+                        help="with --differences: leave these categories out (does one category carry a step?)")
+    parser.add_argument("--metric", default="iou",
+                        help="with --differences: the metric compared (a results.json record key: iou, fscore, "
+                             "chamfer_l1, normal_consistency, ...)")
     parser.add_argument("--paper", metavar="TABLE,...", default=None,
                         help="the paper's tables to set beside the study's numbers (table-2, table-3, table-4, "
                              "table-4-1v, table-4-5v, table-5; default: those the study file names)")
@@ -30,14 +39,48 @@ def run(args: argparse.Namespace) -> int:
 
         print("\n".join(summary_lines([(d.name, load_results(d)) for d in args.study_dirs], paper_tables=tables)))
         return 0
+    if args.differences:
+        print("\n".join(differences_lines(args.study_dirs, args.without, args.metric)))
+        return 0
+    if args.without or args.metric != "iou":
+        raise InputError("--without and --metric go with --differences")
     if len(args.study_dirs) > 1:
-        raise InputError("one STUDY_DIR at a time, unless --summary")
+        raise InputError("one STUDY_DIR at a time, unless --summary or --differences")
     study_dir = args.study_dirs[0]
     paths = build_report(study_dir, paper_tables=tables)
     results = load_results(study_dir)
     print(headline_text(headline(results["records"], seen=None)))
     print(f"report: {paths['md']}\n        {paths['html']}")
     return 0
+
+
+def differences_lines(study_dirs: list[Path], without: str = "", metric: str = "iou") -> list[str]:
+    """Markdown: every study's paired model differences, then (several studies) those of the
+    per-object mean over them, optionally without some categories."""
+    from pipelines.differences import differences_section, pooled_records, without_categories
+    from pipelines.report import load_results
+
+    dropped = [c for c in without.split(",") if c]
+    runs = []
+    for study_dir in study_dirs:
+        records = load_results(study_dir)["records"]
+        if not any(metric in r for r in records):
+            raise InputError(f"{study_dir / 'results.json'}: no record has the metric {metric!r}")
+        try:
+            runs.append(without_categories(records, dropped) if dropped else records)
+        except InputError as error:
+            raise InputError(f"{study_dir / 'results.json'}: {error}") from None
+    note = f" without {', '.join(dropped)}" if dropped else ""
+    groups = [(f"`{d}`{note}", records) for d, records in zip(study_dirs, runs)]
+    if len(runs) > 1:
+        groups.append((f"each object's mean over the {len(runs)} studies{note}", pooled_records(runs, metric)))
+    lines: list[str] = []
+    for title, records in groups:
+        section = differences_section(records, metric)
+        if not section:
+            raise InputError(f"{title}: fewer than two models to compare")
+        lines += [f"# {title}", ""] + section
+    return lines
 
 
 def headline_text(table: dict[str, dict[str, float]], metric: str = "IoU") -> str:

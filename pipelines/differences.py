@@ -9,9 +9,10 @@ convention, :func:`pipelines.report.category_means`).  Its 95% interval comes fr
 stratified bootstrap: the test objects of each category are drawn again with replacement, the
 same draw for both models, and Δ recomputed.  It answers "would other test objects of the same
 categories order these models the same way?".  It does **not** cover training noise: another
-training seed gives another model, and that spread comes on top (a second seed moved 3D43D's
-five-view mean unseen IoU by 0.020 to 0.034 under the ``cpu`` preset, against two trainings of
-the baseline: ``docs/results/gap/report.md``).
+training seed gives another model, and that spread comes on top (another seed moved 3D43D's
+five-view mean unseen IoU by up to 0.034 under the colour-jittered ``cpu`` preset of 2026-12-17,
+and today's preset's three seeds span 0.009: ``docs/results/gap/report.md``).
+:func:`pooled_records` averages several such trainings per object.
 
 Which pairs: consecutive models in the paper's column order (OccNet-v − OccNet, P+C − P,
 3D43D − P+C, ...), and each refinement variant against the model it refines.  Where a study
@@ -234,6 +235,44 @@ def _stratified_bootstrap(
                     sum(len(v) for v in by_category.values()), n_categories)
 
 
+def without_categories(records: list[dict], categories: set[str] | list[str]) -> list[dict]:
+    """``records`` less those of ``categories``: a difference with one category left out shows
+    whether that category alone carries it (every category weighs 1 / categories, so one strong
+    category can move a mean of ten)."""
+    known = {r["category"] for r in records}
+    missing = sorted(set(categories) - known)
+    if missing:
+        raise InputError(f"no records of category {', '.join(map(repr, missing))} "
+                         f"(have {', '.join(sorted(known)) or 'none'})")
+    return [r for r in records if r["category"] not in set(categories)]
+
+
+def pooled_records(runs: list[list[dict]], metric: str = "iou") -> list[dict]:
+    """One record per (model, object, views, viewpoints) with ``metric`` averaged over ``runs``
+    (e.g. the same study trained with several seeds), kept where every run has a value.
+
+    Its paired differences are those of the seed mean of each object: training noise shrinks
+    with the number of runs, and the bootstrap over test objects still sees only the objects.
+    """
+    if not runs:
+        raise InputError("no runs to pool")
+    def key(r: dict) -> tuple:
+        return (r["model"], r["category"], r["object"], int(r["views"]), str(r.get("viewpoints", "default")),
+                bool(r.get("seen")))
+    values: dict[tuple, list[float]] = defaultdict(list)
+    for records in runs:
+        for r in records:
+            value = r.get(metric)
+            if value is not None and not (isinstance(value, float) and np.isnan(value)):
+                values[key(r)].append(float(value))
+    pooled = [{"model": k[0], "category": k[1], "object": k[2], "views": k[3], "viewpoints": k[4],
+               "seen": k[5], metric: float(np.mean(v)), "runs": len(v)}
+              for k, v in sorted(values.items()) if len(v) == len(runs)]
+    if not pooled:
+        raise InputError(f"the {len(runs)} runs share no object with a value of {metric!r}")
+    return pooled
+
+
 #: pairs shown besides the consecutive ones when both models are there: the single-view-trained
 #: 3D43D against OccNet is the paper's Table 2 comparison.
 EXTRA_PAIRS: tuple[tuple[str, str], ...] = (("3d43d-sv", "occnet"),)
@@ -275,9 +314,9 @@ def differences_section(records: list[dict], metric: str = "iou") -> list[str]:
         f"Mean {METRIC_LABELS.get(metric, metric)} difference over the test objects both models evaluated (mean of per-category "
         "means), with a 95% paired bootstrap interval that draws each category's objects again "
         f"({RESAMPLES} draws). *resolved*: the interval excludes zero. The interval covers the choice of test "
-        "objects only, not training noise: a second training seed moved 3D43D's five-view mean unseen "
-        "IoU by 0.020 to 0.034 under the cpu preset, against two trainings of the baseline (the gap study, "
-        "docs/results/gap/report.md).",
+        "objects only, not training noise: another training seed moved 3D43D's five-view mean unseen "
+        "IoU by up to 0.034 under the colour-jittered cpu preset of 2026-12-17, and today's preset's three "
+        "seeds span 0.009 (the gap study, docs/results/gap/report.md).",
         "",
         "| categories | views | difference | Δ | 95% interval | objects | resolved |",
         "|---|---|---|---:|---|---:|---|",

@@ -159,3 +159,36 @@ def test_a_section_warns_when_few_objects_per_category_make_the_interval_too_nar
     assert any("2 object(s) per category" in line for line in differences.differences_section(few))
     many = _records({"p": {"sofa": [0.2] * 8}, "3d43d": {"sofa": [0.5] * 8}})
     assert not any("too narrow" in line for line in differences.differences_section(many))
+
+
+def test_pooled_records_average_each_object_over_runs():
+    run_a = _records({"p": {"bench": [0.2, 0.4], "lamp": [0.1]}, "p+c": {"bench": [0.3, 0.5], "lamp": [0.3]}})
+    run_b = _records({"p": {"bench": [0.4, 0.0], "lamp": [0.3]}, "p+c": {"bench": [0.5, 0.3], "lamp": [0.1]}})
+    pooled = differences.pooled_records([run_a, run_b])
+    by_key = {(r["model"], r["object"]): r["iou"] for r in pooled}
+    assert by_key[("p", "bench-0")] == pytest.approx(0.3) and by_key[("p+c", "lamp-0")] == pytest.approx(0.2)
+    assert all(r["runs"] == 2 for r in pooled)
+    # the pooled difference is the mean of the runs' differences (same objects in both)
+    d = {i: paired_difference(recs, "p+c", "p", CELL, seen=False).interval.value
+         for i, recs in enumerate((run_a, run_b, pooled))}
+    assert d[2] == pytest.approx((d[0] + d[1]) / 2)
+
+
+def test_pooled_records_keep_only_objects_every_run_has():
+    run_a = _records({"p": {"bench": [0.2, 0.4]}})
+    run_b = _records({"p": {"bench": [0.6]}})
+    pooled = differences.pooled_records([run_a, run_b])
+    assert [(r["object"], r["iou"]) for r in pooled] == [("bench-0", pytest.approx(0.4))]
+    with pytest.raises(InputError, match="share no object"):
+        differences.pooled_records([run_a, _records({"p": {"lamp": [0.1]}})])
+    with pytest.raises(InputError, match="no runs"):
+        differences.pooled_records([])
+
+
+def test_without_categories_drops_them_and_names_unknown_ones():
+    recs = _records({"p": {"bench": [0.2], "loudspeaker": [0.9]}, "p+c": {"bench": [0.2], "loudspeaker": [0.5]}})
+    kept = differences.without_categories(recs, ["loudspeaker"])
+    assert {r["category"] for r in kept} == {"bench"}
+    assert paired_difference(kept, "p+c", "p", CELL, seen=False).interval.value == pytest.approx(0.0)
+    with pytest.raises(InputError, match="'chair'.*have bench, loudspeaker"):
+        differences.without_categories(recs, ["chair"])

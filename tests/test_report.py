@@ -117,3 +117,30 @@ def test_reprojection_section_gives_pose_errors_as_given_and_after_pose_refineme
     assert "| 3D43D | 3 | 0.300 | 0.100 | 0.700 | 1.00 |" in lines and "| — | 2.40 | 0.80 | 3.50 |" in lines  # as given
     assert "| 3/3 | 2.40 | 0.80 | 3.50 |" in lines  # silhouettes + depth keeps the given cameras
     assert "| 3/3 | 2.00 | 2.00 | 0.50 |" in lines  # after pose refinement: means of 1, 2, 3 deg, 1, 2, 3 %, 0, 0.5, 1 px
+
+
+def test_report_differences_cli_pools_studies_and_drops_categories(study_dir, tmp_path, capsys):
+    other = tmp_path / "seed-1"
+    other.mkdir()
+    records = _records()
+    for r in records:
+        r["iou"] += 0.1 if r["model"] == "3d43d" else 0.0
+    (other / "results.json").write_text(json.dumps({"study": "toy", "runs": {}, "records": records}))
+    assert main(["report", "--differences", "--without", "chair", str(study_dir), str(other)]) == 0
+    out = capsys.readouterr().out
+    # lamp only (unseen): 3D43D − OccNet is 0.2 in the first study, 0.3 in the second, 0.25 pooled
+    assert "without chair" in out and "each object's mean over the 2 studies" in out
+    assert "| unseen | 1 view | 3D43D − OccNet | +0.200 |" in out
+    assert "| unseen | 1 view | 3D43D − OccNet | +0.300 |" in out
+    assert "| unseen | 1 view | 3D43D − OccNet | +0.250 |" in out
+    assert "| seen |" not in out
+
+
+def test_report_differences_cli_bad_inputs(study_dir, capsys):
+    assert main(["report", "--differences", "--without", "sofa", str(study_dir)]) == 2
+    err = capsys.readouterr().err
+    assert "results.json" in err and "'sofa'" in err
+    assert main(["report", "--differences", "--metric", "nope", str(study_dir)]) == 2
+    assert "no record has the metric 'nope'" in capsys.readouterr().err
+    assert main(["report", "--without", "lamp", str(study_dir)]) == 2
+    assert "go with --differences" in capsys.readouterr().err
