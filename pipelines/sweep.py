@@ -61,10 +61,10 @@ class SweepVariant:
     it starts from that variant's settings (its own ``set`` on top of theirs), and the report's
     differences for it are from that variant. Lets a sweep go on from another starting point (say
     the preset a factor changed) without retraining what it already has."""
-    noise_variant: str = ""
-    """For a variant that others are measured ``against``: a variant that repeats it with another
-    seed (measured against it), the yardstick of their differences as the sweep's own
-    ``noise_variant`` is the baseline's."""
+    noise_variants: tuple[str, ...] = ()
+    """For a variant that others are measured ``against``: the variants that repeat it with other
+    seeds (each measured against it), the yardstick of their differences as the sweep's own
+    ``noise_variants`` are the baseline's."""
 
 
 @dataclass(frozen=True)
@@ -81,47 +81,47 @@ class SweepConfig:
     """Dotted overrides of the base study applied to every variant."""
     variants: tuple[SweepVariant, ...] = ()
     """The variants; the first is the baseline."""
-    noise_variant: str = ""
-    """A variant that repeats the baseline with another seed (empty: none). Its difference from
-    the baseline is one sample of run-to-run noise; the report sets in italics every other
-    difference from the baseline no larger than it (same model and column). A variant that others
-    are measured ``against`` names its own repeat in its own ``noise_variant``."""
+    noise_variants: tuple[str, ...] = ()
+    """Variants that repeat the baseline with other seeds (empty: none). Each one's difference from
+    the baseline is a sample of run-to-run noise; the report sets in italics every other
+    difference from the baseline no larger than the largest of them (same model and column). A
+    variant that others are measured ``against`` names its own repeats in its own
+    ``noise_variants``."""
 
     def reference(self, variant: SweepVariant) -> str:
         """The name of the variant ``variant`` is compared with ("" for the baseline itself)."""
         first = self.variants[0].name
         return "" if variant.name == first else (variant.against or first)
 
-    def noise_of(self, reference: str) -> str:
-        """The seed repeat of the variant named ``reference`` ("" when it has none)."""
+    def noise_of(self, reference: str) -> tuple[str, ...]:
+        """The seed repeats of the variant named ``reference`` (empty when it has none)."""
         if reference == self.variants[0].name:
-            return self.noise_variant
-        return next((v.noise_variant for v in self.variants if v.name == reference), "")
+            return self.noise_variants
+        return next((v.noise_variants for v in self.variants if v.name == reference), ())
 
     def seed_repeats(self) -> set[str]:
         """The names of every variant that is some reference's seed repeat."""
-        return {self.noise_of(v.name) for v in self.variants} - {""}
+        return {repeat for v in self.variants for repeat in self.noise_of(v.name)}
 
 
 def _check_references(cfg: SweepConfig, path: Path) -> None:
-    """``against`` names an earlier variant; every ``noise_variant`` is measured against its owner."""
+    """``against`` names an earlier variant; every ``noise_variants`` entry is measured against its owner."""
     names = [v.name for v in cfg.variants]
     for i, variant in enumerate(cfg.variants):
         if variant.against and variant.against not in names[:i]:
             raise InputError(f"variant {variant.name!r}: against = {variant.against!r} must name an earlier "
                              f"variant (choose from {', '.join(names[:i]) or 'none'})", path)
-    owners = [(cfg.variants[0], cfg.noise_variant)] + [(v, v.noise_variant) for v in cfg.variants[1:]]
-    if cfg.variants[0].noise_variant:
-        raise InputError(f"the baseline's seed repeat is the sweep's own noise_variant, not variant "
+    owners = [(cfg.variants[0], cfg.noise_variants)] + [(v, v.noise_variants) for v in cfg.variants[1:]]
+    if cfg.variants[0].noise_variants:
+        raise InputError(f"the baseline's seed repeats are the sweep's own noise_variants, not variant "
                          f"{names[0]!r}'s", path)
-    for owner, repeat in owners:
-        if not repeat:
-            continue
+    for owner, repeats in owners:
         measured = [v.name for v in cfg.variants if cfg.reference(v) == owner.name]
-        if repeat not in measured:
-            whose = "the baseline" if owner is cfg.variants[0] else f"variant {owner.name!r}"
-            raise InputError(f"noise_variant {repeat!r} of {whose} must name a variant measured against it "
-                             f"(choose from {', '.join(measured) or 'none'})", path)
+        for repeat in repeats:
+            if repeat not in measured:
+                whose = "the baseline" if owner is cfg.variants[0] else f"variant {owner.name!r}"
+                raise InputError(f"noise_variants entry {repeat!r} of {whose} must name a variant measured "
+                                 f"against it (choose from {', '.join(measured) or 'none'})", path)
 
 
 def load_sweep(path: str | Path) -> tuple[SweepConfig, dict[str, StudyConfig]]:
@@ -249,7 +249,7 @@ def _fmt(value: float | None, baseline: float | None = None) -> str:
 def sweep_table(cfg: SweepConfig, summaries: dict[str, dict[str, Any]], paper_tables: tuple[str, ...] = ()) -> str:
     """Markdown: one row per variant, per model mean unseen IoU and F-score per cell (Δ from its
     reference: the baseline or the variant it is ``against``; in italics when no larger than the
-    reference's own seed repeat's);
+    largest of the reference's own seed repeats');
     a last row with the paper's means where ``paper_tables`` (the base study's) have the cell."""
     from pipelines.paper import paper_mean, resolve_paper_tables
     from pipelines.report import model_label, ordered_models
@@ -259,9 +259,9 @@ def sweep_table(cfg: SweepConfig, summaries: dict[str, dict[str, Any]], paper_ta
                   key=lambda k: (not k.startswith("iou"), k))
     repeats = cfg.seed_repeats()
 
-    def within_noise(noise: dict[str, Any] | None, m: str, k: str, value: float | None, ref: float | None) -> bool:
-        repeat = None if noise is None else noise["metrics"].get(m, {}).get(k)
-        return None not in (value, ref, repeat) and abs(value - ref) <= abs(repeat - ref)
+    def within_noise(noises: list[dict[str, Any]], m: str, k: str, value: float | None, ref: float | None) -> bool:
+        repeats = [r for r in (n["metrics"].get(m, {}).get(k) for n in noises) if r is not None]
+        return None not in (value, ref) and bool(repeats) and abs(value - ref) <= max(abs(r - ref) for r in repeats)
 
     names = {"iou": "IoU", "fscore": "F@1%"}
     header = ["factor", "variant"] + [f"{model_label(m)} {names[k.split('@')[0]]} {k.split('@')[1]}"
@@ -271,7 +271,7 @@ def sweep_table(cfg: SweepConfig, summaries: dict[str, dict[str, Any]], paper_ta
         summary = summaries.get(variant.name)
         against = cfg.reference(variant)
         base = summaries.get(against) if against else None
-        noise = summaries.get(cfg.noise_of(against)) if against else None
+        noises = [summaries[n] for n in cfg.noise_of(against) if n in summaries] if against else []
         cells = [variant.factor, _variant_cell(cfg, variant.name)]
         if summary is None:
             cells += ["not run yet"] * (len(header) - 2) + [""]
@@ -281,7 +281,7 @@ def sweep_table(cfg: SweepConfig, summaries: dict[str, dict[str, Any]], paper_ta
                     ref = None if base is None else base["metrics"].get(m, {}).get(k)
                     value = summary["metrics"].get(m, {}).get(k)
                     text = _fmt(value, ref)
-                    if variant.name not in repeats and within_noise(noise, m, k, value, ref):
+                    if variant.name not in repeats and within_noise(noises, m, k, value, ref):
                         text = f"*{text}*"
                     cells.append(text)
             minutes = [f"{s['name']} {s['seconds'] / 60:.0f}" for s in summary["stages"] if s["kind"] == "train"]
@@ -332,11 +332,12 @@ def _noise_paragraph(cfg: SweepConfig) -> str:
     pairs = [(cfg.noise_of(v.name), v.name) for v in cfg.variants if cfg.noise_of(v.name)]
     if not pairs:
         return ""
-    said = "; ".join(f"`{repeat}` repeats " + ("the baseline" if ref == cfg.variants[0].name else f"`{ref}`")
-                     for repeat, ref in pairs)
+    said = "; ".join(" and ".join(f"`{r}`" for r in repeats) + (" repeat " if len(repeats) > 1 else " repeats ")
+                     + ("the baseline" if ref == cfg.variants[0].name else f"`{ref}`")
+                     for repeats, ref in pairs)
     return (f"{said} with another seed: each such difference is one sample of training noise, and every "
-            "other difference from the same reference no larger than it (same model and column) is in "
-            "*italics*.\n\n")
+            "other difference from the same reference no larger than the largest of them (same model and "
+            "column) is in *italics*.\n\n")
 
 
 def write_sweep_report(cfg: SweepConfig, folder: Path, summaries: dict[str, dict[str, Any]],

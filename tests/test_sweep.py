@@ -131,15 +131,33 @@ def test_bad_sweeps_fail_before_any_work(tmp_path):
 
 def test_differences_within_the_seed_variants_own_are_in_italics(tmp_path):
     cfg = SweepConfig(name="s", variants=tuple(SweepVariant(n) for n in ("base", "seed", "small", "large")),
-                      noise_variant="seed")
+                      noise_variants=("seed",))
     iou = {"base": 0.40, "seed": 0.41, "small": 0.395, "large": 0.45}
     summaries = {n: {"metrics": {"3d43d": {"iou@1v": v}}, "stages": []} for n, v in iou.items()}
     rows = {line.split("|")[2].strip(): line.split("|")[3].strip() for line in sweep_table(cfg, summaries).splitlines()[2:]}
     assert rows["`base`"] == "0.400" and rows["`seed`"] == "0.410 (+0.010)"  # the yardstick itself: plain
     assert rows["`small`"] == "*0.395 (-0.005)*" and rows["`large`"] == "0.450 (+0.050)"
     for name in ("base", "nope"):  # the yardstick must be another variant of the sweep
-        with pytest.raises(InputError, match="noise_variant"):
-            load_sweep(_write(tmp_path, f'noise_variant = "{name}"\n' + SWEEP))
+        with pytest.raises(InputError, match="noise_variants"):
+            load_sweep(_write(tmp_path, f'noise_variants = ["{name}"]\n' + SWEEP))
+
+
+def test_the_yardstick_of_several_seed_repeats_is_the_largest_of_their_differences():
+    """Known answer: repeats at +0.010 and -0.030 make the yardstick 0.030, so -0.020 and +0.025 are
+    in italics and +0.040 is not; both repeats stay plain, and the paragraph names them together."""
+    from pipelines.sweep import _noise_paragraph
+
+    cfg = SweepConfig(name="s", noise_variants=("seed-1", "seed-2"),
+                      variants=tuple(SweepVariant(n) for n in ("base", "seed-1", "seed-2", "a", "b", "c")))
+    iou = {"base": 0.40, "seed-1": 0.41, "seed-2": 0.37, "a": 0.38, "b": 0.425, "c": 0.44}
+    summaries = {n: {"metrics": {"3d43d": {"iou@1v": v}}, "stages": []} for n, v in iou.items()}
+    rows = {line.split("|")[2].strip(): line.split("|")[3].strip() for line in sweep_table(cfg, summaries).splitlines()[2:]}
+    assert rows["`seed-1`"] == "0.410 (+0.010)" and rows["`seed-2`"] == "0.370 (-0.030)"
+    assert rows["`a`"] == "*0.380 (-0.020)*" and rows["`b`"] == "*0.425 (+0.025)*" and rows["`c`"] == "0.440 (+0.040)"
+    assert _noise_paragraph(cfg).startswith("`seed-1` and `seed-2` repeat the baseline with another seed")
+    del summaries["seed-2"]  # a repeat not run yet is no yardstick: seed-1's 0.010 alone
+    rows = {line.split("|")[2].strip(): line.split("|")[3].strip() for line in sweep_table(cfg, summaries).splitlines()[2:]}
+    assert rows["`a`"] == "0.380 (-0.020)"
 
 
 def test_a_variant_against_another_is_measured_from_it_with_that_ones_seed_repeat():
@@ -148,8 +166,8 @@ def test_a_variant_against_another_is_measured_from_it_with_that_ones_seed_repea
     paired rows name the reference, and each repeat row stays plain."""
     from pipelines.sweep import reference_differences
 
-    cfg = SweepConfig(name="s", noise_variant="seed", variants=(
-        SweepVariant("base"), SweepVariant("seed"), SweepVariant("off", noise_variant="off-seed"),
+    cfg = SweepConfig(name="s", noise_variants=("seed",), variants=(
+        SweepVariant("base"), SweepVariant("seed"), SweepVariant("off", noise_variants=("off-seed",)),
         SweepVariant("off-seed", against="off"), SweepVariant("steps", against="off"),
         SweepVariant("wide", against="off")))
     iou = {"base": 0.40, "seed": 0.41, "off": 0.50, "off-seed": 0.52, "steps": 0.51, "wide": 0.45}
@@ -179,8 +197,8 @@ def test_bad_references_fail_when_the_sweep_is_read(tmp_path):
     for text, message in (
             (SWEEP.replace(longer, 'name = "longer"\nagainst = "shorter"\nfactor'), "earlier variant"),
             (SWEEP.replace(longer, 'name = "longer"\nagainst = "longer"\nfactor'), "earlier variant"),
-            (SWEEP.replace('name = "baseline"', 'name = "baseline"\nnoise_variant = "longer"'), "sweep's own"),
-            (SWEEP.replace(longer, 'name = "longer"\nnoise_variant = "baseline"\nfactor'), "measured against it")):
+            (SWEEP.replace('name = "baseline"', 'name = "baseline"\nnoise_variants = ["longer"]'), "sweep's own"),
+            (SWEEP.replace(longer, 'name = "longer"\nnoise_variants = ["baseline"]\nfactor'), "measured against it")):
         with pytest.raises(InputError, match=message):
             load_sweep(_write(tmp_path, text))
 
@@ -225,7 +243,8 @@ def test_shipped_sweep_loads_and_steps_2x_can_be_seeded_from_steps_4x(tmp_path):
     from recon.train import RESUMABLE_CHANGES, config_differences
 
     cfg, studies = load_sweep(Path(__file__).resolve().parents[1] / "studies" / "gap.toml")
-    assert cfg.variants[0].name == "baseline" and cfg.noise_variant == "seed-1"
+    assert cfg.variants[0].name == "baseline" and cfg.noise_variants == ("seed-1",)
+    assert cfg.noise_of("jitter-off") == ("jitter-off-seed-1", "jitter-off-seed-2")
     plans = {n: plan_study(studies[n], tmp_path / "out", tmp_path / "cache") for n in ("steps-2x", "steps-4x")}
     for model in ("3d43d", "occnet"):
         short, long = plans["steps-2x"].trains[model], plans["steps-4x"].trains[model]
@@ -247,7 +266,7 @@ def test_shipped_ablation_seeds_share_runs_with_ablation_and_the_gap_sweep(tmp_p
 
     studies_dir = Path(__file__).resolve().parents[1] / "studies"
     cfg, studies = load_sweep(studies_dir / "ablation-seeds.toml")
-    assert [v.name for v in cfg.variants] == ["seed-0", "seed-1", "seed-2"] and cfg.noise_variant == "seed-1"
+    assert [v.name for v in cfg.variants] == ["seed-0", "seed-1", "seed-2"] and cfg.noise_variants == ("seed-1", "seed-2")
     plan = {n: plan_study(s, tmp_path / "out", tmp_path / "cache") for n, s in studies.items()}
     ablation = plan_study(load_study(studies_dir / "ablation.toml"), tmp_path / "out", tmp_path / "cache")
     ids = {n: {m: t.stage.id for m, t in p.trains.items()} for n, p in plan.items()}
