@@ -239,12 +239,12 @@ def without_categories(records: list[dict], categories: set[str] | list[str]) ->
     """``records`` less those of ``categories``: a difference with one category left out shows
     whether that category alone carries it (every category weighs 1 / categories, so one strong
     category can move a mean of ten)."""
-    known = {r["category"] for r in records}
-    missing = sorted(set(categories) - known)
+    dropped, known = set(categories), {r["category"] for r in records}
+    missing = sorted(dropped - known)
     if missing:
         raise InputError(f"no records of category {', '.join(map(repr, missing))} "
                          f"(have {', '.join(sorted(known)) or 'none'})")
-    return [r for r in records if r["category"] not in set(categories)]
+    return [r for r in records if r["category"] not in dropped]
 
 
 def pooled_records(runs: list[list[dict]], metric: str = "iou") -> list[dict]:
