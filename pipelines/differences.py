@@ -256,15 +256,12 @@ def pooled_records(runs: list[list[dict]], metric: str = "iou") -> list[dict]:
     """
     if not runs:
         raise InputError("no runs to pool")
-    def key(r: dict) -> tuple:
-        return (r["model"], r["category"], r["object"], int(r["views"]), str(r.get("viewpoints", "default")),
-                bool(r.get("seen")))
     values: dict[tuple, list[float]] = defaultdict(list)
     for records in runs:
-        for r in records:
-            value = r.get(metric)
-            if value is not None and not (isinstance(value, float) and np.isnan(value)):
-                values[key(r)].append(float(value))
+        for cell in cells(records):
+            for r, value in cell_values(records, metric, cell):
+                values[(r["model"], r["category"], r["object"], cell.views, cell.viewpoints,
+                        bool(r.get("seen")))].append(value)
     pooled = [{"model": k[0], "category": k[1], "object": k[2], "views": k[3], "viewpoints": k[4],
                "seen": k[5], metric: float(np.mean(v)), "runs": len(v)}
               for k, v in sorted(values.items()) if len(v) == len(runs)]
