@@ -13,10 +13,11 @@ HELP = "rebuild report.md / report.html of a finished study from its results.jso
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("study_dirs", type=Path, nargs="+", metavar="STUDY_DIR",
                         help="the study's output folder (holds results.json); several with --summary")
-    parser.add_argument("--summary", action="store_true",
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--summary", action="store_true",
                         help="print one markdown table of the studies' means beside the paper's (each study's "
                              "paper_tables) instead of rebuilding reports")
-    parser.add_argument("--differences", action="store_true",
+    mode.add_argument("--differences", action="store_true",
                         help="print each study's paired model differences (P+C − P, 3D43D − P+C, ...) instead of "
                              "rebuilding reports; with several STUDY_DIRs (the same study trained with other "
                              "seeds) also those of each object's mean over them")
@@ -33,6 +34,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pipelines.report import build_report, headline, load_results
 
+    if not args.differences and (args.without or args.metric != "iou"):
+        raise InputError("--without and --metric go with --differences")
+    if args.differences and args.paper is not None:
+        raise InputError("--paper goes with --summary or a single study's report, not --differences")
     tables = None if args.paper is None else tuple(t for t in args.paper.split(",") if t)
     if args.summary:
         from pipelines.paper import summary_lines
@@ -42,8 +47,6 @@ def run(args: argparse.Namespace) -> int:
     if args.differences:
         print("\n".join(differences_lines(args.study_dirs, args.without, args.metric)))
         return 0
-    if args.without or args.metric != "iou":
-        raise InputError("--without and --metric go with --differences")
     if len(args.study_dirs) > 1:
         raise InputError("one STUDY_DIR at a time, unless --summary or --differences")
     study_dir = args.study_dirs[0]

@@ -144,3 +144,15 @@ def test_report_differences_cli_bad_inputs(study_dir, capsys):
     assert "no record has the metric 'nope'" in capsys.readouterr().err
     assert main(["report", "--without", "lamp", str(study_dir)]) == 2
     assert "go with --differences" in capsys.readouterr().err
+
+
+def test_report_modes_do_not_combine(study_dir, capsys):
+    """--summary and --differences are two modes; options of one are refused with the other."""
+    with pytest.raises(SystemExit) as exit_info:
+        main(["report", "--summary", "--differences", str(study_dir)])
+    assert exit_info.value.code == 2
+    assert "not allowed with argument" in capsys.readouterr().err
+    assert main(["report", "--summary", "--without", "lamp", str(study_dir)]) == 2
+    assert "go with --differences" in capsys.readouterr().err
+    assert main(["report", "--differences", "--paper", "table-4", str(study_dir)]) == 2
+    assert "--paper goes with --summary" in capsys.readouterr().err
