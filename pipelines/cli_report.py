@@ -12,7 +12,7 @@ HELP = "rebuild report.md / report.html of a finished study from its results.jso
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("study_dirs", type=Path, nargs="+", metavar="STUDY_DIR",
-                        help="the study's output folder (holds results.json); several with --summary")
+                        help="the study's output folder (holds results.json); several with --summary or --differences")
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument("--summary", action="store_true",
                         help="print one markdown table of the studies' means beside the paper's (each study's "
