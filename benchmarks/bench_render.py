@@ -21,21 +21,11 @@ from pathlib import Path
 
 import trimesh
 
-from render.cli import render_parallel, render_serial
+from core.batch import Executor
 from render.meshes import MeshSource
+from render.objects import render_meshes
 from render.renderer import RenderConfig, Renderer, object_seed
 from render.viewpoints import ViewpointConfig, sample_viewpoints
-
-
-class _NoBar:
-    def update(self, n: int) -> None:
-        pass
-
-    def write(self, text: str, file=None) -> None:
-        print(text)
-
-    def set_description(self, text: str) -> None:
-        pass
 
 
 def main() -> None:
@@ -77,15 +67,13 @@ def main() -> None:
 
     def full() -> None:
         out = Path(tempfile.mkdtemp(prefix="out.", dir=tmp))
-        failures: list = []
-        render_serial(cfg, sources, out, _NoBar(), lambda o: o.error and failures.append(o.error), renderer=renderer)
-        assert not failures, failures
+        batch = render_meshes(cfg, sources, out, Executor(), progress=False, renderer=renderer)
+        assert not batch.failed, batch.failed
 
     def full_2_workers() -> None:
         out = Path(tempfile.mkdtemp(prefix="out.", dir=tmp))
-        failures: list = []
-        render_parallel(cfg, sources, out, 2, 500, _NoBar(), lambda o: o.error and failures.append(o.error))
-        assert not failures, failures
+        batch = render_meshes(cfg, sources, out, Executor(workers=2, recycle_every=500), progress=False)
+        assert not batch.failed, batch.failed
 
     full()  # warm-up of the full path
     runs = {"bare": bare, "arrays": arrays, "full": full}

@@ -24,6 +24,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from core.batch import threads_per_worker
+from core.ray_executor import start_ray
 from pipelines.dataset import DatasetConfig, make_dataset
 from render.groundtruth import GroundTruthConfig
 
@@ -51,7 +53,7 @@ def train_rate(data: Path, out: Path, steps: int, processes: int) -> float:
         with socket.socket() as s:
             s.bind(("127.0.0.1", 0))
             port = s.getsockname()[1]
-        env["OMP_NUM_THREADS"] = str(max(1, (os.cpu_count() or 1) // processes))
+        env["OMP_NUM_THREADS"] = str(threads_per_worker(processes))
         cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", str(processes),
                "--master-addr", "127.0.0.1", "--master-port", str(port), "-m", "pipelines.cli", *flags]
     subprocess.run(cmd, env=env, check=True, capture_output=True)
@@ -72,8 +74,6 @@ def main() -> None:
                         splits=(1.0, 0.0, 0.0),  # the default render: 24 r2n2 views at 64x64
                         ground_truth=GroundTruthConfig(n_uniform=100_000, n_training=100_000))
     n = cfg.per_category * len(categories)
-    from core.ray_executor import start_ray
-
     best = {"local": float("inf"), "ray": float("inf")}
     t0 = time.perf_counter()
     start_ray(None, 2)  # Ray's start-up, timed apart: paid once per command (or never, on a running cluster)

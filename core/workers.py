@@ -1,6 +1,6 @@
 """A pool of spawned worker processes that survives workers dying: :func:`run_in_workers`.
 
-Shared by ``3d43d render`` (:mod:`render.cli`) and ``3d43d dataset make`` (:mod:`pipelines.dataset`).
+The local executor of :mod:`core.batch` (``3d43d render``, ``dataset make``, ``evaluate``).
 The parent hands each worker one item at a time over the worker's own pipe, so it always knows
 which item a worker holds:
 
@@ -84,6 +84,128 @@ class _Worker:
     """Items it has finished."""
 
 
+class _Pool:
+    """The parent's side of :func:`run_in_workers`: which worker holds which item, and what to do
+    on each message (``ready``, ``progress``, ``done``) or end of file (a death) from a worker."""
+
+    def __init__(self, init: Callable[[], S], work: Callable[[S, T, Progress], R], items: Sequence[T], workers: int,
+                 on_result: Callable[[int, R], None], on_death: Callable[[int, int | None], R],
+                 recycle_every: int, on_progress: Progress | None, name: str):
+        self.init, self.work, self.items, self.workers = init, work, items, workers
+        self.on_result, self.on_death, self.on_progress = on_result, on_death, on_progress
+        self.recycle_every, self.name = recycle_every, name
+        self.context = mp.get_context("spawn")
+        self.pending = deque(range(len(items)))
+        """Indices of the items no worker has taken yet."""
+        self.live: dict[Connection, _Worker] = {}
+        self.retired: list[BaseProcess] = []
+        """Processes told to exit, joined at the end."""
+        self.finished = 0
+        """Items with a result (including deaths)."""
+        self.idle_deaths = 0
+        """Workers that died holding no item."""
+
+    def run(self) -> None:
+        """Start the workers, serve their messages until every item has a result, then end them."""
+        try:
+            for _ in range(min(self.workers, len(self.items))):
+                self.spawn()
+            while self.finished < len(self.items):
+                assert self.live, "items are left but no worker is"
+                for conn in wait(list(self.live)):
+                    self.receive(self.live[conn])
+        except BaseException:
+            for worker in self.live.values():
+                worker.process.terminate()
+            raise
+        finally:
+            self.shut_down()
+
+    def spawn(self) -> None:
+        """Start a worker process."""
+        parent, child = self.context.Pipe()
+        process = self.context.Process(target=_worker_loop, args=(self.init, self.work, child, os.getpid()), daemon=True)
+        process.start()
+        child.close()  # so the parent's end reads EOF once the worker is gone
+        self.live[parent] = _Worker(process, parent)
+
+    def receive(self, worker: _Worker) -> None:
+        """Handle the next message of ``worker``, or its death."""
+        try:
+            kind, payload = worker.conn.recv()
+        except EOFError:
+            self.bury(worker)
+            return
+        if kind == "progress":
+            if self.on_progress is not None:
+                self.on_progress(payload)
+            return
+        if kind == "done":
+            self.finish(worker, payload)
+            if self.recycle_every and worker.count >= self.recycle_every:
+                self.retire(worker)
+                if self.pending:
+                    self.spawn()
+                return
+        self.feed(worker)  # after "ready" or "done"
+
+    def finish(self, worker: _Worker, result: R) -> None:
+        """Hand the result of the item ``worker`` held to ``on_result``; the worker is idle again."""
+        index, worker.index = worker.index, None
+        worker.count += 1
+        self.finished += 1
+        self.on_result(index, result)
+
+    def feed(self, worker: _Worker) -> None:
+        """Give an idle worker the next item, or let it go when none is left."""
+        if not self.pending:
+            self.retire(worker)
+            return
+        worker.index = self.pending.popleft()
+        try:
+            worker.conn.send(self.items[worker.index])
+        except OSError:  # it died between items: the item goes back, the EOF is handled as an idle death
+            self.pending.appendleft(worker.index)
+            worker.index = None
+
+    def bury(self, worker: _Worker) -> None:
+        """Handle a worker whose pipe reads EOF: fail its item, replace it."""
+        del self.live[worker.conn]
+        worker.conn.close()
+        worker.process.join(timeout=10)
+        code = worker.process.exitcode
+        if worker.index is not None:
+            self.finished += 1
+            self.on_result(worker.index, self.on_death(worker.index, code))
+        else:
+            self.idle_deaths += 1
+            if self.idle_deaths > 2 * self.workers:
+                raise RuntimeError(f"{self.name} processes keep dying at start (exit code {code})")
+        if self.pending:
+            self.spawn()
+
+    def retire(self, worker: _Worker) -> None:
+        """Tell a worker to exit; it is joined at the end (finished ones are reaped now)."""
+        self.retired[:] = [p for p in self.retired if p.is_alive()]
+        del self.live[worker.conn]
+        try:
+            worker.conn.send(None)
+        except OSError:  # already dead
+            pass
+        worker.conn.close()
+        self.retired.append(worker.process)
+
+    def shut_down(self) -> None:
+        """End every worker: tell the live ones to exit, join all, terminate the ones that do not."""
+        for worker in list(self.live.values()):
+            self.retire(worker)
+        for process in self.retired:
+            process.join(timeout=10)
+            if process.is_alive():
+                process.terminate()
+                process.join(timeout=10)
+
+
 def run_in_workers(init: Callable[[], S], work: Callable[[S, T, Progress], R], items: Sequence[T], workers: int,
                    on_result: Callable[[int, R], None], on_death: Callable[[int, int | None], R],
                    recycle_every: int = 0, on_progress: Progress | None = None, name: str = "worker") -> None:
@@ -109,95 +231,4 @@ def run_in_workers(init: Callable[[], S], work: Callable[[S, T, Progress], R], i
     """
     if workers < 1 or recycle_every < 0:
         raise ValueError(f"need workers >= 1 and recycle_every >= 0, got {workers} and {recycle_every}")
-    ctx = mp.get_context("spawn")
-    pending = deque(range(len(items)))
-    live: dict[Connection, _Worker] = {}
-    retired: list[BaseProcess] = []
-    finished = idle_deaths = 0
-
-    def spawn() -> None:
-        parent, child = ctx.Pipe()
-        process = ctx.Process(target=_worker_loop, args=(init, work, child, os.getpid()), daemon=True)
-        process.start()
-        child.close()  # so the parent's end reads EOF once the worker is gone
-        live[parent] = _Worker(process, parent)
-
-    def retire(worker: _Worker) -> None:
-        """Tell a worker to exit; it is joined at the end (finished ones are reaped now)."""
-        retired[:] = [p for p in retired if p.is_alive()]
-        del live[worker.conn]
-        try:
-            worker.conn.send(None)
-        except OSError:  # already dead
-            pass
-        worker.conn.close()
-        retired.append(worker.process)
-
-    def feed(worker: _Worker) -> None:
-        """Give an idle worker the next item, or let it go when none is left."""
-        if not pending:
-            retire(worker)
-            return
-        worker.index = pending.popleft()
-        try:
-            worker.conn.send(items[worker.index])
-        except OSError:  # it died between items: the item goes back, the EOF is handled as an idle death
-            pending.appendleft(worker.index)
-            worker.index = None
-
-    def bury(worker: _Worker) -> None:
-        """Handle a worker whose pipe reads EOF: fail its item, replace it."""
-        nonlocal finished, idle_deaths
-        del live[worker.conn]
-        worker.conn.close()
-        worker.process.join(timeout=10)
-        code = worker.process.exitcode
-        if worker.index is not None:
-            finished += 1
-            on_result(worker.index, on_death(worker.index, code))
-        else:
-            idle_deaths += 1
-            if idle_deaths > 2 * workers:
-                raise RuntimeError(f"{name} processes keep dying at start (exit code {code})")
-        if pending:
-            spawn()
-
-    try:
-        for _ in range(min(workers, len(items))):
-            spawn()
-        while finished < len(items):
-            assert live, "items are left but no worker is"
-            for conn in wait(list(live)):
-                worker = live[conn]
-                try:
-                    kind, payload = conn.recv()
-                except EOFError:
-                    bury(worker)
-                    continue
-                if kind == "progress":
-                    if on_progress is not None:
-                        on_progress(payload)
-                    continue
-                if kind == "done":
-                    index, worker.index = worker.index, None
-                    worker.count += 1
-                    finished += 1
-                    on_result(index, payload)
-                    if recycle_every and worker.count >= recycle_every:
-                        retire(worker)
-                        if pending:
-                            spawn()
-                        continue
-                feed(worker)  # after "ready" or "done"
-    except BaseException:
-        for worker in live.values():
-            worker.process.terminate()
-        raise
-    finally:
-        for worker in list(live.values()):
-            retire(worker)
-        for process in retired:
-            process.join(timeout=10)
-            if process.is_alive():
-                process.terminate()
-                process.join(timeout=10)
+    _Pool(init, work, items, workers, on_result, on_death, recycle_every, on_progress, name).run()

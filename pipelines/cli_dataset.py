@@ -10,6 +10,9 @@ Every DatasetConfig field is also a flag (``--ground_truth.surface_sigma 0.02``,
 ``--render.pixel_filter gaussian``, ``--render.views.elevation_range -10,60``); the common ones
 have short names (:data:`SHORT_FLAGS`; ``--res N`` sets width and height); ``--config`` reads a
 TOML file of them first.
+
+The data-set modules are imported inside the functions: ``3d43d --help`` imports every command
+module for its help line, and they bring numpy, trimesh and the renderer.
 """
 
 from __future__ import annotations
@@ -18,6 +21,8 @@ import argparse
 from pathlib import Path
 
 from core import configs
+from core.atomic import write_json
+from core.batch import add_executor_arguments, executor_from_args
 from core.errors import InputError
 
 HELP = "build (make), verify (check) and summarize (info) data sets of renders + occupancy ground truth"
@@ -36,11 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                           formatter_class=argparse.RawDescriptionHelpFormatter)
     make.add_argument("--out", required=True, type=Path, help="data set root")
     make.add_argument("--config", type=Path, help="TOML file of DatasetConfig settings (flags override it)")
-    make.add_argument("--workers", type=int, default=1, help="parallel processes or Ray actors (default: 1)")
-    make.add_argument("--executor", choices=("local", "ray"), default="local",
-                      help="where objects are built: local processes, or Ray actors (default: local)")
-    make.add_argument("--ray-address", default=None, metavar="ADDRESS",
-                      help="Ray cluster to join (auto, HOST:PORT); default: start a local Ray instance")
+    add_executor_arguments(make, "built")
     make.add_argument("--shapenet", metavar="PATH", help="ShapeNetCore v1/v2 root (sets source=shapenet, path=PATH)")
     make.add_argument("--meshes", metavar="DIR", help="a folder of meshes as one category (sets source=meshes, path=DIR)")
     configs.add_arguments(make, DatasetConfig)
@@ -77,8 +78,7 @@ def run(args: argparse.Namespace) -> int:
     if args.dataset_command == "make":
         from pipelines.dataset import make_dataset
 
-        summary = make_dataset(resolve_config(args), args.out, workers=args.workers, executor=args.executor,
-                               ray_address=args.ray_address)
+        summary = make_dataset(resolve_config(args), args.out, executor=executor_from_args(args))
         s = summary["seconds"]
         print(f"built {summary['built']}, skipped {summary['skipped']} (already done), failed {summary['failed']}; "
               f"{summary['objects']} objects in {args.out} (id {summary['id']})")
@@ -99,8 +99,6 @@ def run(args: argparse.Namespace) -> int:
             for problem in problems:
                 print(f"{name}: {problem}")
         if args.json:
-            from core.atomic import write_json
-
             write_json(args.json, report)
         bad = sum(1 for k in report if k != "ROOT")
         print(f"{'FAILED' if report else 'ok'}: {bad} objects with problems"

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import time
 import zlib
 from dataclasses import dataclass, field, fields, replace
@@ -24,18 +23,19 @@ from typing import Any, Callable, Literal
 import numpy as np
 import yaml
 
-from core.atomic import atomic_dir, output_lock, remove_stale_temporaries, write_json, write_text
+from core.atomic import atomic_dir, output_lock, write_json, write_text
+from core.batch import Bar, BatchResult, Executor, ObjectRecord, Outcome, Work, as_executor, run_batch
 from core.configs import apply_overrides, config_id, to_dict
 from core.errors import InputError
-from core.workers import run_in_workers
 from render import layout
 from render.groundtruth import GROUND_TRUTH_FILES, GroundTruthConfig, ground_truth_normalized, write_ground_truth
 from render.layout import DATASET_FILE, METADATA_FILE, SPLITS
 from render.meshes import MESH_SUFFIXES
-from render.renderer import RenderConfig, RenderSettings, object_seed
+from render.renderer import RenderConfig, Renderer, RenderSettings, object_seed
 from render.renderer import check_config as check_render_settings
 from render.shapes import CATEGORIES, SYNSETS, generate
 from render.viewpoints import ViewpointConfig
+from render.writer import write_render_outputs
 
 log = logging.getLogger(__name__)
 
@@ -84,17 +84,6 @@ class ObjectTask:
     @property
     def source(self) -> str:
         return self.path if self.path is not None else f"procedural:{self.name}:{self.seed}"
-
-
-@dataclass(frozen=True)
-class Outcome:
-    """What happened to one object: ``error`` None when built; seconds per stage."""
-
-    task: ObjectTask
-    error: str | None
-    timings: dict[str, float] = field(default_factory=dict)
-    warnings: tuple[str, ...] = ()
-    """Missing material or texture files replaced by a fallback colour."""
 
 
 #: bumped whenever the code changes what a config builds (shapes, renderer, samplers, ground
@@ -250,12 +239,13 @@ def object_complete(folder: Path) -> bool:
     return layout.is_complete(folder, required=GROUND_TRUTH_FILES)
 
 
-def build_object(task: ObjectTask, cfg: DatasetConfig, root: Path, renderer: Any) -> Outcome:
-    """Build one object folder atomically; bad input becomes an Outcome with an error."""
-    timings: dict[str, float] = {}
+def build_object(cfg: DatasetConfig, root: Path, renderer: Renderer, task: ObjectTask,
+                 progress: Callable[[int], None] | None = None) -> Outcome[ObjectTask]:
+    """Build one object folder atomically; bad input becomes an Outcome with an error. The payload:
+    seconds per stage (shape, ground_truth, render, write)."""
     seed = object_seed(cfg.seed, task.category, task.model_id)
     if object_complete(layout.object_dir(root, task.category, task.model_id)):  # e.g. a retried task
-        return Outcome(task, None)
+        return Outcome(task, payload={})
     try:
         t0 = time.perf_counter()
         mesh = generate(task.name, task.seed) if task.seed is not None else task.path
@@ -268,8 +258,6 @@ def build_object(task: ObjectTask, cfg: DatasetConfig, root: Path, renderer: Any
         t3 = time.perf_counter()
         timings = {"shape": t1 - t0, "ground_truth": t2 - t1, "render": t3 - t2}
         with atomic_dir(layout.object_dir(root, task.category, task.model_id)) as tmp:
-            from render.writer import write_render_outputs
-
             write_render_outputs(result, tmp)
             write_ground_truth(tmp, gt)
         timings["write"] = time.perf_counter() - t3
@@ -277,71 +265,34 @@ def build_object(task: ObjectTask, cfg: DatasetConfig, root: Path, renderer: Any
         return Outcome(task, str(exc) if exc.path else f"{task.source}: {exc}")
     except Exception as exc:  # a broken object must not end a run over thousands
         return Outcome(task, f"{task.source}: {type(exc).__name__}: {exc}".splitlines()[0])
-    return Outcome(task, None, timings, prepared.warnings)
+    return Outcome(task, None, prepared.warnings, payload=timings)
 
 
-def new_renderer(cfg: DatasetConfig, threads: int = 0) -> Any:
+def new_renderer(cfg: DatasetConfig, threads: int = 0) -> Renderer:
     """A Renderer for ``cfg`` (every object goes through the same scene update, see
     :class:`render.renderer.Renderer`, so renders do not depend on object order or workers)."""
-    from render.renderer import Renderer
-
     return Renderer(render_config(cfg, threads))
 
 
-def _build_in_worker(cfg: DatasetConfig, root: Path, renderer: Any, task: ObjectTask,
-                     progress: Callable[[int], None]) -> Outcome:
-    """:func:`build_object` in a worker process (no per-view progress: the bar counts objects)."""
-    return build_object(task, cfg, root, renderer)
-
-
-def _worker_process_died(todo: list[ObjectTask], index: int, exit_code: int | None) -> Outcome:
-    return Outcome(todo[index], f"{todo[index].source}: worker process died (exit code {exit_code})")
-
-
-def _build_parallel(cfg: DatasetConfig, todo: list[ObjectTask], root: Path, workers: int, report) -> None:
-    """Build in ``workers`` spawned processes; an object whose process dies fails, the process is replaced."""
-    threads = max(1, (os.cpu_count() or 1) // workers)
-    run_in_workers(partial(new_renderer, cfg, threads), partial(_build_in_worker, cfg, root), todo, workers,
-                   on_result=lambda index, outcome: report(outcome), on_death=partial(_worker_process_died, todo))
-
-
-def _build_on_ray(cfg: DatasetConfig, todo: list[ObjectTask], root: Path, workers: int, report,
-                  address: str | None) -> dict[str, int]:
-    """Build on ``workers`` Ray actors (one renderer each), written into ``root`` (a shared filesystem);
-    returns the objects built per Ray node."""
-    from core.ray_executor import run_on_ray
-
-    threads = max(1, (os.cpu_count() or 1) // workers) if address is None else 1
-    return run_on_ray(partial(new_renderer, cfg, threads), partial(_build_in_worker, cfg, root), todo, workers,
-               on_result=lambda index, outcome: report(outcome), on_death=partial(_worker_process_died, todo),
-               address=address)
-
-
-#: Where per-object work runs: this machine's process pool, or a Ray cluster.
-EXECUTORS = ("local", "ray")
-
-
 def make_dataset(cfg: DatasetConfig, root: str | Path, workers: int = 1, progress: bool = True,
-                 executor: str = "local", ray_address: str | None = None) -> dict[str, Any]:
+                 executor: Executor | str = "local", ray_address: str | None = None) -> dict[str, Any]:
     """Build (or resume) the data set of ``cfg`` at ``root``; returns a summary with counts and seconds per stage.
 
-    ``executor``: ``local`` (``workers`` processes here) or ``ray`` (``workers`` Ray actors; a
-    local Ray instance, or the cluster at ``ray_address``, e.g. ``auto``)."""
+    ``executor``: an :class:`~core.batch.Executor`, or its kind: ``local`` (``workers`` processes
+    here) or ``ray`` (``workers`` Ray actors; a local Ray instance, or the cluster at
+    ``ray_address``, e.g. ``auto``)."""
     root = Path(root)
-    if workers < 1:
-        raise InputError(f"workers must be >= 1, got {workers}")
-    if executor not in EXECUTORS:
-        raise InputError(f"unknown executor {executor!r} (choose from {', '.join(EXECUTORS)})")
+    executor = as_executor(executor, workers, ray_address)
     tasks = list_tasks(cfg)
     with output_lock(root, "dataset make"):
-        return _make(cfg, root, tasks, workers, progress, executor, ray_address)
+        ident = _claim_root(cfg, root)
+        batch = build_objects(cfg, root, tasks, executor, progress)
+        _write_splits(root, tasks, cfg)
+        return _summary(root, tasks, ident, batch)
 
 
-def _make(cfg: DatasetConfig, root: Path, tasks: list, workers: int, progress: bool, executor: str = "local",
-          ray_address: str | None = None) -> dict[str, Any]:
-    """:func:`make_dataset`'s work, holding the root's lock."""
-    from tqdm import tqdm
-
+def _claim_root(cfg: DatasetConfig, root: Path) -> str:
+    """Write ``dataset.json`` of ``cfg`` at ``root`` (InputError when it holds another data set); its id."""
     ident = dataset_id(cfg)
     meta_path = root / DATASET_FILE
     if meta_path.is_file():
@@ -349,51 +300,28 @@ def _make(cfg: DatasetConfig, root: Path, tasks: list, workers: int, progress: b
         if old != ident:
             raise InputError(f"folder holds another data set (id {old}, this config {ident}); choose another --out", root)
     write_json(meta_path, {"id": ident, "generator": GENERATOR_VERSION, "config": to_dict(cfg)})
-    for category in sorted({t.category for t in tasks}):
-        remove_stale_temporaries(root / category)
-    todo = [t for t in tasks if not object_complete(layout.object_dir(root, t.category, t.model_id))]
-    failures: list[dict[str, str]] = []
-    warned: list[dict[str, Any]] = []
+    return ident
+
+
+def build_objects(cfg: DatasetConfig, root: Path, tasks: list[ObjectTask], executor: Executor = Executor(),
+                  progress: bool = True) -> BatchResult[ObjectTask]:
+    """Build the objects of ``tasks`` not complete yet at ``root`` (the caller holds its lock)."""
+    work = Work(init=partial(new_renderer, cfg), run=partial(build_object, cfg, root), describe=lambda t: t.source)
+    return run_batch(tasks, work, executor, bar=Bar(desc="dataset", enabled=progress),
+                     complete=lambda t: object_complete(layout.object_dir(root, t.category, t.model_id)),
+                     temporaries=[root / t.category for t in tasks], record=ObjectRecord(root))
+
+
+def _summary(root: Path, tasks: list[ObjectTask], ident: str, batch: BatchResult[ObjectTask]) -> dict[str, Any]:
+    """Counts and seconds per stage (summed over the objects built) of a :func:`make_dataset` call."""
     totals = {"shape": 0.0, "ground_truth": 0.0, "render": 0.0, "write": 0.0}
-    built = 0
-    nodes: dict[str, int] = {}
-    bar = tqdm(total=len(todo), unit="object", desc="dataset", disable=not progress, dynamic_ncols=True)
-
-    def report(outcome: Outcome) -> None:
-        nonlocal built
-        if outcome.warnings:
-            warned.append({"category": outcome.task.category, "model_id": outcome.task.model_id,
-                           "input": outcome.task.source, "warnings": list(outcome.warnings)})
-            bar.write(f"warning: {outcome.task.source}: {'; '.join(outcome.warnings)}")
-        if outcome.error is None:
-            built += 1
-            for k, v in outcome.timings.items():
-                totals[k] += v
-        else:
-            failures.append({"category": outcome.task.category, "model_id": outcome.task.model_id,
-                             "input": outcome.task.source, "error": outcome.error})
-            bar.write(f"error: {outcome.error}")
-        bar.update(1)
-
-    try:
-        if todo and executor == "ray":
-            nodes = _build_on_ray(cfg, todo, root, min(workers, len(todo)), report, ray_address)
-        elif todo and workers == 1:
-            renderer = new_renderer(cfg)
-            for task in todo:
-                report(build_object(task, cfg, root, renderer))
-        elif todo:
-            _build_parallel(cfg, todo, root, min(workers, len(todo)), report)
-    finally:
-        bar.close()
-        layout.update_failures(root, failures, clear=built == len(todo))
-        if warned:
-            layout.update_warnings(root, warned)
-    _write_splits(root, tasks, cfg)
-    done = sum(object_complete(layout.object_dir(root, t.category, t.model_id)) for t in tasks)
-    return {"root": str(root), "id": ident, "objects": done, "built": built, "skipped": len(tasks) - len(todo),
-            "failed": len(failures), "warned": len(warned), "seconds": totals,
-            **({"ray_nodes": nodes} if nodes else {})}
+    for outcome in batch.done:
+        for stage, seconds in (outcome.payload or {}).items():
+            totals[stage] += seconds
+    complete = sum(object_complete(layout.object_dir(root, t.category, t.model_id)) for t in tasks)
+    return {"root": str(root), "id": ident, "objects": complete, "built": len(batch.done), "skipped": batch.skipped,
+            "failed": len(batch.failed), "warned": len(batch.warned), "seconds": totals,
+            **({"ray_nodes": batch.ray_nodes} if batch.ray_nodes else {})}
 
 
 def _write_splits(root: Path, tasks: list[ObjectTask], cfg: DatasetConfig) -> None:

@@ -6,6 +6,9 @@
 Writes DIR/objects.csv, DIR/table.md and DIR/summary.json (see recon/evaluate.py); resumes
 object by object when run again with the same settings. Mesh extraction and metric settings are
 flags too (``--extraction.threshold 0.3``, ``--metrics.n_surface_points 100000``, ...).
+
+The recon modules are imported inside the functions: ``3d43d --help`` imports every command
+module for its help line, and they bring torch.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from core.batch import add_executor_arguments, executor_from_args
 from core.configs import add_arguments as add_config_arguments
 from core.configs import apply_overrides, overrides_from_args
 
@@ -36,13 +40,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoint", choices=("best", "last"), help="checkpoint of each run (default: best)")
     parser.add_argument("--device", help="torch device, or auto (default)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.add_argument("--executor", choices=("local", "ray"), default="local",
-                        help="where objects are evaluated: processes on this machine, or Ray actors (default: local)")
-    parser.add_argument("--workers", type=int, default=2,
-                        help="local: processes on the CPU, sharing its threads (1: this process; a GPU always uses "
-                             "one); ray: actors (default: 2)")
-    parser.add_argument("--ray-address", default=None, metavar="ADDRESS",
-                        help="Ray cluster to join (auto, HOST:PORT); default: start a local Ray instance")
+    add_executor_arguments(parser, "evaluated", default_workers=2, workers_help=(
+        "local: processes on the CPU, sharing its threads (1: this process; a GPU always uses one); "
+        "ray: actors (default: 2)"))
     add_config_arguments(parser, EvaluationConfig, skip=(
         "split", "categories", "views", "viewpoints", "seed", "checkpoint", "device", "save_meshes"))
 
@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
 
     config = config_from_args(args)
     summary = evaluate_runs(args.run, args.data, args.out, config, progress=not args.no_progress,
-                            executor=args.executor, workers=args.workers, ray_address=args.ray_address)
+                            executor=executor_from_args(args))
     failed = 0
     for label, cells in summary["results"].items():
         for count in config.views:

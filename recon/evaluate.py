@@ -35,9 +35,12 @@ import numpy as np
 import torch
 
 from core.atomic import atomic_path, write_json, write_text
+from core.batch import Bar, Executor, Outcome, Work, as_executor, run_batch
 from core.configs import config_id, to_dict
 from core.devices import resolve_device
 from core.errors import InputError
+from recon.batchnorm import load_statistics, recompute_and_save
+from recon.data import ObjectRecord, dataset_id, find_image_folder, list_objects, list_view_files
 from recon.extraction import ExtractionConfig
 from recon.metrics import (
     CHAMFER_L1_TABLE_SCALE,
@@ -51,6 +54,7 @@ from recon.metrics import (
     worst_case_metrics,
 )
 from recon.refinement import RefineEvaluation, Scorer
+from recon.runs import load_model as load_run_model
 from recon.tables import cell_key, markdown_tables, rows_to_csv
 from recon.views import camera_noise, choose_views, parse_regime
 from render import layout
@@ -233,8 +237,6 @@ def evaluate_object(run: RunHandle, record, config: EvaluationConfig, out: Path,
 
 def check_view_counts(records: list, config: EvaluationConfig, image_folder: str) -> None:
     """InputError before any work when an object has fewer stored views than the largest view count."""
-    from recon.data import find_image_folder, list_view_files
-
     wanted = max(config.views)
     for record in records:
         have = len(list_view_files(find_image_folder(record.path, image_folder)))
@@ -292,8 +294,7 @@ def _cached_rows(path: Path, fingerprint: str, config: EvaluationConfig, out: Pa
 
 def load_runs(run_dirs: list[Path], config: EvaluationConfig, device: torch.device, load_model: ModelLoader | None) -> list[RunHandle]:
     """Load every run's model (``recon.runs.load_model`` unless a loader is given)."""
-    if load_model is None:
-        from recon.runs import load_model
+    load_model = load_model or load_run_model
     loaded = [load_model(run_dir, which=config.checkpoint, device=device) for run_dir in run_dirs]
     labels = run_labels(run_dirs, [cfg.model.name for _, cfg, _ in loaded])
     return [RunHandle(label, Path(run_dir), *run) for label, run_dir, run in zip(labels, run_dirs, loaded)]
@@ -310,116 +311,150 @@ def _evaluation_state(run_dirs: list[Path], config: EvaluationConfig, load_model
     runs = load_runs(run_dirs, config, device, load_model)
     for run, path in zip(runs, batch_norm_files):
         if path is not None:
-            from recon.batchnorm import load_statistics
-
             load_statistics(run.model, path, device)
     return runs, device, Scorer(config.refine.settings.variant)
 
 
-def _evaluate_item(config: EvaluationConfig, out: Path, state: tuple, item: tuple, progress) -> list[dict[str, Any]]:
-    """One (run, object) on a Ray actor: its rows (the driver writes the cache)."""
+#: One evaluation item: (index of the run, the object).
+Item = tuple[int, ObjectRecord]
+
+
+def _evaluate_item(config: EvaluationConfig, out: Path, state: tuple, item: Item, progress) -> Outcome[Item]:
+    """One (run, object): its rows as the payload (the driver writes the cache)."""
     runs, device, scorer = state
     run_index, record = item
-    return evaluate_object(runs[run_index], record, config, out, device, scorer)
+    return Outcome(item, payload=evaluate_object(runs[run_index], record, config, out, device, scorer))
 
 
-def evaluate_runs(
-    run_dirs: list[str | Path], data_root: str | Path, out: str | Path, config: EvaluationConfig | None = None,
-    load_model: ModelLoader | None = None, progress: bool = True, executor: str = "local",
-    workers: int = 1, ray_address: str | None = None,
-) -> dict[str, Any]:
-    """Evaluate runs on a data set split and write objects.csv, table.md and summary.json into ``out``.
-
-    ``executor="local"`` with ``workers`` > 1 evaluates the (run, object) pairs in that many spawned
-    processes on the CPU, the machine's PyTorch threads split between them (per object, much of
-    the work (MISE's bookkeeping, marching cubes, surface sampling) runs on one core, so two
-    processes of one thread do more than one of two); on a GPU, or with one object, in this process.
-    ``executor="ray"`` evaluates them on ``workers`` Ray actors (each loads the runs once; the meshes
-    they save go into ``out``, which every node must see). Either way a worker that dies fails only
-    the object it held (worst-case rows, status ``failed``).
-    Returns the summary (as written to summary.json).
-    """
-    from tqdm import tqdm
-
-    from recon.data import dataset_id, list_objects
-
-    config = config or EvaluationConfig()
-    out, data_root = Path(out), Path(data_root)
-    if not run_dirs:
-        raise InputError("give at least one run folder (--run runs/NAME)")
+def select_objects(data_root: Path, config: EvaluationConfig) -> list[ObjectRecord]:
+    """The objects of the split and categories, at most ``max_objects`` per category (the first);
+    InputError when there are none or one has fewer views than the largest view count."""
     records = list_objects(data_root, config.categories, config.split)
     if config.max_objects > 0:
-        per_category: dict[str, int] = {}
+        taken: dict[str, int] = {}
         kept = []
         for record in records:
-            per_category[record.category] = per_category.get(record.category, 0) + 1
-            if per_category[record.category] <= config.max_objects:
+            taken[record.category] = taken.get(record.category, 0) + 1
+            if taken[record.category] <= config.max_objects:
                 kept.append(record)
         records = kept
     if not records:
         raise InputError(f"no objects in split {config.split!r}", data_root)
     check_view_counts(records, config, image_folder="auto")
-    if executor not in ("local", "ray"):
-        raise InputError(f"unknown executor {executor!r} (choose from local, ray)")
-    device = resolve_device(config.device, "evaluation.device")
-    runs = load_runs([Path(r) for r in run_dirs], config, device, load_model)
-    done: dict[tuple[int, int], list[dict[str, Any]]] = {}
-    todo: list[tuple[int, int]] = []
-    fingerprints = [_fingerprint(config, run) for run in runs]
+    return records
 
-    def cache_path(r: int, k: int) -> Path:
-        return out / "objects" / label_folder(runs[r].label) / records[k].category / f"{records[k].model_id}.json"
 
-    for r in range(len(runs)):
-        for k in range(len(records)):
-            cached = _cached_rows(cache_path(r, k), fingerprints[r], config, out)
-            if cached is None:
-                todo.append((r, k))
-            else:
-                done[(r, k)] = cached
-    reused = len(done)
-    with tqdm(total=len(todo), desc="evaluate", unit="object", disable=not progress) as bar:
-        def store(r: int, k: int, object_rows: list[dict[str, Any]]) -> None:
-            write_json(cache_path(r, k), {"fingerprint": fingerprints[r], "rows": object_rows})
-            done[(r, k)] = object_rows
-            bar.update()
+@dataclass
+class _Evaluation:
+    """One :func:`evaluate_runs` call: the runs, objects and where their rows are cached."""
 
-        items = [(r, records[k]) for r, k in todo]
-        processes = min(max(1, workers), len(todo)) if device.type == "cpu" else 1
-        bn_files: tuple[Path | None, ...] = ()
-        if todo and config.batch_norm_batches:
-            from recon.batchnorm import recompute_and_save
+    runs: list[RunHandle]
+    records: list[ObjectRecord]
+    config: EvaluationConfig
+    out: Path
+    fingerprints: list[str] = field(default_factory=list)
+    """Per run: what its rows depend on (:func:`_fingerprint`)."""
+    rows: dict[tuple[int, str, str], list[dict[str, Any]]] = field(default_factory=dict)
+    """(run index, category, model id) -> rows, from the cache or just evaluated."""
 
-            bn_files = tuple(recompute_and_save(run.model, run.config, config.batch_norm_batches,
-                                                out / "batch-norm" / f"{label_folder(run.label)}.pt", device)
-                             for run in runs)
-        common = {"on_result": lambda i, object_rows: store(*todo[i], object_rows),
-                  "on_death": lambda i, code: failed_rows(runs[todo[i][0]].label, records[todo[i][1]], config,
-                                                          f"evaluation worker died (exit code {code})")}
-        if executor == "ray" and todo:
-            from core.ray_executor import run_on_ray
+    def __post_init__(self) -> None:
+        self.fingerprints = [_fingerprint(self.config, run) for run in self.runs]
 
-            run_on_ray(partial(_evaluation_state, [Path(d) for d in run_dirs], config, load_model, 0, bn_files),
-                       partial(_evaluate_item, config, out), items, max(1, workers), address=ray_address, **common)
-        elif processes > 1:
-            from core.workers import run_in_workers
+    def cache_path(self, run: int, record: ObjectRecord) -> Path:
+        return self.out / "objects" / label_folder(self.runs[run].label) / record.category / f"{record.model_id}.json"
 
-            threads = max(1, torch.get_num_threads() // processes)
-            run_in_workers(partial(_evaluation_state, [Path(d) for d in run_dirs], config, load_model, threads, bn_files),
-                           partial(_evaluate_item, config, out), items, processes, name="evaluation", **common)
-        else:
-            scorer = Scorer(config.refine.settings.variant)
-            for r, k in todo:
-                bar.set_postfix_str(f"{runs[r].label} {records[k].category}/{records[k].model_id}")
-                store(r, k, evaluate_object(runs[r], records[k], config, out, device, scorer))
-    rows = [row for r in range(len(runs)) for k in range(len(records)) for row in done[(r, k)]]
+    def pending(self) -> list[Item]:
+        """The (run, object) pairs without cached rows of the same settings; the others' rows are kept."""
+        todo = []
+        for r in range(len(self.runs)):
+            for record in self.records:
+                cached = _cached_rows(self.cache_path(r, record), self.fingerprints[r], self.config, self.out)
+                if cached is None:
+                    todo.append((r, record))
+                else:
+                    self.rows[(r, record.category, record.model_id)] = cached
+        return todo
+
+    def store(self, outcome: Outcome[Item]) -> None:
+        """Cache an item's rows (worst-case rows when its worker died) as soon as it is done."""
+        r, record = outcome.item
+        rows = outcome.payload if outcome.error is None else failed_rows(self.runs[r].label, record, self.config,
+                                                                          outcome.error)
+        write_json(self.cache_path(r, record), {"fingerprint": self.fingerprints[r], "rows": rows})
+        self.rows[(r, record.category, record.model_id)] = rows
+
+    def describe(self, item: Item) -> str:
+        return f"{self.runs[item[0]].label} {item[1].category}/{item[1].model_id}"
+
+    def all_rows(self) -> list[dict[str, Any]]:
+        return [row for r in range(len(self.runs)) for record in self.records
+                for row in self.rows[(r, record.category, record.model_id)]]
+
+
+def _batch_norm_files(runs: list[RunHandle], config: EvaluationConfig, out: Path, device: torch.device) -> tuple:
+    """Recompute each run's batch-norm statistics (when asked) in place and save them for the workers."""
+    if not config.batch_norm_batches:
+        return ()
+    return tuple(recompute_and_save(run.model, run.config, config.batch_norm_batches,
+                                    out / "batch-norm" / f"{label_folder(run.label)}.pt", device) for run in runs)
+
+
+def _dispatch(evaluation: _Evaluation, todo: list[Item], run_dirs: list[Path], load_model: ModelLoader | None,
+              device: torch.device, executor: Executor, progress: bool) -> None:
+    """Evaluate the pending items with ``executor`` (on a GPU, local work stays in this process)."""
+    config, out = evaluation.config, evaluation.out
+    if executor.kind == "local" and device.type != "cpu":
+        executor = dataclasses.replace(executor, workers=1)
+    bn_files = _batch_norm_files(evaluation.runs, config, out, device) if todo else ()
+    work = Work(init=partial(_evaluation_state, run_dirs, config, load_model, batch_norm_files=bn_files),
+                run=partial(_evaluate_item, config, out), describe=evaluation.describe, process="evaluation worker",
+                state=(evaluation.runs, device, Scorer(config.refine.settings.variant)), cores=torch.get_num_threads())
+    run_batch(todo, work, executor, bar=Bar(desc="evaluate", enabled=progress), on_outcome=evaluation.store)
+
+
+def _write_outputs(evaluation: _Evaluation, data_root: Path, reused: int) -> dict[str, Any]:
+    """objects.csv, table.md and summary.json of every row; returns the summary."""
+    rows = evaluation.all_rows()
     names = layout.category_names(data_root)
-    summary = summarize(rows, runs, config, dataset_id(data_root, records), names)
+    summary = summarize(rows, evaluation.runs, evaluation.config, dataset_id(data_root, evaluation.records), names)
     summary["reused_objects"] = reused
-    write_text(out / "objects.csv", rows_to_csv(rows))
-    write_text(out / "table.md", markdown_tables(summary, config, names))
-    write_json(out / "summary.json", summary)
+    write_text(evaluation.out / "objects.csv", rows_to_csv(rows))
+    write_text(evaluation.out / "table.md", markdown_tables(summary, evaluation.config, names))
+    write_json(evaluation.out / "summary.json", summary)
     return summary
+
+
+def evaluate_runs(
+    run_dirs: list[str | Path], data_root: str | Path, out: str | Path, config: EvaluationConfig | None = None,
+    load_model: ModelLoader | None = None, progress: bool = True, executor: Executor | str = "local",
+    workers: int = 1, ray_address: str | None = None,
+) -> dict[str, Any]:
+    """Evaluate runs on a data set split and write objects.csv, table.md and summary.json into ``out``.
+
+    Steps: select the objects, find the (run, object) pairs not cached yet, evaluate them through
+    :func:`core.batch.run_batch` (each cached as soon as it is done), write the outputs.
+    ``executor`` (an :class:`~core.batch.Executor`, or its kind with ``workers`` and ``ray_address``):
+    ``local`` with ``workers`` > 1 evaluates the pairs in that many spawned processes on the CPU,
+    the machine's PyTorch threads split between them (per object, much of the work (MISE's
+    bookkeeping, marching cubes, surface sampling) runs on one core, so two processes of one
+    thread do more than one of two); on a GPU, or with one object, in this process. ``ray``
+    evaluates them on ``workers`` Ray actors (each loads the runs once; the meshes they save go
+    into ``out``, which every node must see). Either way a worker that dies fails only the object
+    it held (worst-case rows, status ``failed``). Returns the summary (as written to summary.json).
+    """
+    config = config or EvaluationConfig()
+    executor = as_executor(executor, workers, ray_address)
+    out, data_root = Path(out), Path(data_root)
+    if not run_dirs:
+        raise InputError("give at least one run folder (--run runs/NAME)")
+    run_dirs = [Path(r) for r in run_dirs]
+    records = select_objects(data_root, config)
+    device = resolve_device(config.device, "evaluation.device")
+    evaluation = _Evaluation(load_runs(run_dirs, config, device, load_model), records, config, out)
+    todo = evaluation.pending()
+    reused = len(evaluation.rows)
+    _dispatch(evaluation, todo, run_dirs, load_model, device, executor, progress)
+    return _write_outputs(evaluation, data_root, reused)
 
 
 # ---------------------------------------------------------------------------------------------

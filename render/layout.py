@@ -8,14 +8,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from core.batch import FAILURES_FILE, WARNINGS_FILE  # noqa: F401  (the batch runner writes them at a root)
+from core.errors import InputError
+
 #: Per-view file folders and suffixes of an object folder.
 VIEW_FILES = {"img": ".png", "mask": ".png", "depth": ".npz", "normal": ".npz"}
 #: Per-object camera files.
 CAMERA_FILES = ("img/cameras.npz", "cameras.json", "transforms.json")
-#: Written at a data set root when some objects failed.
-FAILURES_FILE = "failures.json"
-#: Written at a data set root when some objects were rendered with warnings (fallback materials, face budget).
-WARNINGS_FILE = "warnings.json"
 #: A data set root's config and content id (``{"id", "generator", "config"}``).
 DATASET_FILE = "dataset.json"
 #: A data set root's category names, as OccNet: ``{folder: {id: folder, name: "name[,alias...]"}}``.
@@ -71,8 +70,6 @@ def read_metadata(root: str | Path) -> dict[str, list[str]]:
     name); empty when the file is absent; InputError when it is not valid YAML."""
     import yaml
 
-    from core.errors import InputError
-
     path = Path(root) / METADATA_FILE
     if not path.is_file():
         return {}
@@ -96,8 +93,6 @@ def category_names(root: str | Path) -> dict[str, str]:
 
 def read_dataset_meta(root: str | Path) -> dict:
     """``dataset.json`` of a data set root (empty when absent); InputError when not valid JSON."""
-    from core.errors import InputError
-
     path = Path(root) / DATASET_FILE
     if not path.is_file():
         return {}
@@ -138,35 +133,3 @@ def list_objects(root: str | Path) -> list[tuple[str, str, Path]]:
         for model in sorted(p for p in category.iterdir() if p.is_dir() and not p.name.startswith(".")):
             found.append((category.name, model.name, model))
     return found
-
-
-def update_warnings(root: str | Path, warnings: list[dict]) -> int:
-    """Merge ``warnings`` (``{"category", "model_id", "input", "warnings": [...]}``) into
-    ``<root>/warnings.json``, one entry per object (a later run's entry replaces an earlier one);
-    returns the number of objects listed."""
-    from core.atomic import write_json
-
-    path = Path(root) / WARNINGS_FILE
-    entries: dict[tuple[str, str], dict] = {}
-    if path.is_file():
-        try:
-            entries = {(e["category"], e["model_id"]): e for e in json.loads(path.read_text())}
-        except (ValueError, KeyError, TypeError):
-            entries = {}  # a damaged list is rebuilt from this run
-    entries.update({(w["category"], w["model_id"]): w for w in warnings})
-    if entries:
-        write_json(path, [entries[k] for k in sorted(entries)])
-    return len(entries)
-
-
-def update_failures(root: str | Path, failures: list[dict], clear: bool) -> None:
-    """Write ``<root>/failures.json`` (sorted by category, model id) when there are failures;
-    remove a stale one when ``clear`` (every object of this run is now done)."""
-    from core.atomic import write_json
-
-    path = Path(root) / FAILURES_FILE
-    if failures:
-        write_json(path, sorted(failures, key=lambda f: (f["category"], f["model_id"])))
-    elif clear:
-        path.unlink(missing_ok=True)
-

@@ -57,7 +57,7 @@ def _kill_group_at_result(count: int) -> None:
 
         return original(init, work, items, n_workers, counting, *args, **kwargs)
 
-    workers.run_in_workers = run_in_workers  # before pipelines.dataset imports it
+    workers.run_in_workers = run_in_workers  # before core.batch imports it
 
 
 def main(argv: list[str]) -> int:

@@ -1,0 +1,64 @@
+"""Render meshes into OccNet-style object folders: :func:`render_meshes` (the library side of
+``3d43d render``; the batch mechanics are :mod:`core.batch`'s).
+
+Each object is written atomically and skipped once complete, so a killed run resumes; a bad mesh
+is an error outcome (listed in ``<out>/failures.json``), never the end of the run.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from functools import partial
+from pathlib import Path
+from typing import Callable
+
+from core.batch import Bar, BatchResult, Executor, ObjectRecord, Outcome, Work, WriteLater, run_batch
+from core.errors import InputError
+from render import layout
+from render.meshes import MeshSource
+from render.renderer import RenderConfig, Renderer, object_seed
+from render.viewpoints import load_poses
+from render.writer import write_object_folder
+
+
+def new_renderer(cfg: RenderConfig, threads: int = 0) -> Renderer:
+    """A Renderer of ``cfg``; ``threads`` (a worker's share of the cores) unless ``cfg`` sets them."""
+    return Renderer(replace(cfg, threads=cfg.threads or threads))
+
+
+def object_folder(out: Path, source: MeshSource) -> Path:
+    return layout.object_dir(out, source.category, source.model_id)
+
+
+def render_object(out: Path, renderer: Renderer, source: MeshSource,
+                  on_view: Callable[[int], None]) -> Outcome[MeshSource] | WriteLater[MeshSource]:
+    """Render one object (``on_view(1)`` per view); its files are left to write (atomically) by the
+    runner. Bad input becomes an Outcome error."""
+    if layout.is_complete(object_folder(out, source)):  # e.g. a retried Ray task
+        return Outcome(source)
+    seed = object_seed(renderer.config.seed, source.category, source.model_id)
+    try:
+        result = renderer.render(source.path, seed=seed, on_view=lambda k: on_view(1))
+    except InputError as exc:
+        return Outcome(source, str(exc) if exc.path else f"{source.path}: {exc}")
+    except Exception as exc:  # a broken mesh must not end a run over thousands of objects
+        return Outcome(source, f"{source.path}: {type(exc).__name__}: {exc}".splitlines()[0])
+    return WriteLater(Outcome(source, None, result.warnings),
+                      partial(write_object_folder, result, object_folder(out, source)), str(source.path))
+
+
+def views_per_object(cfg: RenderConfig) -> int:
+    """Views every object gets (the progress bar's units per object)."""
+    return len(load_poses(cfg.views.poses_file)) if cfg.views.kind == "poses" else cfg.views.count
+
+
+def render_meshes(cfg: RenderConfig, sources: list[MeshSource], out: Path, executor: Executor = Executor(),
+                  progress: bool = True, renderer: Renderer | None = None) -> BatchResult[MeshSource]:
+    """Render what is not complete yet of ``sources`` into the data set root ``out`` with
+    ``executor`` (the caller holds ``out``'s lock); failures.json / warnings.json are kept there.
+    ``renderer``: a Renderer of ``cfg`` to reuse when the work runs in this process."""
+    work = Work(init=partial(new_renderer, cfg), run=partial(render_object, out), describe=lambda s: str(s.path),
+                process="render worker", state=renderer)
+    return run_batch(sources, work, executor, bar=Bar(unit="view", per_item=views_per_object(cfg), enabled=progress),
+                     complete=lambda s: layout.is_complete(object_folder(out, s)),
+                     temporaries=[out / s.category for s in sources], record=ObjectRecord(out))
