@@ -16,6 +16,10 @@ Viewpoint regimes (``viewpoints``) and camera noise: :mod:`recon.views`.
 With ``reprojection`` every prediction is also scored against its input views (``reproj_iou``,
 ``reproj_depth``), and ``refine.variants`` add a refined row per prediction
 (:mod:`recon.refinement`).
+
+:mod:`recon.runs`, :mod:`recon.data` and :mod:`recon.batchnorm` (the models, torchvision, the
+ground-truth readers) are imported inside the functions that use them, not with this module:
+``3d43d evaluate --help`` imports it for :class:`EvaluationConfig`.
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ import time
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 import torch
@@ -39,8 +43,6 @@ from core.batch import Bar, Executor, Outcome, Work, as_executor, run_batch
 from core.configs import config_id, to_dict
 from core.devices import resolve_device
 from core.errors import InputError
-from recon.batchnorm import load_statistics, recompute_and_save
-from recon.data import ObjectRecord, dataset_id, find_image_folder, list_objects, list_view_files
 from recon.extraction import ExtractionConfig
 from recon.metrics import (
     CHAMFER_L1_TABLE_SCALE,
@@ -54,10 +56,12 @@ from recon.metrics import (
     worst_case_metrics,
 )
 from recon.refinement import RefineEvaluation, Scorer
-from recon.runs import load_model as load_run_model
 from recon.tables import cell_key, markdown_tables, rows_to_csv
 from recon.views import camera_noise, choose_views, parse_regime
 from render import layout
+
+if TYPE_CHECKING:
+    from recon.data import ObjectRecord
 
 logger = logging.getLogger(__name__)
 
@@ -237,6 +241,8 @@ def evaluate_object(run: RunHandle, record, config: EvaluationConfig, out: Path,
 
 def check_view_counts(records: list, config: EvaluationConfig, image_folder: str) -> None:
     """InputError before any work when an object has fewer stored views than the largest view count."""
+    from recon.data import find_image_folder, list_view_files
+
     wanted = max(config.views)
     for record in records:
         have = len(list_view_files(find_image_folder(record.path, image_folder)))
@@ -294,7 +300,8 @@ def _cached_rows(path: Path, fingerprint: str, config: EvaluationConfig, out: Pa
 
 def load_runs(run_dirs: list[Path], config: EvaluationConfig, device: torch.device, load_model: ModelLoader | None) -> list[RunHandle]:
     """Load every run's model (``recon.runs.load_model`` unless a loader is given)."""
-    load_model = load_model or load_run_model
+    if load_model is None:
+        from recon.runs import load_model  # lazy: see the module's last paragraph
     loaded = [load_model(run_dir, which=config.checkpoint, device=device) for run_dir in run_dirs]
     labels = run_labels(run_dirs, [cfg.model.name for _, cfg, _ in loaded])
     return [RunHandle(label, Path(run_dir), *run) for label, run_dir, run in zip(labels, run_dirs, loaded)]
@@ -311,12 +318,14 @@ def _evaluation_state(run_dirs: list[Path], config: EvaluationConfig, load_model
     runs = load_runs(run_dirs, config, device, load_model)
     for run, path in zip(runs, batch_norm_files):
         if path is not None:
+            from recon.batchnorm import load_statistics
+
             load_statistics(run.model, path, device)
     return runs, device, Scorer(config.refine.settings.variant)
 
 
 #: One evaluation item: (index of the run, the object).
-Item = tuple[int, ObjectRecord]
+Item = tuple[int, "ObjectRecord"]
 
 
 def _evaluate_item(config: EvaluationConfig, out: Path, state: tuple, item: Item, progress) -> Outcome[Item]:
@@ -329,6 +338,8 @@ def _evaluate_item(config: EvaluationConfig, out: Path, state: tuple, item: Item
 def select_objects(data_root: Path, config: EvaluationConfig) -> list[ObjectRecord]:
     """The objects of the split and categories, at most ``max_objects`` per category (the first);
     InputError when there are none or one has fewer views than the largest view count."""
+    from recon.data import list_objects
+
     records = list_objects(data_root, config.categories, config.split)
     if config.max_objects > 0:
         taken: dict[str, int] = {}
@@ -349,12 +360,16 @@ class _Evaluation:
     """One :func:`evaluate_runs` call: the runs, objects and where their rows are cached."""
 
     runs: list[RunHandle]
+    """The loaded runs (in this process)."""
     records: list[ObjectRecord]
+    """The selected objects."""
     config: EvaluationConfig
+    """The evaluation settings."""
     out: Path
-    fingerprints: list[str] = field(default_factory=list)
+    """The output folder (``objects/`` holds the cache)."""
+    fingerprints: list[str] = field(init=False)
     """Per run: what its rows depend on (:func:`_fingerprint`)."""
-    rows: dict[tuple[int, str, str], list[dict[str, Any]]] = field(default_factory=dict)
+    rows: dict[tuple[int, str, str], list[dict[str, Any]]] = field(default_factory=dict, init=False)
     """(run index, category, model id) -> rows, from the cache or just evaluated."""
 
     def __post_init__(self) -> None:
@@ -395,6 +410,8 @@ def _batch_norm_files(runs: list[RunHandle], config: EvaluationConfig, out: Path
     """Recompute each run's batch-norm statistics (when asked) in place and save them for the workers."""
     if not config.batch_norm_batches:
         return ()
+    from recon.batchnorm import recompute_and_save
+
     return tuple(recompute_and_save(run.model, run.config, config.batch_norm_batches,
                                     out / "batch-norm" / f"{label_folder(run.label)}.pt", device) for run in runs)
 
@@ -414,6 +431,8 @@ def _dispatch(evaluation: _Evaluation, todo: list[Item], run_dirs: list[Path], l
 
 def _write_outputs(evaluation: _Evaluation, data_root: Path, reused: int) -> dict[str, Any]:
     """objects.csv, table.md and summary.json of every row; returns the summary."""
+    from recon.data import dataset_id
+
     rows = evaluation.all_rows()
     names = layout.category_names(data_root)
     summary = summarize(rows, evaluation.runs, evaluation.config, dataset_id(data_root, evaluation.records), names)
