@@ -32,7 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pipelines.report import build_report, headline, load_results
+    from pipelines.records import headline, load_results
+    from pipelines.report import build_report
 
     if not args.differences and (args.without or args.metric != "iou"):
         raise InputError("--without and --metric go with --differences")
@@ -61,7 +62,7 @@ def differences_lines(study_dirs: list[Path], without: str = "", metric: str = "
     """Markdown: every study's paired model differences, then (several studies) those of the
     per-object mean over them, optionally without some categories."""
     from pipelines.differences import differences_section, pooled_records, without_categories
-    from pipelines.report import load_results
+    from pipelines.records import load_results
 
     dropped = [c for c in without.split(",") if c]
     runs = []
@@ -88,7 +89,7 @@ def differences_lines(study_dirs: list[Path], without: str = "", metric: str = "
 
 def headline_text(table: dict[str, dict[str, float]], metric: str = "IoU") -> str:
     """A small terminal table: rows = evaluation cells, columns = models."""
-    from pipelines.report import model_label, ordered_models
+    from pipelines.records import model_label, ordered_models
 
     models = ordered_models({m for row in table.values() for m in row})
     width = max([len(k) for k in table] + [10])

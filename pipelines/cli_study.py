@@ -62,7 +62,7 @@ def summary_text(records: list[dict[str, Any]]) -> str:
     """The end-of-study summary: mean IoU per cell and model, for unseen and for seen categories,
     each only when the study evaluated such objects (a seen-categories study has no unseen table)."""
     from pipelines.cli_report import headline_text
-    from pipelines.report import headline
+    from pipelines.records import headline
 
     parts = []
     for seen, title in ((False, "Unseen categories"), (True, "Seen categories")):

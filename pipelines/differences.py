@@ -5,7 +5,7 @@ Two models evaluated on the same test objects differ, in a report's mean row, by
     Δ = (1 / C) · Σ_c (1 / n_c) · Σ_{o ∈ c} (a_o − b_o)
 
 (the mean over categories of the per-category mean of per-object differences; the paper's
-convention, :func:`pipelines.report.category_means`).  Its 95% interval comes from a paired,
+convention, :func:`pipelines.records.category_means`).  Its 95% interval comes from a paired,
 stratified bootstrap: the test objects of each category are drawn again with replacement, the
 same draw for both models, and Δ recomputed.  It answers "would other test objects of the same
 categories order these models the same way?".  It does **not** cover training noise: another
@@ -28,8 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from core.errors import InputError
-from pipelines.report import METRIC_LABELS, Cell, cell_values, cells, model_label, ordered_models
-from recon.refinement import base_label
+from pipelines.records import METRIC_LABELS, cell_values, cells, model_label, ordered_models
+from recon.records import Cell, base_label
 
 
 #: bootstrap draws of every interval a report shows

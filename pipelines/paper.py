@@ -20,8 +20,11 @@ from dataclasses import dataclass
 from functools import cached_property
 
 from core.errors import InputError
+from pipelines.records import category_means, model_label
 from recon.config import MODEL_SPECS, MODELS
 from recon.metrics import CHAMFER_L1_TABLE_SCALE
+from recon.records import ALL_VIEWS, Cell
+from recon.refinement import spearman
 
 #: displayed value = scale × raw value (the study's results.json holds raw values).
 TABLE_SCALES: dict[str, float] = {"chamfer_l1": CHAMFER_L1_TABLE_SCALE}
@@ -205,7 +208,7 @@ METRIC_TITLES: dict[str, str] = {
     "normal_consistency": "NC ↑", "fscore": "F-score ↑",
 }
 #: the viewpoint regime of the paper's protocol (views drawn from all of an object's renders).
-PAPER_REGIME = "all"
+PAPER_REGIME = ALL_VIEWS
 
 
 def _fmt(value: float | None, metric: str) -> str:
@@ -215,8 +218,6 @@ def _fmt(value: float | None, metric: str) -> str:
 
 
 def _ranking(means: dict[str, float]) -> str:
-    from pipelines.report import model_label
-
     order = sorted((m for m in means if means[m] == means[m]), key=lambda m: -means[m])
     return " > ".join(model_label(m) for m in order)
 
@@ -232,8 +233,6 @@ def study_means(records: list[dict], table: PaperTable, metrics: tuple[str, ...]
     """The study's side of one paper cell: ``(shared categories, {metric: {category: {model: mean}}},
     {metric: {model: mean over the shared categories}})``. The cell is ``table.views`` views of the
     ``all`` regime, seen or unseen objects as the table's; a model missing a shared category has no mean."""
-    from pipelines.report import Cell, category_means
-
     cell = Cell(table.views, PAPER_REGIME)
     per_category = {m: category_means(records, m, cell, table.seen) for m in metrics}
     shared = [c for c in sorted(per_category[metrics[0]]) if not table.categories or c in table.categories]
@@ -253,9 +252,6 @@ def comparison_lines(records: list[dict], table: PaperTable) -> list[str]:
     the table's. Means are over the categories both have (each category once, the paper's
     convention); the paper's printed mean is used where it covers exactly those categories.
     """
-    from pipelines.report import model_label
-    from recon.refinement import spearman
-
     shared, ours, our_means = study_means(records, table, table.metrics)
     models = [m for m in compared_models(table) if any(m in row for row in ours[table.metrics[0]].values())]
     title = f"### {table.title}"
@@ -340,8 +336,6 @@ def summary_lines(studies: list[tuple[str, dict]], metrics: tuple[str, ...] = ("
     each study's own ``paper_tables`` say which cells it has (``paper_tables``: the same ones for
     every study instead). A cell or model the study lacks is left out; means are over the
     categories both have, as in :func:`comparison_lines`."""
-    from pipelines.report import model_label
-
     lines = ["| study | paper cell | model | " + " | ".join(f"{METRIC_TITLES[m]} ours | paper" for m in metrics) + " |",
              "|---|---|---|" + "---:|---:|" * len(metrics)]
     for label, results in studies:

@@ -1,25 +1,33 @@
 """A study report's plots (matplotlib, Agg backend; PNGs written atomically).
 
 Every plotted value is the number a report's mean row shows (the mean over categories of the
-per-category mean, :func:`pipelines.report.category_means`), so a plot and its table never
+per-category mean, :func:`pipelines.records.category_means`), so a plot and its table never
 disagree; error bars are that mean's 95% stratified bootstrap interval over test objects
 (:func:`pipelines.differences.mean_interval`).
 """
 
 from __future__ import annotations
 
+import re
 from collections import defaultdict
 from pathlib import Path
 
 from core.atomic import atomic_path
 from pipelines.differences import mean_interval
-from pipelines.report import METRIC_LABELS, Cell, category_means, cells, model_label, ordered_models, slug
+from pipelines.records import METRIC_LABELS, category_means, cells, model_label, ordered_models
+from recon.records import ALL_VIEWS, Cell, base_label
+
+
+def slug(text: str) -> str:
+    """``text`` as a plot's file-name part (runs of other characters become ``-``; the names
+    committed reports link to)."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "-", text).strip("-") or "default"
 
 
 def write_plots(records: list[dict], study_dir: Path) -> list[tuple[str, Path]]:
     """Every plot of a report under ``study_dir/plots``: ``(title, path)`` in report order."""
     plots: list[tuple[str, Path]] = []
-    for regime in sorted({str(r.get("viewpoints", "default")) for r in records}):
+    for regime in sorted({Cell.of(r).viewpoints for r in records}):
         for metric in ("iou", "fscore"):
             path = study_dir / "plots" / f"{metric}_vs_views_{slug(regime)}.png"
             if plot_metric_vs_views(records, metric, path, regime):
@@ -31,13 +39,13 @@ def write_plots(records: list[dict], study_dir: Path) -> list[tuple[str, Path]]:
     return plots
 
 
-def plot_metric_vs_views(records: list[dict], metric: str, path: Path, viewpoints: str = "default") -> bool:
+def plot_metric_vs_views(records: list[dict], metric: str, path: Path, viewpoints: str = ALL_VIEWS) -> bool:
     """A metric's mean row against the number of views: one line per model, with its 95%
     interval as error bars, in a seen and an unseen panel (those the records have).
 
     Returns False (and writes nothing) when the regime has fewer than two view counts.
     """
-    recs = [r for r in records if str(r.get("viewpoints", "default")) == viewpoints]
+    recs = [r for r in records if Cell.of(r).viewpoints == viewpoints]
     view_counts = sorted({int(r["views"]) for r in recs})
     if len(view_counts) < 2:
         return False
@@ -74,8 +82,6 @@ def plot_metric_vs_views(records: list[dict], metric: str, path: Path, viewpoint
 
 def _line_styles(models: list[str]) -> dict[str, dict]:
     """A colour per base model; its refinement variants share it, dashed, then dotted."""
-    from recon.refinement import base_label
-
     colours = {base: f"C{k % 10}" for k, base in enumerate(dict.fromkeys(base_label(m) for m in models))}
     dashes = ("-", "--", ":", "-.")
     styles, drawn = {}, defaultdict(int)

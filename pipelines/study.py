@@ -8,7 +8,7 @@ runs what is not cached yet and writes ``results.json`` and the report.  Folders
     <cache>/train/<model>-<id>/run/    training runs, shared by every study with the same training
                                        config and data set (a refinement study reuses the models
                                        of the unseen-categories study)
-    <cache>/evaluate/<model>-<cell>-<id>/   one evaluation per model × grid cell, shared by every
+    <cache>/evaluate/<model>-<cell>-<id>/   (cell: :attr:`recon.records.Cell.name`) one evaluation per model × grid cell, shared by every
                                        study that evaluates the same run on the same objects in the
                                        same way (a re-run of unseen-categories reuses the gap
                                        sweep's baseline evaluations)
@@ -20,7 +20,6 @@ moving those folders into ``<cache>/evaluate/`` lets the next run reuse them (id
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import datetime as _dt
 import logging
@@ -33,8 +32,14 @@ from typing import Any
 from core.atomic import write_json
 from core.configs import apply_overrides, to_dict
 from core.errors import InputError
+from pipelines.figures import qualitative_figures
+from pipelines.provenance import code_commit, machine, stage_times
+from pipelines.report import build_report
 from pipelines.stages import Stage
 from pipelines.study_config import ExecutorConfig, StudyConfig
+from recon.metrics import HEADLINE_FSCORE, MESH_METRIC_COLUMNS, POSE_COLUMNS, REPROJECTION_COLUMNS, TIMING_COLUMNS, fscore_column
+from recon.records import Cell, EvaluationRow, Status, refined_label
+from recon.tables import read_csv_rows
 from recon.views import NOISE_DRAWS, base_regime
 
 log = logging.getLogger(__name__)
@@ -102,7 +107,7 @@ def plan_study(cfg: StudyConfig, out: str | Path, cache: str | Path) -> StudyPla
         for views in ev.views:
             for viewpoints in ev.viewpoints:
                 eval_cfg = dataclasses.replace(ev, views=(views,), viewpoints=(viewpoints,))
-                cell = f"{views}v-{viewpoints.replace(':', '_')}"
+                cell = Cell(views, viewpoints).name
                 inputs = {
                     "train": train.stage.id, "dataset": eval_dataset.id,
                     "evaluation": to_dict(dataclasses.replace(eval_cfg, device="auto", save_meshes=False)),
@@ -259,46 +264,50 @@ def _evaluate(plan: EvalPlan, root: Path, run_dir: Path, data_root: Path, catego
     return plan.stage.folder(root)
 
 
-def _read_rows(folder: Path) -> list[dict[str, Any]]:
-    with open(folder / "objects.csv", newline="") as fh:
-        return list(csv.DictReader(fh))
-
-
-def _number(value: str) -> float:
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        return float("nan")
-
-
 def collect_records(plan: StudyPlan, data_root: Path, seen: set[str]) -> list[dict[str, Any]]:
     """Per-object rows of every evaluation stage, as results.json records."""
-    from recon.metrics import (HEADLINE_FSCORE, MESH_METRIC_COLUMNS, POSE_COLUMNS, REPROJECTION_COLUMNS, TIMING_COLUMNS,
-                               fscore_column)
     from render import layout
 
     names = layout.category_names(data_root)
     headline_column = fscore_column(plan.cfg.evaluation.metrics.fscore_thresholds[0])
-    metric_keys = set(MESH_METRIC_COLUMNS + REPROJECTION_COLUMNS + POSE_COLUMNS + TIMING_COLUMNS)
     records = []
     for ev in plan.evals:
-        for row in _read_rows(ev.stage.folder(plan.cache)):
-            _, refined, variant = row["run"].partition("+refine-")
-            rec: dict[str, Any] = {
-                "model": f"{ev.model}+refine-{variant}" if refined else ev.model, "category": names.get(row["category"], row["category"]),
-                "object": row["model_id"], "seen": row["category"] in seen,
-                "views": int(row["views"]), "viewpoints": row["viewpoints"],
-                "failed": row["status"] != "ok", "status": row["status"],
-            }
-            for key, value in row.items():
-                if key in metric_keys or key.startswith("fscore"):
-                    rec[key] = _number(value)
-            if HEADLINE_FSCORE not in rec:  # rows of older code: the same rule, the first threshold
-                rec[HEADLINE_FSCORE] = rec.get(headline_column, float("nan"))
-            if refined:
-                rec["refine_accepted"] = row.get("refine_accepted") == "True"
-            records.append(rec)
+        columns, rows = read_csv_rows(ev.stage.folder(plan.cache) / "objects.csv")
+        numeric = [c for c in columns if c in _RECORD_METRICS or c.startswith(HEADLINE_FSCORE)]
+        for row in rows:
+            records.append(_record(ev.model, row, numeric, names, seen, headline_column))
     return records
+
+
+#: The numeric columns of an evaluation row a study record keeps (with every ``fscore*`` column).
+_RECORD_METRICS = frozenset(MESH_METRIC_COLUMNS + REPROJECTION_COLUMNS + POSE_COLUMNS + TIMING_COLUMNS)
+
+
+def _record(model: str, row: EvaluationRow, numeric: list[str], names: dict[str, str], seen: set[str],
+            headline_column: str) -> dict[str, Any]:
+    """One results.json record of an evaluation row of ``model``'s run: every ``numeric`` column
+    of its objects.csv (NaN where the row has none)."""
+    values = row.to_dict()
+    rec: dict[str, Any] = {
+        "model": refined_label(model, row.variant) if row.variant else model,
+        "category": names.get(row.category, row.category), "object": row.model_id, "seen": row.category in seen,
+        "views": row.cell.views, "viewpoints": row.cell.viewpoints,
+        "failed": row.status is not Status.OK, "status": row.status.value,
+    }
+    for key in numeric:
+        rec[key] = _number(values.get(key))
+    if HEADLINE_FSCORE not in rec:  # rows of older code: the same rule, the first threshold
+        rec[HEADLINE_FSCORE] = rec.get(headline_column, float("nan"))
+    if row.refine is not None:
+        rec["refine_accepted"] = row.refine.accepted
+    return rec
+
+
+def _number(value: Any) -> float:
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return float("nan")
 
 
 #: Where a study's previous report waits while it runs again: a run that fails leaves no report
@@ -332,10 +341,6 @@ def run_study(plan: StudyPlan, workers: int = 2, progress: bool = True, until: s
         raise InputError(f"until must be one of {', '.join(UNTIL_CHOICES)}, got {until!r}")
     if until == "all":
         _set_aside_old_report(plan.folder)
-    from pipelines.figures import qualitative_figures
-    from pipelines.provenance import code_commit, machine, stage_times
-    from pipelines.report import build_report
-
     cfg = plan.cfg
     data_root = _build_dataset(plan.dataset, cfg.dataset, plan.cache, workers, progress, cfg.executor)
     eval_root = data_root

@@ -39,7 +39,13 @@ from typing import Any
 from core.atomic import write_json, write_text
 from core.configs import from_dict, load_toml, merge_tables
 from core.errors import InputError
+from pipelines.differences import paired_interval
+from pipelines.paper import paper_mean, resolve_paper_tables
+from pipelines.provenance import machine_line
+from pipelines.records import category_means, cell_values, cells, load_results, model_label, ordered_models
+from pipelines.study import STALE, plan_study, results_match_plan, run_study
 from pipelines.study_config import StudyConfig, load_study
+from recon.records import ALL_VIEWS, Cell
 
 log = logging.getLogger(__name__)
 
@@ -126,8 +132,6 @@ def _check_references(cfg: SweepConfig, path: Path) -> None:
 
 def load_sweep(path: str | Path) -> tuple[SweepConfig, dict[str, StudyConfig]]:
     """Read a sweep file and the study of every variant (all checked before any work)."""
-    from pipelines.study import plan_study
-
     path = Path(path)
     try:
         cfg = from_dict(SweepConfig, load_toml(path))
@@ -164,8 +168,6 @@ def variant_summary(results: dict[str, Any]) -> dict[str, Any]:
     """Mean unseen IoU / F-score per model and view count of one study's results, its stage
     times, the machine, code and date it ran with, and each unseen test object's IoU (``objects``:
     model → cell → ``"category/object"`` → IoU, for :func:`reference_differences`)."""
-    from pipelines.report import category_means, cell_values, cells, ordered_models
-
     provenance = results.get("provenance", {})
     out: dict[str, Any] = {"metrics": {}, "stages": provenance.get("stages", []),
                            "ran": {"machine": provenance.get("machine"), "commit": provenance.get("commit"),
@@ -174,22 +176,17 @@ def variant_summary(results: dict[str, Any]) -> dict[str, Any]:
     for metric in ("iou", "fscore"):
         for cell in cells(records):
             table = category_means(records, metric, cell, False)
-            key = _cell_key(metric, cell)
+            key = cell.metric_key(metric)
             for model in ordered_models({m for t in table.values() for m in t}):
                 values = [t[model] for t in table.values() if model in t]
                 out["metrics"].setdefault(model, {})[key] = sum(values) / len(values)
     objects: dict[str, dict[str, dict[str, float]]] = {}  # model → IoU cell → "category/object" → IoU
     for cell in cells(records):
         for r, value in cell_values(records, "iou", cell, False):
-            objects.setdefault(r["model"], {}).setdefault(_cell_key("iou", cell), {})[
+            objects.setdefault(r["model"], {}).setdefault(cell.metric_key("iou"), {})[
                 f"{r['category']}/{r['object']}"] = value
     out["objects"] = objects
     return out
-
-
-def _cell_key(metric: str, cell: Any) -> str:
-    """``iou@5v`` (or ``iou@5v/elevation:50:75`` outside the default viewpoints)."""
-    return f"{metric}@{cell.views}v" + ("" if cell.viewpoints in ("all", "default") else f"/{cell.viewpoints}")
 
 
 def reference_differences(cfg: SweepConfig, summaries: dict[str, dict[str, Any]], seed: int = 0) -> list[dict[str, Any]]:
@@ -197,8 +194,6 @@ def reference_differences(cfg: SweepConfig, summaries: dict[str, dict[str, Any]]
     ``against``), per model and cell, paired over the unseen test objects both evaluated, with the
     95% stratified bootstrap interval of :func:`pipelines.differences.paired_interval` (it covers
     the choice of test objects, not training noise: that is what the noise variants' rows measure)."""
-    from pipelines.differences import paired_interval
-
     rows = []
     for variant in cfg.variants[1:]:
         against = cfg.reference(variant)
@@ -217,8 +212,6 @@ def reference_differences(cfg: SweepConfig, summaries: dict[str, dict[str, Any]]
 
 def differences_table(cfg: SweepConfig, summaries: dict[str, dict[str, Any]]) -> str:
     """Markdown lines of :func:`reference_differences` (empty without a reference to pair with)."""
-    from pipelines.report import model_label
-
     rows = reference_differences(cfg, summaries)
     if not rows:
         return ""
@@ -251,9 +244,6 @@ def sweep_table(cfg: SweepConfig, summaries: dict[str, dict[str, Any]], paper_ta
     reference: the baseline or the variant it is ``against``; in italics when no larger than the
     largest of the reference's own seed repeats');
     a last row with the paper's means where ``paper_tables`` (the base study's) have the cell."""
-    from pipelines.paper import paper_mean, resolve_paper_tables
-    from pipelines.report import model_label, ordered_models
-
     models = ordered_models({m for s in summaries.values() for m in s["metrics"]})
     keys = sorted({k for s in summaries.values() for m in s["metrics"].values() for k in m},
                   key=lambda k: (not k.startswith("iou"), k))
@@ -289,8 +279,9 @@ def sweep_table(cfg: SweepConfig, summaries: dict[str, dict[str, Any]], paper_ta
         lines.append("| " + " | ".join(cells) + " |")
     tables = resolve_paper_tables(paper_tables)
     if tables:
-        values = [paper_mean(tables, k.split("@")[0], m, int(k.split("@")[1].rstrip("v")), seen=False)
-                  if "/" not in k else None for m in models for k in keys]
+        cells_of = {k: Cell.from_metric_key(k) for k in keys}
+        values = [paper_mean(tables, metric, m, cell.views, seen=False) if cell.viewpoints == ALL_VIEWS else None
+                  for m in models for metric, cell in (cells_of[k] for k in keys)]
         lines.append("| paper | ShapeNet, 224², ResNet-50, 2000 epochs | " + " | ".join(_fmt(v) for v in values) + " | |")
     return "\n".join(lines)
 
@@ -317,8 +308,6 @@ def _repeats_list(cfg: SweepConfig) -> str:
 
 def _ran_line(summary: dict[str, Any] | None) -> str:
     """``; ran 2026-12-15 on 2 CPU cores (...), no GPU; code 1c76ce5`` for a finished variant."""
-    from pipelines.provenance import machine_line
-
     ran = (summary or {}).get("ran") or {}
     if not ran.get("machine"):
         return ""
@@ -344,8 +333,6 @@ def write_sweep_report(cfg: SweepConfig, folder: Path, summaries: dict[str, dict
                        errors: dict[str, str], command: str, paper_tables: tuple[str, ...] = ()) -> Path:
     """``folder/report.md`` and ``folder/results.json`` of the variants done so far; ``paper_tables``:
     the base study's, for a row of the paper's numbers."""
-    from pipelines.provenance import machine_line
-
     described = "\n".join(f"* `{v.name}` ({v.factor}"
                           + (f", against `{v.against}`" if v.against and v.against != cfg.variants[0].name else "")
                           + f"): {v.description or 'as the base study'}"
@@ -371,9 +358,6 @@ def write_sweep_report(cfg: SweepConfig, folder: Path, summaries: dict[str, dict
 def finished_variants(plans: dict[str, Any]) -> dict[str, dict[str, Any]]:
     """The summary of every variant whose folder holds a finished report (no re-run under way)
     made from exactly its plan's inputs (:func:`pipelines.study.results_match_plan`)."""
-    from pipelines.report import load_results
-    from pipelines.study import STALE, results_match_plan
-
     summaries = {}
     for name, plan in plans.items():
         if (plan.folder / "results.json").is_file() and not (plan.folder / STALE).exists():
@@ -390,8 +374,6 @@ def run_sweep(
     """Run the variants (``only``: a subset, by name) one after another; a failing variant is
     reported and the next one runs.  ``report_only``: run nothing, only write the report of the
     variants already finished under ``out``.  Returns ``{"summaries", "errors", "report"}``."""
-    from pipelines.study import plan_study, run_study
-
     unknown = [name for name in only if name not in studies]
     if unknown:
         raise InputError(f"--only names unknown variants {unknown} (choose from {', '.join(studies)})")

@@ -1,11 +1,15 @@
 """Evaluate trained runs with OccNet's metrics: runs × objects × view counts × viewpoint regimes.
 
 For every cell the views are drawn by :func:`choose_views`, seeded by the object, the view count
-and the regime only, so every model sees the same inputs. Each (run, object) is written to
+and the regime only, so every model sees the same inputs. :func:`evaluate_object` does one run on
+one object, per cell in named steps: predict (views, cameras, mesh), score (OccNet's metrics), the
+reprojection score, the refinement rows, the saved meshes. Each (run, object) is written to
 ``DIR/objects/<run>/<category>/<model_id>.json`` as soon as it is done, so an interrupted
 evaluation resumes object by object. The outputs of one call:
 
-* ``objects.csv``: one row per run × object × view count × regime (all metrics, view ids, status);
+* ``objects.csv``: one row per run × object × cell (view count and regime,
+  :class:`recon.records.Cell`): a :class:`recon.records.EvaluationRow` (all metrics, view ids,
+  status ok / empty / failed, timings);
 * ``table.md``: per view count and regime, a paper-style table (categories as rows, metric groups
   as columns with the runs side by side, the class mean last, Chamfer-L1 in OccNet's unit);
 * ``summary.json``: the evaluation config, every run's config and data-set ids, per-category and
@@ -15,7 +19,8 @@ Viewpoint regimes (``viewpoints``) and camera noise: :mod:`recon.views`.
 
 With ``reprojection`` every prediction is also scored against its input views (``reproj_iou``,
 ``reproj_depth``), and ``refine.variants`` add a refined row per prediction
-(:mod:`recon.refinement`).
+(:mod:`recon.refinement`). With ``save_meshes`` each mesh goes to
+``DIR/meshes/<run>/<category>/<model_id>/<cell>.ply`` (cell: :attr:`recon.records.Cell.name`, ``5v-all``).
 """
 
 from __future__ import annotations
@@ -42,16 +47,17 @@ from recon.extraction import ExtractionConfig
 from recon.metrics import (
     CHAMFER_L1_TABLE_SCALE,
     REPROJECTION_COLUMNS,
-    MeshMetrics,
     MetricsConfig,
+    PoseErrors,
     evaluate_mesh,
     load_ground_truth,
     metric_columns,
     pose_errors,
     worst_case_metrics,
 )
-from recon.refinement import RefineEvaluation, Scorer
-from recon.tables import cell_key, markdown_tables, rows_to_csv
+from recon.records import Cell, EvaluationRow, Status, refines
+from recon.refinement import RefineEvaluation, Scorer, observed_views, refine_rows, reprojection_columns
+from recon.tables import markdown_tables, rows_to_csv
 from recon.views import camera_noise, choose_views, parse_regime
 from render import layout
 
@@ -148,87 +154,129 @@ def label_folder(label: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.+-]+", "_", label).strip("_") or "run"
 
 
-def _mesh_path(out: Path, run: str, category: str, model_id: str, views: int, regime: str) -> Path:
-    safe = regime.replace(":", "_")
-    return out / "meshes" / label_folder(run) / category / model_id / f"{views}views-{safe}.ply"
+def _mesh_path(out: Path, row: EvaluationRow) -> Path:
+    """Where ``--save-meshes`` puts a row's mesh: ``meshes/<run>/<category>/<id>/<cell name>.ply``."""
+    return out / "meshes" / label_folder(row.run) / row.category / row.model_id / f"{row.cell.name}.ply"
+
+
+def evaluation_cells(config: EvaluationConfig) -> list[Cell]:
+    """The grid of an evaluation: every view count under every viewpoint regime, in row order."""
+    return [Cell(count, regime) for count in config.views for regime in config.viewpoints]
+
+
+@dataclass
+class _Prediction:
+    """One prediction of a cell, before it is scored."""
+
+    mesh: Any = None
+    """The predicted trimesh (None: the prediction failed)."""
+    queries: int = 0
+    """Occupancy queries of its extraction."""
+    view_ids: tuple[int, ...] = ()
+    """The chosen input views."""
+    T_true: np.ndarray | None = None
+    """Their true cameras (V, 3, 4)."""
+    T_given: np.ndarray | None = None
+    """The cameras the model was given (noisy in noise regimes)."""
+    pose_given: PoseErrors | None = None
+    """Errors of the given cameras (only where they differ from the true ones)."""
+    failure: str = ""
+    """Why the prediction failed (empty: it did not)."""
+    seconds: float = 0.0
+    """Wall time of the view choice, the prediction and the extraction."""
 
 
 def evaluate_object(run: RunHandle, record, config: EvaluationConfig, out: Path, device: torch.device,
-                    scorer: Scorer | None = None) -> list[dict[str, Any]]:
-    """All (view count, regime) rows of one run on one object, refinement rows included."""
+                    scorer: Scorer | None = None) -> list[EvaluationRow]:
+    """All rows of one run on one object: per cell (:func:`evaluation_cells`), the prediction's
+    row and one per refinement variant."""
     from recon.data import read_stored_views
-    from recon.predict import predict_stored
-    from recon.refinement import observed_views, refine_rows, reprojection_columns
 
-    image_folder = run.config.data.image_folder
-    key = f"{record.category}/{record.model_id}"
     try:
         truth = load_ground_truth(record.path)
-        stored = read_stored_views(record.path, image_folder)  # cameras read once for every cell
+        stored = read_stored_views(record.path, run.config.data.image_folder)  # cameras read once for every cell
     except InputError as exc:  # a broken object is named, counted as failed, and the evaluation goes on
-        logger.warning("%s: skipped: %s", key, exc)
+        logger.warning("%s/%s: skipped: %s", record.category, record.model_id, exc)
         return failed_rows(run.label, record, config, str(exc).splitlines()[0])
     scorer = scorer or Scorer()
-    scoring = config.reprojection or bool(config.refine.variants)
-    rows = []
-
-    def metric_columns_of(mesh) -> dict[str, Any]:
-        metrics: MeshMetrics = evaluate_mesh(mesh, truth, config.metrics)
-        columns = metrics.as_row()
-        columns["empty"] = bool(columns["empty"])
-        return columns
-
-    def save(row: dict[str, Any], mesh) -> None:
-        if mesh is not None and config.save_meshes and len(mesh.faces):
-            with atomic_path(_mesh_path(out, row["run"], record.category, record.model_id, row["views"], row["viewpoints"])) as tmp:
-                mesh.export(tmp)
-
-    for count in config.views:
-        for regime in config.viewpoints:
-            row: dict[str, Any] = {"run": run.label, "category": record.category, "model_id": record.model_id,
-                                   "views": count, "viewpoints": regime, "view_ids": "", "status": "ok", "reason": ""}
-            start = time.perf_counter()
-            observed, T_true = None, None
-            try:
-                ids = choose_views(stored.T, count, regime, config.seed, key)
-                row["view_ids"] = " ".join(map(str, ids))
-                T_true = stored.T[ids]
-                T_given = camera_noise(T_true, regime, config.seed, key)
-                result, _ = predict_stored(run.model, stored, ids, int(run.info["image_size"]), config.extraction,
-                                           device, T_given=T_given)
-                mesh, n_queries = result.mesh, result.n_queries
-                if not np.array_equal(T_given, T_true):
-                    row.update(pose_errors(T_given, T_true, stored.K[ids], truth.surface_points).columns())
-            except (InputError, RuntimeError, ValueError) as exc:
-                logger.warning("%s %s, %d views, %s: prediction failed: %s", run.label, key, count, regime, exc)
-                mesh, n_queries, row["status"], row["reason"] = None, 0, "failed", str(exc).splitlines()[0]
-            predict_s = time.perf_counter() - start
-            columns = metric_columns_of(mesh)
-            if columns.pop("empty") and row["status"] == "ok":
-                row["status"] = "empty"
-            row.update(columns)
-            row.update(faces=0 if mesh is None else len(mesh.faces), queries=n_queries,
-                       predict_s=round(predict_s, 4), metrics_s=round(time.perf_counter() - start - predict_s, 4))
-            if scoring and T_true is not None:
-                try:
-                    observed = observed_views(record.path, ids, T_given)
-                except InputError as exc:  # e.g. a data set without masks: no score, no refinement
-                    logger.warning("%s: no reprojection score: %s", key, exc)
-            if scoring:
-                row.update(reprojection_columns(scorer, mesh, observed))
-            save(row, mesh)
-            rows.append(row)
-
-            def refined_columns(refined) -> dict[str, Any]:
-                columns = metric_columns_of(refined)
-                columns.pop("empty")
-                return {**columns, "faces": 0 if refined is None else len(refined.faces)}
-
-            for refined_row, refined in refine_rows(scorer, row, mesh, observed, T_true, config.refine, refined_columns,
-                                                      truth.surface_points):
-                save(refined_row, refined)
-                rows.append(refined_row)
+    rows: list[EvaluationRow] = []
+    for cell in evaluation_cells(config):
+        prediction = _predict(run, record, stored, truth, cell, config, device)
+        row = _scored_row(run.label, record, cell, prediction, truth, config.metrics)
+        observed = _observed_views(record, prediction, config)
+        if _scoring(config):
+            row = dataclasses.replace(row, **reprojection_columns(scorer, prediction.mesh, observed))
+        cell_rows = [(row, prediction.mesh)] + refine_rows(
+            scorer, row, prediction.mesh, observed, prediction.T_true, config.refine,
+            partial(evaluate_mesh, truth=truth, config=config.metrics), truth.surface_points)
+        for cell_row, mesh in cell_rows:
+            _save_mesh(out, cell_row, mesh, config)
+            rows.append(cell_row)
     return rows
+
+
+def _scoring(config: EvaluationConfig) -> bool:
+    """Whether predictions are rendered against their input views (scores or refinement)."""
+    return config.reprojection or bool(config.refine.variants)
+
+
+def _predict(run: RunHandle, record, stored, truth, cell: Cell, config: EvaluationConfig,
+             device: torch.device) -> _Prediction:
+    """Choose the cell's views, perturb their cameras as its regime says, predict and extract the mesh."""
+    from recon.predict import predict_stored
+
+    key = f"{record.category}/{record.model_id}"
+    found = _Prediction()
+    start = time.perf_counter()
+    try:
+        ids = choose_views(stored.T, cell.views, cell.viewpoints, config.seed, key)
+        found.view_ids = tuple(int(i) for i in ids)
+        found.T_true = stored.T[ids]
+        found.T_given = camera_noise(found.T_true, cell.viewpoints, config.seed, key)
+        result, _ = predict_stored(run.model, stored, ids, int(run.info["image_size"]), config.extraction,
+                                   device, T_given=found.T_given)
+        found.mesh, found.queries = result.mesh, result.n_queries
+        if not np.array_equal(found.T_given, found.T_true):
+            found.pose_given = pose_errors(found.T_given, found.T_true, stored.K[ids], truth.surface_points)
+    except (InputError, RuntimeError, ValueError) as exc:
+        logger.warning("%s %s, %d views, %s: prediction failed: %s", run.label, key, cell.views, cell.viewpoints, exc)
+        found.mesh, found.queries, found.pose_given = None, 0, None
+        found.failure = str(exc).splitlines()[0]
+    found.seconds = round(time.perf_counter() - start, 4)
+    return found
+
+
+def _scored_row(label: str, record, cell: Cell, prediction: _Prediction, truth, metrics_config: MetricsConfig
+                ) -> EvaluationRow:
+    """The row of a prediction with OccNet's metrics (worst case for a failed or empty one)."""
+    start = time.perf_counter()
+    metrics = evaluate_mesh(prediction.mesh, truth, metrics_config)
+    status = Status.FAILED if prediction.failure else (Status.EMPTY if metrics.empty else Status.OK)
+    return EvaluationRow(
+        run=label, category=record.category, model_id=record.model_id, cell=cell, metrics=metrics,
+        status=status, reason=prediction.failure, view_ids=prediction.view_ids, pose_given=prediction.pose_given,
+        faces=0 if prediction.mesh is None else len(prediction.mesh.faces), queries=prediction.queries,
+        predict_s=prediction.seconds, metrics_s=round(time.perf_counter() - start, 4),
+    )
+
+
+def _observed_views(record, prediction: _Prediction, config: EvaluationConfig):
+    """The chosen views' masks and depth with the given cameras, for scores and refinement (None:
+    not scoring, no views chosen, or a data set without masks)."""
+    if not _scoring(config) or prediction.T_true is None or prediction.T_given is None:
+        return None
+    try:
+        return observed_views(record.path, list(prediction.view_ids), prediction.T_given)
+    except InputError as exc:  # e.g. a data set without masks: no score, no refinement
+        logger.warning("%s/%s: no reprojection score: %s", record.category, record.model_id, exc)
+        return None
+
+
+def _save_mesh(out: Path, row: EvaluationRow, mesh, config: EvaluationConfig) -> None:
+    """With ``save_meshes``, write a row's mesh (one with faces) to :func:`_mesh_path`."""
+    if mesh is not None and config.save_meshes and len(mesh.faces):
+        with atomic_path(_mesh_path(out, row)) as tmp:
+            mesh.export(tmp)
 
 
 def check_view_counts(records: list, config: EvaluationConfig, image_folder: str) -> None:
@@ -242,14 +290,12 @@ def check_view_counts(records: list, config: EvaluationConfig, image_folder: str
             raise InputError(f"--views asks for up to {wanted} input views, this object has {have}", record.path)
 
 
-def failed_rows(label: str, record, config: EvaluationConfig, reason: str) -> list[dict[str, Any]]:
+def failed_rows(label: str, record, config: EvaluationConfig, reason: str) -> list[EvaluationRow]:
     """Rows of an object that cannot be evaluated at all (broken ground truth or cameras): worst-case metrics."""
-    worst = worst_case_metrics(config.metrics.fscore_thresholds).as_row()
-    worst.pop("empty")
-    return [{"run": label, "category": record.category, "model_id": record.model_id, "views": count,
-             "viewpoints": regime, "view_ids": "", "status": "failed", "reason": reason, **worst,
-             "faces": 0, "queries": 0, "predict_s": 0.0, "metrics_s": 0.0}
-            for count in config.views for regime in config.viewpoints]
+    worst = worst_case_metrics(config.metrics.fscore_thresholds)
+    return [EvaluationRow(run=label, category=record.category, model_id=record.model_id, cell=cell, metrics=worst,
+                          status=Status.FAILED, reason=reason)
+            for cell in evaluation_cells(config)]
 
 
 def _file_digest(path: str | None) -> str | None:
@@ -271,7 +317,7 @@ def _fingerprint(config: EvaluationConfig, run: RunHandle) -> str:
                       "weights": _file_digest(checkpoint)})
 
 
-def _cached_rows(path: Path, fingerprint: str, config: EvaluationConfig, out: Path) -> list[dict[str, Any]] | None:
+def _cached_rows(path: Path, fingerprint: str, config: EvaluationConfig, out: Path) -> list[EvaluationRow] | None:
     """The stored rows of an object evaluated before with the same settings, else None."""
     if not path.is_file():
         return None
@@ -281,11 +327,8 @@ def _cached_rows(path: Path, fingerprint: str, config: EvaluationConfig, out: Pa
         return None
     if stored.get("fingerprint") != fingerprint:
         return None
-    rows = stored["rows"]
-    if config.save_meshes and any(
-        r["faces"] and not _mesh_path(out, r["run"], r["category"], r["model_id"], r["views"], r["viewpoints"]).is_file()
-        for r in rows
-    ):
+    rows = [EvaluationRow.from_dict(r) for r in stored["rows"]]
+    if config.save_meshes and any(r.faces and not _mesh_path(out, r).is_file() for r in rows):
         return None
     return rows
 
@@ -316,7 +359,7 @@ def _evaluation_state(run_dirs: list[Path], config: EvaluationConfig, load_model
     return runs, device, Scorer(config.refine.settings.variant)
 
 
-def _evaluate_item(config: EvaluationConfig, out: Path, state: tuple, item: tuple, progress) -> list[dict[str, Any]]:
+def _evaluate_item(config: EvaluationConfig, out: Path, state: tuple, item: tuple, progress) -> list[EvaluationRow]:
     """One (run, object) on a Ray actor: its rows (the driver writes the cache)."""
     runs, device, scorer = state
     run_index, record = item
@@ -363,7 +406,7 @@ def evaluate_runs(
         raise InputError(f"unknown executor {executor!r} (choose from local, ray)")
     device = resolve_device(config.device, "evaluation.device")
     runs = load_runs([Path(r) for r in run_dirs], config, device, load_model)
-    done: dict[tuple[int, int], list[dict[str, Any]]] = {}
+    done: dict[tuple[int, int], list[EvaluationRow]] = {}
     todo: list[tuple[int, int]] = []
     fingerprints = [_fingerprint(config, run) for run in runs]
 
@@ -379,8 +422,8 @@ def evaluate_runs(
                 done[(r, k)] = cached
     reused = len(done)
     with tqdm(total=len(todo), desc="evaluate", unit="object", disable=not progress) as bar:
-        def store(r: int, k: int, object_rows: list[dict[str, Any]]) -> None:
-            write_json(cache_path(r, k), {"fingerprint": fingerprints[r], "rows": object_rows})
+        def store(r: int, k: int, object_rows: list[EvaluationRow]) -> None:
+            write_json(cache_path(r, k), {"fingerprint": fingerprints[r], "rows": [row.to_dict() for row in object_rows]})
             done[(r, k)] = object_rows
             bar.update()
 
@@ -434,30 +477,17 @@ def _mean(values: list[float]) -> float:
     return float(np.mean(finite)) if finite else float("nan")
 
 
-def summarize(rows: list[dict[str, Any]], runs: list[RunHandle], config: EvaluationConfig, data_id: str,
+def summarize(rows: list[EvaluationRow], runs: list[RunHandle], config: EvaluationConfig, data_id: str,
               names: dict[str, str]) -> dict[str, Any]:
     """Per run and cell: per-category means, the class mean (OccNet's), empty / failed counts."""
     columns = metric_columns(config.metrics.fscore_thresholds)
-    if config.reprojection or config.refine.variants:
+    if _scoring(config):
         columns += REPROJECTION_COLUMNS
     results: dict[str, Any] = {}
     for label in row_labels(rows, runs):
-        per_run = results.setdefault(label, {})
-        for count in config.views:
-            for regime in config.viewpoints:
-                cell = [r for r in rows if r["run"] == label and r["views"] == count and r["viewpoints"] == regime]
-                categories = sorted({r["category"] for r in cell}, key=lambda c: names.get(c, c))
-                per_category = {
-                    c: {m: _mean([r.get(m, float("nan")) for r in cell if r["category"] == c]) for m in columns}
-                    for c in categories
-                }
-                per_run[cell_key(count, regime)] = {
-                    "per_category": per_category,
-                    "mean": {m: _mean([per_category[c][m] for c in categories]) for m in columns},
-                    "objects": len(cell),
-                    "empty": sum(r["status"] == "empty" for r in cell),
-                    "failed": sum(r["status"] == "failed" for r in cell),
-                }
+        results[label] = {cell.summary_key: _cell_summary([r for r in rows if r.run == label and r.cell == cell],
+                                                          columns, names)
+                          for cell in evaluation_cells(config)}
     return {
         "dataset_id": data_id,
         "evaluation": to_dict(config),
@@ -470,10 +500,25 @@ def summarize(rows: list[dict[str, Any]], runs: list[RunHandle], config: Evaluat
     }
 
 
-def row_labels(rows: list[dict[str, Any]], runs: list[RunHandle]) -> list[str]:
+def _cell_summary(cell_rows: list[EvaluationRow], columns: tuple[str, ...], names: dict[str, str]) -> dict[str, Any]:
+    """One run's rows of one cell: per-category means of ``columns``, their class mean, the counts."""
+    categories = sorted({r.category for r in cell_rows}, key=lambda c: names.get(c, c))
+    per_category = {
+        c: {m: _mean([r.value(m) for r in cell_rows if r.category == c]) for m in columns} for c in categories
+    }
+    return {
+        "per_category": per_category,
+        "mean": {m: _mean([per_category[c][m] for c in categories]) for m in columns},
+        "objects": len(cell_rows),
+        "empty": sum(r.status is Status.EMPTY for r in cell_rows),
+        "failed": sum(r.status is Status.FAILED for r in cell_rows),
+    }
+
+
+def row_labels(rows: list[EvaluationRow], runs: list[RunHandle]) -> list[str]:
     """Column labels in order: each run, followed by its refinement variants."""
     labels = []
     for run in runs:
         labels.append(run.label)
-        labels += sorted({r["run"] for r in rows if r["run"].startswith(run.label + "+refine-")})
+        labels += sorted({r.run for r in rows if refines(r.run, run.label)})
     return labels

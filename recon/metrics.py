@@ -76,8 +76,9 @@ class MeshMetrics:
     """½ (mean |n_pred · n_gt| both ways)."""
     fscore: dict[float, float] = field(default_factory=dict)
     """F-score per threshold, in the order of ``MetricsConfig.fscore_thresholds`` (the first is the headline)."""
-    empty: bool = False
-    """True when the prediction had no faces and worst-case values were used."""
+    empty: bool = field(default=False, compare=False)
+    """True when the prediction had no faces and worst-case values were used (not compared: a
+    row's status says it, :class:`recon.records.EvaluationRow`)."""
 
     def as_row(self) -> dict[str, float]:
         """Flat columns for a CSV row (F-scores as ``fscore@<τ>``, and ``fscore``: the first threshold's)."""

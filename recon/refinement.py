@@ -6,8 +6,9 @@ For every prediction :func:`recon.evaluate.evaluate_object` makes, this module
   ``mask/`` and ``depth/`` files, with the cameras the model was given): the columns
   ``reproj_iou`` and ``reproj_depth`` (:mod:`render.score`), no ground truth involved;
 * **refines** it (:mod:`render.refine`) on exactly those views for each configured variant and
-  adds a row per variant, labelled ``<run>+refine-<variant>``, with OccNet's metrics of the
-  refined mesh, its reprojection score, and what the guard decided.
+  adds a row per variant, labelled ``<run>+refine-<variant>`` (:func:`recon.records.refined_label`),
+  with OccNet's metrics of the refined mesh, its reprojection score, and what the guard decided
+  (:class:`recon.records.RefineOutcome`).
 
 Variants (``[evaluation.refine] variants``):
 
@@ -26,12 +27,13 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
 from core.errors import InputError
-from recon.metrics import REPROJECTION_COLUMNS, pose_errors
+from recon.metrics import REPROJECTION_COLUMNS, MeshMetrics, PoseErrors, pose_errors
+from recon.records import EvaluationRow, RefineOutcome, Status, refined_label
 from render.refine import RefineConfig
 
 logger = logging.getLogger(__name__)
@@ -64,16 +66,6 @@ def variant_config(settings: RefineConfig, variant: str) -> RefineConfig:
     """``settings`` with the depth and pose switches of ``variant``."""
     depth, poses = VARIANTS[variant]
     return dataclasses.replace(settings, use_depth=depth, poses=dataclasses.replace(settings.poses, enabled=poses))
-
-
-def variant_label(run_label: str, variant: str) -> str:
-    """Column name of a refinement variant of a run."""
-    return f"{run_label}+refine-{variant}"
-
-
-def base_label(label: str) -> str:
-    """The run a column refines (``"3d43d+refine-sil"`` -> ``"3d43d"``); a plain run's own label."""
-    return label.partition("+refine-")[0]
 
 
 class Scorer:
@@ -117,9 +109,19 @@ def reprojection_columns(scorer: Scorer, mesh, views) -> dict[str, float]:
     return {"reproj_iou": score.mask_iou, "reproj_depth": score.depth_mae}
 
 
-def refine_rows(scorer: Scorer, base_row: dict[str, Any], mesh, views, T_true: np.ndarray | None,
-                config: RefineEvaluation, evaluate, surface_points: np.ndarray | None = None) -> list[tuple[dict[str, Any], Any]]:
-    """One (row, refined trimesh or None) per variant; ``evaluate(mesh)`` returns the metric columns.
+def refine_rows(scorer: Scorer, base: EvaluationRow, mesh, views, T_true: np.ndarray | None,
+                config: RefineEvaluation, evaluate: Callable[[Any], MeshMetrics],
+                surface_points: np.ndarray | None = None) -> list[tuple[EvaluationRow, Any]]:
+    """One (row, refined trimesh or None) per variant of ``config``; ``evaluate(mesh)`` gives
+    OccNet's metrics of a mesh (:func:`recon.metrics.evaluate_mesh` against the ground truth)."""
+    return [refine_row(scorer, base, mesh, views, T_true, config.settings, variant, evaluate, surface_points)
+            for variant in config.variants]
+
+
+def refine_row(scorer: Scorer, base: EvaluationRow, mesh, views, T_true: np.ndarray | None, settings: RefineConfig,
+               variant: str, evaluate: Callable[[Any], MeshMetrics],
+               surface_points: np.ndarray | None = None) -> tuple[EvaluationRow, Any]:
+    """The row of one refinement variant of ``base``'s prediction ``mesh`` on its input ``views``.
 
     Pose variants record their cameras' errors against ``T_true`` (V, 3, 4), the pixel error with
     the ground-truth ``surface_points`` (N, 3) projected through ``views.K``."""
@@ -127,35 +129,40 @@ def refine_rows(scorer: Scorer, base_row: dict[str, Any], mesh, views, T_true: n
 
     from render.refine import refine_mesh
 
-    out = []
-    for variant in config.variants:
-        row = {**base_row, "run": variant_label(base_row["run"], variant), "refine_accepted": False,
-               "refine_reason": "", "refine_s": 0.0}
-        refined = mesh
-        start = time.perf_counter()
-        if scorer.renderer is None:
-            row.update(status="failed", reason=f"no refinement: {scorer.unavailable}")
-        elif mesh is None or len(mesh.faces) == 0 or views is None:
-            row["refine_reason"] = "nothing to refine (empty or failed prediction)"
-        else:
-            try:
-                result = refine_mesh(mesh.vertices, mesh.faces, views, variant_config(config.settings, variant),
-                                     renderer=scorer.renderer)
-                refined = trimesh.Trimesh(result.vertices, result.faces, process=False)
-                kept = result.after if result.accepted else result.before
-                row.update(refine_accepted=result.accepted, refine_reason=result.reason,
-                           reproj_iou=kept.mask_iou, reproj_depth=kept.depth_mae)
-                if T_true is not None and VARIANTS[variant][1]:  # pose variants, noisy or exact cameras
-                    row.update(pose_errors(result.T, T_true, views.K, surface_points).columns("_after"))
-            except (InputError, RuntimeError, ValueError) as exc:
-                logger.warning("%s: refinement failed: %s", row["run"], exc)
-                row.update(refine_reason=f"failed: {str(exc).splitlines()[0]}")
-        row["refine_s"] = round(time.perf_counter() - start, 3)
-        start = time.perf_counter()
-        row.update(evaluate(refined))
-        row["metrics_s"] = round(time.perf_counter() - start, 4)  # the refined mesh's, not the base's
-        out.append((row, refined))
-    return out
+    label = refined_label(base.run, variant)
+    status, reason = base.status, base.reason
+    accepted, why = False, ""
+    reprojection = {"reproj_iou": base.reproj_iou, "reproj_depth": base.reproj_depth}
+    pose_refined: PoseErrors | None = None
+    refined = mesh
+    start = time.perf_counter()
+    if scorer.renderer is None:
+        status, reason = Status.FAILED, f"no refinement: {scorer.unavailable}"
+    elif mesh is None or len(mesh.faces) == 0 or views is None:
+        why = "nothing to refine (empty or failed prediction)"
+    else:
+        try:
+            result = refine_mesh(mesh.vertices, mesh.faces, views, variant_config(settings, variant),
+                                 renderer=scorer.renderer)
+            refined = trimesh.Trimesh(result.vertices, result.faces, process=False)
+            kept = result.after if result.accepted else result.before
+            accepted, why = result.accepted, result.reason
+            reprojection = {"reproj_iou": kept.mask_iou, "reproj_depth": kept.depth_mae}
+            if T_true is not None and VARIANTS[variant][1]:  # pose variants, noisy or exact cameras
+                pose_refined = pose_errors(result.T, T_true, views.K, surface_points)
+        except (InputError, RuntimeError, ValueError) as exc:
+            logger.warning("%s: refinement failed: %s", label, exc)
+            why = f"failed: {str(exc).splitlines()[0]}"
+    seconds = round(time.perf_counter() - start, 3)
+    start = time.perf_counter()
+    metrics = evaluate(refined)
+    row = dataclasses.replace(
+        base, run=label, status=status, reason=reason, metrics=metrics,
+        faces=0 if refined is None else len(refined.faces), **reprojection,
+        refine=RefineOutcome(accepted, why, seconds), pose_refined=pose_refined,
+        metrics_s=round(time.perf_counter() - start, 4),  # the refined mesh's, not the base's
+    )
+    return row, refined
 
 
 def spearman(x: list[float], y: list[float]) -> float:

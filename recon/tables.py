@@ -12,9 +12,11 @@ import csv
 import io
 import math
 from dataclasses import dataclass
-from typing import Any
+from pathlib import Path
+from typing import Any, Iterable
 
 from recon.metrics import CHAMFER_L1_TABLE_SCALE, HEADLINE_FSCORE
+from recon.records import Cell, EvaluationRow
 
 
 @dataclass(frozen=True)
@@ -89,18 +91,29 @@ def paper_table(
 
 
 def cell_key(views: int, regime: str) -> str:
-    return f"{views}-views/{regime}"
+    """The ``summary.json`` key of a cell (:attr:`recon.records.Cell.summary_key`)."""
+    return Cell(views, regime).summary_key
 
 
-def rows_to_csv(rows: list[dict[str, Any]]) -> str:
-    """The per-object rows as CSV text (columns in the order of the first row)."""
+def rows_to_csv(rows: Iterable[EvaluationRow]) -> str:
+    """The per-object rows as ``objects.csv`` text: columns in the order they first appear (a
+    row's optional columns, refinement's and pose errors', come after those of the rows before)."""
     buffer = io.StringIO()
-    if rows:
-        fields = list(dict.fromkeys(k for r in rows for k in r))  # refinement rows add columns
+    dicts = [row.to_dict() for row in rows]
+    if dicts:
+        fields = list(dict.fromkeys(k for r in dicts for k in r))
         writer = csv.DictWriter(buffer, fieldnames=fields, lineterminator="\n", restval="")
         writer.writeheader()
-        writer.writerows(rows)
+        writer.writerows(dicts)
     return buffer.getvalue()
+
+
+def read_csv_rows(path: str | Path) -> tuple[list[str], list[EvaluationRow]]:
+    """``objects.csv`` read back: its columns in file order and its rows."""
+    with open(path, newline="") as fh:
+        reader = csv.DictReader(fh)
+        rows = [EvaluationRow.from_dict(r) for r in reader]
+        return list(reader.fieldnames or []), rows
 
 
 def markdown_tables(summary: dict[str, Any], config: Any, names: dict[str, str]) -> str:
@@ -119,7 +132,7 @@ def markdown_tables(summary: dict[str, Any], config: Any, names: dict[str, str])
     ]
     for count in config.views:
         for regime in config.viewpoints:
-            key = cell_key(count, regime)
+            key = Cell(count, regime).summary_key
             cells = {run: summary["results"][run][key] for run in runs}
             categories = sorted({c for cell in cells.values() for c in cell["per_category"]}, key=lambda c: names.get(c, c))
             values = {
