@@ -14,6 +14,9 @@ runs what is not cached yet and writes ``results.json`` and the report.  Folders
                                        sweep's baseline evaluations)
     <out>/<study>/results.json, report.md, report.html, plots/, figures/
 
+The data-set, training and evaluation stacks (Mitsuba, the models) are imported inside the
+functions that run them, so planning a study (``--dry-run``, a sweep's checks) loads neither.
+
 Studies run before evaluations moved into the cache kept them in ``<out>/<study>/evaluate/``;
 moving those folders into ``<cache>/evaluate/`` lets the next run reuse them (ids are unchanged).
 """
@@ -40,7 +43,8 @@ from pipelines.study_config import ExecutorConfig, StudyConfig
 from recon.metrics import HEADLINE_FSCORE, MESH_METRIC_COLUMNS, POSE_COLUMNS, REPROJECTION_COLUMNS, TIMING_COLUMNS, fscore_column
 from recon.records import Cell, EvaluationRow, Status, refined_label
 from recon.tables import read_csv_rows
-from recon.views import NOISE_DRAWS, base_regime
+from recon.views import NOISE_DRAWS, base_regime, choose_views, parse_regime
+from render import layout
 
 log = logging.getLogger(__name__)
 
@@ -153,8 +157,6 @@ def regime_shortfalls(data_cfg: Any, evaluation: Any) -> list[tuple[str, str, in
     """``(model_id, regime, views)`` of every object of ``data_cfg`` that cannot supply that many
     views in that viewpoint regime (its prediction would fail), from the viewpoints its data set
     will render: sampled, not rendered, so this runs before any work."""
-    from recon.views import choose_views, parse_regime
-
     if all(parse_regime(r).kind == "all" for r in evaluation.viewpoints) or data_cfg.render.views.kind == "poses":
         return []  # "all" needs only the count, checked above; explicit poses are the user's own
     from pipelines.dataset import list_tasks
@@ -234,7 +236,6 @@ def _categories(cfg: StudyConfig, data_root: Path) -> tuple[list[str], set[str]]
     The evaluation data set may hold only unseen categories (a separate, cheaper rendering).
     """
     from recon.data import resolve_categories
-    from render import layout
 
     names = layout.category_names(data_root)
     folders = resolve_categories(data_root, ())
@@ -266,8 +267,6 @@ def _evaluate(plan: EvalPlan, root: Path, run_dir: Path, data_root: Path, catego
 
 def collect_records(plan: StudyPlan, data_root: Path, seen: set[str]) -> list[dict[str, Any]]:
     """Per-object rows of every evaluation stage, as results.json records."""
-    from render import layout
-
     names = layout.category_names(data_root)
     headline_column = fscore_column(plan.cfg.evaluation.metrics.fscore_thresholds[0])
     records = []

@@ -15,7 +15,10 @@ evaluation resumes object by object. The outputs of one call:
 * ``summary.json``: the evaluation config, every run's config and data-set ids, per-category and
   mean metrics, and the number of empty / failed predictions.
 
-Viewpoint regimes (``viewpoints``) and camera noise: :mod:`recon.views`.
+Viewpoint regimes (``viewpoints``) and camera noise: :mod:`recon.views`. The data readers
+(:mod:`recon.data`, :mod:`recon.predict`: trimesh and the ground-truth stack) are imported where
+an object is evaluated, so that ``3d43d evaluate --help``, which reads :class:`EvaluationConfig`,
+does not load them.
 
 With ``reprojection`` every prediction is also scored against its input views (``reproj_iou``,
 ``reproj_depth``), and ``refine.variants`` add a refined row per prediction
@@ -43,6 +46,7 @@ from core.atomic import atomic_path, write_json, write_text
 from core.configs import config_id, to_dict
 from core.devices import resolve_device
 from core.errors import InputError
+from recon.config import MODEL_DISPLAY_NAMES
 from recon.extraction import ExtractionConfig
 from recon.metrics import (
     CHAMFER_L1_TABLE_SCALE,
@@ -135,8 +139,6 @@ class RunHandle:
 def run_labels(run_dirs: list[Path], models: list[str]) -> list[str]:
     """Column labels of runs of ``models`` (model names): the display name ("3D43D"); with the run
     folder's name when several runs share a model ("3D43D (run-a)"); "-2", "-3" for the same folder twice."""
-    from recon.config import MODEL_DISPLAY_NAMES
-
     labels: list[str] = []
     for run_dir, model in zip(run_dirs, models):
         base = MODEL_DISPLAY_NAMES.get(model, model)

@@ -24,13 +24,12 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
 from typing import Any, Mapping
 
 from recon.metrics import (
     HEADLINE_FSCORE,
     MESH_METRIC_COLUMNS,
-    REPROJECTION_COLUMNS,
     MeshMetrics,
     PoseErrors,
 )
@@ -148,22 +147,52 @@ class RefineOutcome:
     """Wall time of the refinement."""
 
 
-_POSE_FIELDS = ("rotation_deg", "centre", "pixels")
+def _pose_from(values: Mapping[str, Any], suffix: str) -> PoseErrors | None:
+    """The :class:`PoseErrors` of a row's pose columns (``suffix`` ``""`` or ``"_after"``); None when absent."""
+    template = PoseErrors(0.0, 0.0, 0.0).columns(suffix)
+    if next(iter(template)) not in values:
+        return None
+    return PoseErrors(*(float(values[k]) for k in template))
 
 
-def _pose_columns(suffix: str) -> tuple[str, ...]:
-    return tuple(PoseErrors(0.0, 0.0, 0.0).columns(suffix))
+def _refine_from(values: Mapping[str, Any]) -> RefineOutcome | None:
+    if "refine_accepted" not in values:
+        return None
+    accepted = values["refine_accepted"]
+    return RefineOutcome(accepted if isinstance(accepted, bool) else accepted == "True",
+                         str(values.get("refine_reason", "")), float(values.get("refine_s", 0.0)))
 
 
-def _optional_float(values: Mapping[str, Any], key: str) -> float | None:
-    value = values.get(key)
-    return None if value is None or value == "" else float(value)
+#: How each structured field of :class:`EvaluationRow` becomes columns and back (every other
+#: field is one column of its own name, absent while None).
+_COLUMNS_OF: dict[str, Any] = {
+    "cell": lambda cell: {"views": cell.views, "viewpoints": cell.viewpoints},
+    "view_ids": lambda ids: {"view_ids": " ".join(map(str, ids))},
+    "status": lambda status: {"status": status.value},
+    "pose_given": lambda pose: {} if pose is None else pose.columns(),
+    "metrics": lambda metrics: {k: v for k, v in metrics.as_row().items() if k != "empty"},
+    "refine": lambda refine: {} if refine is None else {
+        "refine_accepted": refine.accepted, "refine_reason": refine.reason, "refine_s": refine.seconds},
+    "pose_refined": lambda pose: {} if pose is None else pose.columns("_after"),
+}
+_FIELD_OF: dict[str, Any] = {
+    "cell": lambda v: Cell(int(v["views"]), str(v["viewpoints"])),
+    "view_ids": lambda v: tuple(int(i) for i in str(v.get("view_ids", "")).split()),
+    "status": lambda v: Status(v["status"]),
+    "pose_given": lambda v: _pose_from(v, ""),
+    "metrics": lambda v: metrics_from_columns(v),
+    "refine": _refine_from,
+    "pose_refined": lambda v: _pose_from(v, "_after"),
+}
+#: a plain column's value from its stored form (JSON, or a string read from objects.csv), by field type
+_PARSE = {"str": str, "int": lambda v: int(float(v)), "float": float, "float | None": float}
 
 
 @dataclass
 class EvaluationRow:
     """One run on one object in one :class:`Cell`: its status, OccNet's metrics and the rest of
-    the columns of ``objects.csv`` (a field that is None is a column the row does not have)."""
+    the columns of ``objects.csv``, in column order (a field that is None is a column the row
+    does not have). A new plain column is a new field here, set where the row is made."""
 
     run: str
     """Column label of the run (``3D43D``; a refined row: ``3D43D+refine-sil``)."""
@@ -172,23 +201,23 @@ class EvaluationRow:
     model_id: str
     """The object's id."""
     cell: Cell
-    """Number of views and viewpoint regime."""
-    metrics: MeshMetrics
-    """OccNet's metrics of the predicted mesh (worst case for an empty or failed prediction)."""
+    """Number of views and viewpoint regime (columns ``views``, ``viewpoints``)."""
+    view_ids: tuple[int, ...] = ()
+    """The input views chosen (:func:`recon.views.choose_views`); empty when none could be."""
     status: Status = Status.OK
     """ok / empty / failed."""
     reason: str = ""
     """Why the prediction failed (first line of the error); empty otherwise."""
-    view_ids: tuple[int, ...] = ()
-    """The input views chosen (:func:`recon.views.choose_views`); empty when none could be."""
     pose_given: PoseErrors | None = None
     """Errors of the cameras the model was given (noisy-pose regimes only)."""
+    metrics: MeshMetrics = field(kw_only=True)
+    """OccNet's metrics of the predicted mesh (worst case for an empty or failed prediction)."""
     faces: int = 0
     """Faces of the predicted mesh."""
     queries: int = 0
     """Occupancy queries mesh extraction made."""
     predict_s: float = 0.0
-    """Seconds of the prediction (with mesh extraction)."""
+    """Seconds of the view choice and the prediction (with mesh extraction)."""
     metrics_s: float = 0.0
     """Seconds of the metrics."""
     reproj_iou: float | None = None
@@ -212,23 +241,13 @@ class EvaluationRow:
 
     def to_dict(self) -> dict[str, Any]:
         """The row as ``objects.csv`` and the per-object cache hold it (column order included)."""
-        out: dict[str, Any] = {"run": self.run, "category": self.category, "model_id": self.model_id,
-                               "views": self.cell.views, "viewpoints": self.cell.viewpoints,
-                               "view_ids": " ".join(map(str, self.view_ids)), "status": self.status.value,
-                               "reason": self.reason}
-        if self.pose_given is not None:
-            out.update(self.pose_given.columns())
-        columns = self.metrics.as_row()
-        columns.pop("empty")
-        out.update(columns)
-        out.update(faces=self.faces, queries=self.queries, predict_s=self.predict_s, metrics_s=self.metrics_s)
-        if self.is_scored:
-            out.update(reproj_iou=self.reproj_iou, reproj_depth=self.reproj_depth)
-        if self.refine is not None:
-            out.update(refine_accepted=self.refine.accepted, refine_reason=self.refine.reason,
-                       refine_s=self.refine.seconds)
-        if self.pose_refined is not None:
-            out.update(self.pose_refined.columns("_after"))
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name in _COLUMNS_OF:
+                out.update(_COLUMNS_OF[f.name](value))
+            elif value is not None:
+                out[f.name] = value
         return out
 
     @classmethod
@@ -236,30 +255,13 @@ class EvaluationRow:
         """A row from :meth:`to_dict`'s form, as stored in JSON or read back from ``objects.csv``
         (strings; an empty cell is a column the row does not have)."""
         present = {k: v for k, v in values.items() if v is not None and v != ""}
-
-        def pose(suffix: str) -> PoseErrors | None:
-            keys = _pose_columns(suffix)
-            if keys[0] not in present:
-                return None
-            return PoseErrors(**{f: float(present[k]) for f, k in zip(_POSE_FIELDS, keys)})
-
-        refine = None
-        if "refine_accepted" in present:
-            accepted = present["refine_accepted"]
-            refine = RefineOutcome(accepted if isinstance(accepted, bool) else accepted == "True",
-                                   str(values.get("refine_reason") or ""), float(present.get("refine_s", 0.0)))
-        ids = str(values.get("view_ids") or "")
-        return cls(
-            run=str(values["run"]), category=str(values["category"]), model_id=str(values["model_id"]),
-            cell=Cell(int(values["views"]), str(values["viewpoints"])),
-            metrics=metrics_from_columns(present),
-            status=Status(values["status"]), reason=str(values.get("reason") or ""),
-            view_ids=tuple(int(i) for i in ids.split()), pose_given=pose(""),
-            faces=int(float(present.get("faces", 0))), queries=int(float(present.get("queries", 0))),
-            predict_s=float(present.get("predict_s", 0.0)), metrics_s=float(present.get("metrics_s", 0.0)),
-            reproj_iou=_optional_float(present, "reproj_iou"), reproj_depth=_optional_float(present, "reproj_depth"),
-            refine=refine, pose_refined=pose("_after"),
-        )
+        found: dict[str, Any] = {}
+        for f in fields(cls):
+            if f.name in _FIELD_OF:
+                found[f.name] = _FIELD_OF[f.name](present)
+            elif f.name in present:
+                found[f.name] = _PARSE[f.type](present[f.name])
+        return cls(**found)
 
     def value(self, column: str) -> float:
         """A numeric column's value as a float (NaN where the row does not have it)."""

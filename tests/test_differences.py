@@ -6,17 +6,18 @@ import numpy as np
 import pytest
 
 from core.errors import InputError
-from pipelines import differences, report
+from recon.records import Cell
+from pipelines import differences, records
 from pipelines.differences import compared_pairs, paired_difference
 
-CELL = report.Cell(4, "default")
+CELL = Cell(4, "all")
 
 
 def _records(per_model: dict[str, dict[str, list[float]]], seen: bool = False, views: int = 4) -> list[dict]:
     """``{model: {category: [iou of object 0, 1, ...]}}`` -> results.json records."""
     return [
         {"model": model, "category": category, "object": f"{category}-{k}", "seen": seen,
-         "views": views, "viewpoints": "default", "iou": value, "failed": False}
+         "views": views, "viewpoints": "all", "iou": value, "failed": False}
         for model, by_category in per_model.items()
         for category, values in by_category.items()
         for k, value in enumerate(values)
@@ -37,7 +38,7 @@ def test_delta_is_the_difference_of_the_report_means():
     data = {m: {c: list(rng.uniform(0, 1, size=n)) for c, n in (("bench", 4), ("sofa", 7), ("lamp", 2))}
             for m in ("p", "3d43d")}
     recs = _records(data)
-    means = report.headline(recs, seen=False)["4 views"]
+    means = records.headline(recs, seen=False)["4 views, all viewpoints"]
     d = paired_difference(recs, "3d43d", "p", CELL, seen=False)
     assert d.interval.value == pytest.approx(means["3d43d"] - means["p"])
     assert d.interval.low <= d.interval.value <= d.interval.high
@@ -68,7 +69,7 @@ def test_only_objects_both_models_evaluated_count():
     recs = _records({"p": {"sofa": [0.2, 0.4, 0.9]}, "p+c": {"sofa": [0.3, 0.5]}})
     d = paired_difference(recs, "p+c", "p", CELL, seen=False)
     assert d.interval.objects == 2 and d.interval.value == pytest.approx(0.1)
-    assert paired_difference(recs, "p+c", "p", report.Cell(1, "default"), seen=False) is None
+    assert paired_difference(recs, "p+c", "p", Cell(1, "all"), seen=False) is None
     assert paired_difference(recs, "p+c", "p", CELL, seen=True) is None
 
 
@@ -99,8 +100,8 @@ def test_section_lists_each_pair_per_cell_and_kind():
     lines = differences.differences_section(recs)
     rows = [line for line in lines if line.startswith("| seen") or line.startswith("| unseen")]
     assert rows == [
-        "| unseen | 4 views | 3D43D − P | +0.300 | [+0.300, +0.300] | 2 | yes |",
-        "| seen | 1 view | 3D43D − P | +0.000 | [+0.000, +0.000] | 2 | no |",
+        "| unseen | 4 views, all viewpoints | 3D43D − P | +0.300 | [+0.300, +0.300] | 2 | yes |",
+        "| seen | 1 view, all viewpoints | 3D43D − P | +0.000 | [+0.000, +0.000] | 2 | no |",
     ]
     assert differences.differences_section(_records({"p": {"sofa": [0.2]}})) == []
 
@@ -110,12 +111,12 @@ def test_mean_interval_is_the_report_mean_with_its_bootstrap():
     data = {"3d43d": {c: list(rng.uniform(0, 1, size=n)) for c, n in (("bench", 5), ("sofa", 9), ("lamp", 3))}}
     recs = _records(data)
     m = differences.mean_interval(recs, "3d43d", CELL, seen=False)
-    assert m.value == pytest.approx(report.headline(recs, seen=False)["4 views"]["3d43d"])
+    assert m.value == pytest.approx(records.headline(recs, seen=False)["4 views, all viewpoints"]["3d43d"])
     assert m.low < m.value < m.high and (m.objects, m.categories) == (17, 3)
     # a constant model has no spread; a cell it was not evaluated in has no interval
     flat = differences.mean_interval(_records({"p": {"sofa": [0.3, 0.3], "lamp": [0.5]}}), "p", CELL, seen=False)
     assert (flat.value, flat.low, flat.high) == pytest.approx((0.4, 0.4, 0.4))
-    assert differences.mean_interval(recs, "3d43d", report.Cell(1, "default"), seen=False) is None
+    assert differences.mean_interval(recs, "3d43d", Cell(1, "all"), seen=False) is None
     with pytest.raises(InputError, match="level"):
         differences.mean_interval(recs, "3d43d", CELL, level=0.0)
 

@@ -7,9 +7,10 @@ import math
 
 import pytest
 
-from pipelines import report
+from pipelines import records, report
 from pipelines.cli import main
 from core.errors import InputError
+from recon.records import Cell
 
 
 def _records():
@@ -21,7 +22,7 @@ def _records():
                 for k, noise in enumerate((-0.05, 0.05)):
                     recs.append({
                         "model": model, "category": category, "object": f"{category}-{k}", "seen": seen,
-                        "views": views, "viewpoints": "default",
+                        "views": views, "viewpoints": "all",
                         "iou": base + shift + 0.1 * (views == 5) + noise,
                         "chamfer_l1": 1.0 - base, "normal_consistency": 0.7, "fscore": base,
                         "failed": False,
@@ -37,13 +38,13 @@ def study_dir(tmp_path):
 
 
 def test_category_means_known_values():
-    table = report.category_means(_records(), "iou", report.Cell(5, "default"))
+    table = records.category_means(_records(), "iou", Cell(5))
     assert table["chair"]["3d43d"] == pytest.approx(0.4 + 0.2 + 0.1)
     assert table["lamp"]["occnet"] == pytest.approx(0.2 + 0.1)
 
 
 def test_paper_table_layout_and_bold_best():
-    text = report.paper_table(_records(), report.Cell(1, "default"), seen=False)
+    text = report.paper_table(_records(), Cell(1), seen=False)
     lines = text.strip().splitlines()
     assert lines[0].startswith("| category | IoU ↑ · OccNet | IoU ↑ · 3D43D | Chamfer-L1 ↓ (×10")
     assert lines[2].startswith("| lamp | 0.200 | **0.400** | 8.000 | **6.000** |")
@@ -52,9 +53,9 @@ def test_paper_table_layout_and_bold_best():
 
 
 def test_headline_mean_over_categories():
-    h = report.headline(_records(), seen=None)
-    assert h["1 view"]["3d43d"] == pytest.approx(((0.6) + (0.4)) / 2)
-    assert math.isclose(h["5 views"]["occnet"], ((0.5) + (0.3)) / 2)
+    h = records.headline(_records(), seen=None)
+    assert h["1 view, all viewpoints"]["3d43d"] == pytest.approx(((0.6) + (0.4)) / 2)
+    assert math.isclose(h["5 views, all viewpoints"]["occnet"], ((0.5) + (0.3)) / 2)
 
 
 def test_build_report_holds_the_numbers(study_dir):
@@ -63,7 +64,7 @@ def test_build_report_holds_the_numbers(study_dir):
     assert "0.700" in md and "Unseen categories, 5 views" in md
     html = paths["html"].read_text()
     assert "<table>" in html and "data:image/png;base64," in html
-    assert (study_dir / "plots" / "iou_vs_views_default.png").stat().st_size > 1000
+    assert (study_dir / "plots" / "iou_vs_views_all.png").stat().st_size > 1000
 
 
 def test_report_cli(study_dir, capsys):
@@ -74,7 +75,7 @@ def test_report_cli(study_dir, capsys):
 
 def test_report_missing_results(tmp_path, capsys):
     with pytest.raises(InputError):
-        report.load_results(tmp_path)
+        records.load_results(tmp_path)
     assert main(["report", str(tmp_path)]) == 2
     assert "no results.json" in capsys.readouterr().err
 
@@ -83,8 +84,8 @@ def test_seen_vs_unseen_section_known_values():
     lines = report.generalization_section(_records())
     assert "| input | OccNet | 3D43D |" in lines
     # 3D43D, 1 view: chair (seen) 0.6, lamp (unseen) 0.4 -> 67% kept; OccNet 5 views 0.5 / 0.3 -> 60%
-    assert "| 1 view | 0.400 / 0.200 (50%) | 0.600 / 0.400 (67%) |" in lines
-    assert "| 5 views | 0.500 / 0.300 (60%) | 0.700 / 0.500 (71%) |" in lines
+    assert "| 1 view, all viewpoints | 0.400 / 0.200 (50%) | 0.600 / 0.400 (67%) |" in lines
+    assert "| 5 views, all viewpoints | 0.500 / 0.300 (60%) | 0.700 / 0.500 (71%) |" in lines
     assert report.generalization_section([r for r in _records() if not r["seen"]]) == []
 
 
@@ -96,8 +97,8 @@ def test_time_per_object_section_gives_medians_per_model_and_cell():
                for r in recs if r["model"] == "3d43d"]
     failed = [{**recs[0], "object": "chair-9", "failed": True, "predict_s": 0.0, "metrics_s": 0.0}]
     lines = report.timing_section(recs + refined + failed)  # a failed object's zero seconds are left out
-    assert "| 1 view | 3D43D | 4 | 1.5 | 0.5 | — |" in lines
-    assert "| 1 view | 3D43D + refine (sil) | 4 | 1.5 | 0.5 | 30.0 |" in lines
+    assert "| 1 view, all viewpoints | 3D43D | 4 | 1.5 | 0.5 | — |" in lines
+    assert "| 1 view, all viewpoints | 3D43D + refine (sil) | 4 | 1.5 | 0.5 | 30.0 |" in lines
     assert report.timing_section(_records()) == []
 
 
@@ -130,9 +131,9 @@ def test_report_differences_cli_pools_studies_and_drops_categories(study_dir, tm
     out = capsys.readouterr().out
     # lamp only (unseen): 3D43D − OccNet is 0.2 in the first study, 0.3 in the second, 0.25 pooled
     assert "without chair" in out and "each object's mean over the 2 studies" in out
-    assert "| unseen | 1 view | 3D43D − OccNet | +0.200 |" in out
-    assert "| unseen | 1 view | 3D43D − OccNet | +0.300 |" in out
-    assert "| unseen | 1 view | 3D43D − OccNet | +0.250 |" in out
+    assert "| unseen | 1 view, all viewpoints | 3D43D − OccNet | +0.200 |" in out
+    assert "| unseen | 1 view, all viewpoints | 3D43D − OccNet | +0.300 |" in out
+    assert "| unseen | 1 view, all viewpoints | 3D43D − OccNet | +0.250 |" in out
     assert "| seen |" not in out
 
 
