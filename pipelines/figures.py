@@ -4,6 +4,9 @@ One PNG per shown object, ``<study>/figures/<category>-<object>.png``: the first
 input views (the ones the evaluation chose for the largest view count), each further row one
 model's predicted mesh rendered by our renderer from 5 views on a ring at 30° elevation.  Meshes
 are predicted again for the few shown objects (cheaper than saving every evaluated mesh).
+
+The renderer, the models and the data readers are imported inside the functions that use them:
+:mod:`pipelines.study` imports this module to plan a study, which loads none of them.
 """
 
 from __future__ import annotations
