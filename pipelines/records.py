@@ -25,7 +25,7 @@ from typing import Any, Iterable, Iterator
 
 from core.errors import InputError
 from recon.config import MODEL_DISPLAY_NAMES
-from recon.records import ALL_VIEWS, Cell, base_label, refines, split_label
+from recon.records import ALL_VIEWS, Cell, base_label, read_regime, refines, split_label
 
 #: axis labels of the plotted metrics
 METRIC_LABELS: dict[str, str] = {"iou": "IoU", "fscore": "F-score@1%"}
@@ -82,8 +82,9 @@ def cells(records: list[dict]) -> list[Cell]:
 
 def in_cell(records: list[dict], cell: Cell, seen: bool | None = None) -> Iterator[dict]:
     """The records of one cell (optionally seen/unseen only)."""
-    for r in records:
-        if Cell.of(r) == cell and (seen is None or bool(r.get("seen")) == seen):
+    for r in records:  # compared field by field: this runs for every record of every bootstrap input
+        if (int(r["views"]) == cell.views and read_regime(r.get("viewpoints")) == cell.viewpoints
+                and (seen is None or bool(r.get("seen")) == seen)):
             yield r
 
 
