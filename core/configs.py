@@ -17,6 +17,10 @@ This module turns such classes into
 * command-line flags (:func:`add_arguments` / :func:`overrides_from_args`): ``--train.lr 1e-3``
   with the field docstring as help text;
 * content ids (:func:`config_id`): a short hash of the resolved config, for caching.
+
+Values are checked where the config is made: every config class checks its fields in
+``__post_init__`` (with :func:`require`), so loading, overriding and building in code all check
+the same way; :func:`merge_overrides` lets several layers of overrides build a config once.
 """
 
 from __future__ import annotations
@@ -203,6 +207,56 @@ def apply_overrides(cfg: T, overrides: dict[str, Any], where: str = "") -> T:
         else:
             changes[key] = _coerce(value, hints[key], label)
     return dataclasses.replace(cfg, **changes)  # type: ignore[type-var]
+
+
+def _nested(cls: type, overrides: dict[str, Any]) -> dict[str, Any]:
+    """``overrides`` of config class ``cls`` as nested tables wherever a key leads into a nested
+    config (dotted ``"train.lr"`` or a table ``{"train": {...}}``); other values (dict-typed fields
+    included) and unknown keys stay as they are, for :func:`apply_overrides` to judge."""
+    hints = _hints(cls)
+    out: dict[str, Any] = {}
+    for key, value in overrides.items():
+        head, _, rest = key.partition(".")
+        sub = _unwrap_optional(hints[head])[0] if head in hints else None
+        if dataclasses.is_dataclass(sub) and (rest or isinstance(value, dict)):
+            table = _nested(sub, {rest: value} if rest else value)  # type: ignore[arg-type]
+            out[head] = _merged(sub, out.get(head, {}), table)  # type: ignore[arg-type]
+        else:
+            out[key] = value
+    return out
+
+
+def _merged(cls: type, base: dict[str, Any], own: dict[str, Any]) -> dict[str, Any]:
+    """Nested overrides ``base`` updated with ``own``: nested configs merged key by key, any other
+    value replaced."""
+    hints = _hints(cls)
+    out = dict(base)
+    for key, value in own.items():
+        sub = _unwrap_optional(hints[key])[0] if key in hints else None
+        both_tables = isinstance(value, dict) and isinstance(out.get(key), dict)
+        out[key] = _merged(sub, out[key], value) if dataclasses.is_dataclass(sub) and both_tables else value  # type: ignore[arg-type]
+    return out
+
+
+def merge_overrides(cls: type, *layers: dict[str, Any]) -> dict[str, Any]:
+    """Layers of overrides of config class ``cls`` (dotted or nested, as :func:`apply_overrides`
+    takes them) as one, later layers winning key by key. Applying it once gives what applying the
+    layers one after another gives, but builds (and so checks) the config once: a layer that only
+    makes sense with the next one (a model in a file, its view count on the command line) is fine."""
+    out: dict[str, Any] = {}
+    for layer in layers:
+        out = _merged(cls, out, _nested(cls, layer))
+    return out
+
+
+def require(ok: bool, message: str) -> None:
+    """The check of a config's ``__post_init__``: InputError ``message`` unless ``ok``.
+
+    Every config dataclass checks its values in ``__post_init__`` (so a config that exists is a
+    valid one, however it was made: loaded, overridden, or built in code); a check across nested
+    configs belongs to the config that holds them."""
+    if not ok:
+        raise InputError(message)
 
 
 def load_toml(path: str | Path) -> dict[str, Any]:

@@ -7,6 +7,9 @@
 Precedence: base (paper) < --preset < --model < --config < flags. On --resume the run's saved
 config is the starting point instead; only fields that do not change what a step computes
 (max_steps and epochs, unless train.lr_schedule is cosine; the *_every intervals, device, data.root) may differ.
+
+torch is imported only when training starts (``recon.runs``, ``recon.train`` inside the
+functions), so ``3d43d --help`` and ``3d43d train --help`` stay fast.
 """
 
 from __future__ import annotations
@@ -15,9 +18,9 @@ import argparse
 from pathlib import Path
 
 from core.configs import add_arguments as add_config_arguments
-from core.configs import apply_overrides, load_toml, overrides_from_args
+from core.configs import apply_overrides, load_toml, merge_overrides, overrides_from_args
 from core.errors import InputError
-from recon.config import MODEL_NAMES, PRESETS, ExperimentConfig, check_config, resolve_config
+from recon.config import MODEL_NAMES, PRESETS, ExperimentConfig, resolve_config
 
 HELP = "train 3D43D, its ablations (p, p+c) or OccNet baselines on a posed multi-view data set"
 
@@ -64,11 +67,8 @@ def resolve(args: argparse.Namespace) -> ExperimentConfig:
             wanted = resolve_config(args.preset or "paper", args.model)
             if args.model is not None and wanted.model.name != cfg.model.name:
                 raise InputError(f"the run trains {cfg.model.name!r}, not {args.model!r}", out)
-        if args.config is not None:
-            cfg = apply_overrides(cfg, load_toml(args.config))
-        cfg = apply_overrides(cfg, overrides)
-        check_config(cfg)
-        return cfg
+        layers = [load_toml(args.config)] if args.config is not None else []
+        return apply_overrides(cfg, merge_overrides(ExperimentConfig, *layers, overrides))
     return resolve_config(args.preset or "paper", args.model, args.config, overrides)
 
 

@@ -11,49 +11,68 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from core.configs import apply_overrides, from_dict, load_toml, to_dict
+from core.configs import apply_overrides, from_dict, load_toml, merge_overrides, require, to_dict
+from core.errors import InputError
 
 ModelName = Literal["3d43d", "3d43d-sv", "p", "p+c", "occnet", "occnet-v"]
 """The model ids (the names of :data:`MODELS`, checked equal by the tests)."""
 
 
+ModelFamily = Literal["pixel-aligned", "global-feature"]
+"""Pixel-aligned (U-Net features sampled at projected points) or one global image feature; each
+family is one network class (:data:`recon.models.ARCHITECTURES`)."""
+
+
+@dataclass(frozen=True)
+class ModelOptions:
+    """The switches of a model row that its network reads when it is built."""
+
+    camera_centre: bool = False
+    """The camera centre t is an input of g: g([c, p', t]) (P+C, 3D43D; pixel-aligned only)."""
+    variance: bool = False
+    """ĝ, the variance of g over the views, conditions the decoder f (3D43D; pixel-aligned only)."""
+    view_centric: bool = False
+    """Points in view 0's camera frame instead of the object's (OccNet-v; global-feature only)."""
+
+
 @dataclass(frozen=True)
 class ModelSpec:
-    """One row of the model table: everything the code needs to know about a model besides its module."""
+    """One row of the model table: everything the code needs to know about a model besides its network."""
 
     name: str
     """Id used in configs, studies and run folders."""
     display: str
     """Name in tables, plots and evaluation columns."""
-    family: Literal["pixel-aligned", "global-feature"]
-    """Pixel-aligned (U-Net features sampled at projected points) or one global image feature."""
-    builder: str
-    """``module:Class`` of the network, built from a :class:`ModelConfig`."""
-    options: tuple[str, ...] = ()
-    """Switches the builder reads: ``camera_centre`` (t in g([c, p', t])), ``variance`` (ĝ
-    conditions the decoder), ``view_centric`` (points in view 0's camera frame)."""
+    family: ModelFamily
+    """Which network: pixel-aligned (U-Net features sampled at projected points) or one global
+    image feature (:data:`recon.models.ARCHITECTURES` holds the class of each)."""
+    options: ModelOptions = ModelOptions()
+    """Switches the network reads."""
     overrides: tuple[tuple[str, Any], ...] = ()
     """What choosing the model changes besides ``model.name`` (dotted keys)."""
     protocol_of: str = ""
     """The row this one retrains under another protocol (its ``overrides``), the same network:
     the paper's model it stands for in the paper's cells with as many input views as it trains on."""
 
+    def __post_init__(self) -> None:
+        pixel_only = self.options.camera_centre or self.options.variance
+        if (self.family == "pixel-aligned" and self.options.view_centric) or (self.family == "global-feature" and pixel_only):
+            raise ValueError(f"model {self.name!r}: options {self.options} do not apply to a {self.family} network")
 
-_PIXEL = "recon.models:PixelAlignedOccupancy"
-_GLOBAL = "recon.models:GlobalFeatureOccupancy"
+
 #: The model table, in the paper's column order. OccNet is a single-view model in training
 #: (multi-view at inference by averaging its global features, as the paper did). 3D43D-sv is 3D43D
 #: trained on one view per step: the paper's Table 2 protocol ("trained with single views"), where
 #: the 4-view-trained 3D43D would meet a variance feature of 0 that it never saw in training.
-#: Adding a model: a row here and its module.
+#: Adding a model: a row here (and, for a new family, its network in recon/models.py).
 MODELS: tuple[ModelSpec, ...] = (
-    ModelSpec("occnet", "OccNet", "global-feature", _GLOBAL, overrides=(("data.num_views", 1),)),
-    ModelSpec("occnet-v", "OccNet-v", "global-feature", _GLOBAL, ("view_centric",), (("data.num_views", 1),)),
-    ModelSpec("p", "P", "pixel-aligned", _PIXEL),
-    ModelSpec("p+c", "P+C", "pixel-aligned", _PIXEL, ("camera_centre",)),
-    ModelSpec("3d43d", "3D43D", "pixel-aligned", _PIXEL, ("camera_centre", "variance")),
-    ModelSpec("3d43d-sv", "3D43D-sv", "pixel-aligned", _PIXEL, ("camera_centre", "variance"), (("data.num_views", 1),),
-              protocol_of="3d43d"),
+    ModelSpec("occnet", "OccNet", "global-feature", overrides=(("data.num_views", 1),)),
+    ModelSpec("occnet-v", "OccNet-v", "global-feature", ModelOptions(view_centric=True), (("data.num_views", 1),)),
+    ModelSpec("p", "P", "pixel-aligned"),
+    ModelSpec("p+c", "P+C", "pixel-aligned", ModelOptions(camera_centre=True)),
+    ModelSpec("3d43d", "3D43D", "pixel-aligned", ModelOptions(camera_centre=True, variance=True)),
+    ModelSpec("3d43d-sv", "3D43D-sv", "pixel-aligned", ModelOptions(camera_centre=True, variance=True),
+              (("data.num_views", 1),), protocol_of="3d43d"),
 )
 MODEL_SPECS: dict[str, ModelSpec] = {m.name: m for m in MODELS}
 MODEL_NAMES: tuple[str, ...] = tuple(m.name for m in MODELS)
@@ -96,6 +115,18 @@ class ModelConfig:
     """Local file (.safetensors or a torch state dict) with ResNet weights for the image encoder;
     empty: random initialization."""
 
+    def __post_init__(self) -> None:
+        require(self.feature_channels >= 1 and self.hidden_dim >= 1, "model widths must be >= 1")
+        require(self.point_blocks >= 0 and self.decoder_blocks >= 0, "model block counts must be >= 0")
+        require(not (self.encoder_weights and uses_only_group_norm(self)),
+                "model.encoder_weights cannot initialize a group-norm ResNet (model.global_norm = 'group'): "
+                "the weights are for batch norm")
+
+    @property
+    def stride(self) -> int:
+        """Input sizes of the pixel-aligned models' U-Net are multiples of this (2 ** stages)."""
+        return 2 ** len(self.unet_decoder_channels)
+
 
 @dataclass(frozen=True)
 class DataConfig:
@@ -125,6 +156,15 @@ class DataConfig:
     """Validation objects (the first ones of the split, in a fixed order)."""
     val_points: int = 10000
     """Fixed points per validation object (a fixed subset of points.npz)."""
+
+    def __post_init__(self) -> None:
+        require(self.image_size > 0, f"data.image_size must be > 0, got {self.image_size}")
+        require(self.num_views >= 1, f"data.num_views must be >= 1, got {self.num_views}")
+        require(self.num_points >= 1, f"data.num_points must be >= 1, got {self.num_points}")
+        require(0.0 <= self.surface_fraction <= 1.0, f"data.surface_fraction must be in [0, 1], got {self.surface_fraction}")
+        require(len(self.color_jitter) == 4 and all(v >= 0 for v in self.color_jitter),
+                "data.color_jitter must be 4 numbers >= 0 (brightness, contrast, saturation, hue), "
+                f"got {self.color_jitter}")
 
 
 @dataclass(frozen=True)
@@ -163,6 +203,12 @@ class TrainConfig:
     on CUDA, an all-reduce of sums on CPU), so N processes train what one does; default: per
     process, as DDP does."""
 
+    def __post_init__(self) -> None:
+        require(self.batch_size >= 1, f"train.batch_size must be >= 1, got {self.batch_size}")
+        require(self.lr > 0, f"train.lr must be > 0, got {self.lr}")
+        require(min(self.val_every, self.checkpoint_every, self.log_every) >= 1, "train.*_every must be >= 1")
+        require(0.0 < self.iou_threshold < 1.0, f"train.iou_threshold must be in (0, 1), got {self.iou_threshold}")
+
 
 #: settings added after trained runs were cached: left out of a run's content id while at these
 #: defaults, so the ids (and the cached runs) of earlier configs stay valid.
@@ -187,6 +233,18 @@ class ExperimentConfig:
     """What it is trained on."""
     train: TrainConfig = field(default_factory=TrainConfig)
     """How it is trained."""
+
+    def __post_init__(self) -> None:
+        """The checks between sections (each section checks its own fields)."""
+        m, d, t = self.model, self.data, self.train
+        require(m.name not in PIXEL_ALIGNED or d.image_size % m.stride == 0,
+                f"data.image_size must be a positive multiple of {m.stride} for the U-Net, got {d.image_size}")
+        require(m.name != "occnet-v" or d.num_views == 1,
+                f"data.num_views must be 1 for occnet-v, got {d.num_views}: its frame is view 0's, and the "
+                "feature averaged over views cannot tell which view that is (more views work at inference)")
+        require(t.batch_size * d.num_views >= 2 or d.image_size >= 64 or uses_only_group_norm(m),
+                "train.batch_size x data.num_views must be >= 2 below 64² images (the ResNet's batch norms "
+                "see a 1x1 map)")
 
 
 #: presets: dotted overrides of the base (= the paper's settings).
@@ -240,66 +298,26 @@ def resolve_config(
     config_file: str | Path | None = None,
     overrides: dict[str, Any] | None = None,
 ) -> ExperimentConfig:
-    """Base → preset → model choice → TOML file → explicit overrides, each a layer of overrides."""
-    from core.errors import InputError
-
+    """Base → preset → model choice → TOML file → explicit overrides, each a layer of overrides,
+    applied together: the config is checked (its ``__post_init__``) once, as the layers leave it."""
     if preset not in PRESETS:
         raise InputError(f"unknown preset {preset!r} (choose from {', '.join(PRESETS)})")
-    cfg = apply_overrides(ExperimentConfig(), PRESETS[preset])
+    layers: list[dict[str, Any]] = [PRESETS[preset]]
     if model is not None:
         if model not in MODEL_SPECS:
             raise InputError(f"unknown model {model!r} (choose from {', '.join(MODEL_NAMES)})")
-        cfg = apply_overrides(cfg, {"model.name": model, **dict(MODEL_SPECS[model].overrides)})
+        layers.append({"model.name": model, **dict(MODEL_SPECS[model].overrides)})
     if config_file is not None:
-        cfg = apply_overrides(cfg, load_toml(config_file))
-    if overrides:
-        cfg = apply_overrides(cfg, overrides)
-    check_config(cfg)
-    return cfg
+        layers.append(load_toml(config_file))
+    layers.append(overrides or {})
+    return apply_overrides(ExperimentConfig(), merge_overrides(ExperimentConfig, *layers))
 
 
 def config_from_dict(data: dict[str, Any]) -> ExperimentConfig:
     """Strict loader of a saved (resolved) config."""
-    cfg = from_dict(ExperimentConfig, data)
-    check_config(cfg)
-    return cfg
+    return from_dict(ExperimentConfig, data)
 
 
 def uses_only_group_norm(m: ModelConfig) -> bool:
     """True when no image-encoder layer of the model depends on the batch (OccNet with group norm)."""
     return m.name in GLOBAL_FEATURE and m.global_norm == "group"
-
-
-def check_config(cfg: ExperimentConfig) -> None:
-    """Value checks that types alone cannot express; InputError names the key."""
-    from core.errors import InputError
-
-    m, d, t = cfg.model, cfg.data, cfg.train
-    stride = 2 ** len(m.unet_decoder_channels)
-    checks = [
-        (d.image_size > 0 and (m.name not in PIXEL_ALIGNED or d.image_size % stride == 0),
-         f"data.image_size must be a positive multiple of {stride} for the U-Net, got {d.image_size}"),
-        (d.num_views >= 1, f"data.num_views must be >= 1, got {d.num_views}"),
-        (d.num_points >= 1, f"data.num_points must be >= 1, got {d.num_points}"),
-        (0.0 <= d.surface_fraction <= 1.0, f"data.surface_fraction must be in [0, 1], got {d.surface_fraction}"),
-        (len(d.color_jitter) == 4 and all(v >= 0 for v in d.color_jitter),
-         f"data.color_jitter must be 4 numbers >= 0 (brightness, contrast, saturation, hue), got {d.color_jitter}"),
-        (m.feature_channels >= 1 and m.hidden_dim >= 1, "model widths must be >= 1"),
-        (m.point_blocks >= 0 and m.decoder_blocks >= 0, "model block counts must be >= 0"),
-        (t.batch_size >= 1, f"train.batch_size must be >= 1, got {t.batch_size}"),
-        (m.name != "occnet-v" or d.num_views == 1,
-         f"data.num_views must be 1 for occnet-v, got {d.num_views}: its frame is view 0's, and the "
-         "feature averaged over views cannot tell which view that is (more views work at inference)"),
-        (not (m.encoder_weights and uses_only_group_norm(m)),
-         "model.encoder_weights cannot initialize a group-norm ResNet (model.global_norm = 'group'): "
-         "the weights are for batch norm"),
-        (t.batch_size * d.num_views >= 2 or d.image_size >= 64 or uses_only_group_norm(m),
-         "train.batch_size x data.num_views must be >= 2 below 64² images (the ResNet's batch norms "
-         "see a 1x1 map)"),
-        (t.lr > 0, f"train.lr must be > 0, got {t.lr}"),
-        (min(t.val_every, t.checkpoint_every, t.log_every) >= 1, "train.*_every must be >= 1"),
-        (0.0 < t.iou_threshold < 1.0, f"train.iou_threshold must be in (0, 1), got {t.iou_threshold}"),
-    ]
-    for ok, message in checks:
-        if not ok:
-            raise InputError(message)

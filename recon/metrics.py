@@ -29,6 +29,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
+from core.checks import check_shape
 from core.errors import InputError
 
 #: Chamfer-L1 in OccNet's table unit (1/10 of the max bounding-box edge = 0.1 normalized units)
@@ -187,16 +188,10 @@ class GroundTruth:
 # ---------------------------------------------------------------------------------------------
 
 
-def _check_points(name: str, points: np.ndarray) -> np.ndarray:
-    points = np.asarray(points)
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise ValueError(f"{name} must have shape (N, 3), got {points.shape}")
-    return points
-
-
 def nearest_neighbors(query: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """KD-tree nearest neighbour of each query point (N, 3) in reference (M, 3) -> (dist (N,), idx (N,))."""
-    query, reference = _check_points("query", query), _check_points("reference", reference)
+    query = check_shape("query", np.asarray(query), "N 3")
+    reference = check_shape("reference", np.asarray(reference), "M 3")
     dist, idx = cKDTree(reference, **KDTREE_OPTIONS).query(query, k=1, workers=-1)
     return dist, idx
 
@@ -205,8 +200,8 @@ def nearest_neighbors_brute(
     query: np.ndarray, reference: np.ndarray, chunk: int = 1024
 ) -> tuple[np.ndarray, np.ndarray]:
     """Brute-force version of :func:`nearest_neighbors` (all pairwise distances, in chunks)."""
-    query = _check_points("query", query).astype(np.float64)
-    reference = _check_points("reference", reference).astype(np.float64)
+    query = check_shape("query", np.asarray(query, np.float64), "N 3")
+    reference = check_shape("reference", np.asarray(reference, np.float64), "M 3")
     dist = np.empty(len(query))
     idx = np.empty(len(query), dtype=np.int64)
     for start in range(0, len(query), chunk):
@@ -228,7 +223,7 @@ def mesh_occupancy(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
     (:func:`render.groundtruth.occupancy`, generalized winding number > 0.5)."""
     from render.groundtruth import occupancy
 
-    points = _check_points("points", points)
+    points = check_shape("points", np.asarray(points), "N 3")
     if len(mesh.faces) == 0:
         return np.zeros(len(points), dtype=bool)
     return occupancy(mesh.vertices, mesh.faces, points)
@@ -276,8 +271,8 @@ def point_cloud_metrics(
     Returns keys ``accuracy, completeness, chamfer_l1, chamfer_l2, normal_consistency`` and
     ``fscore@<τ>``. Normals are normalized here; their sign does not matter.
     """
-    for name, array in (("pred_normals", pred_normals), ("gt_normals", gt_normals)):
-        _check_points(name, array)
+    check_shape("pred_normals", np.asarray(pred_normals), "N 3")
+    check_shape("gt_normals", np.asarray(gt_normals), "M 3")
     if len(pred_points) != len(pred_normals) or len(gt_points) != len(gt_normals):
         raise ValueError("points and normals must have the same length")
     if len(pred_points) == 0 or len(gt_points) == 0:

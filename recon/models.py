@@ -14,14 +14,13 @@ a zero feature from that view (its p' and t are still used), see :mod:`recon.geo
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
 import torch
 import torch.nn as nn
 
-from recon.config import MODEL_SPECS, ModelConfig
+from recon.config import MODEL_SPECS, ModelConfig, ModelFamily
 from recon.decoders import ConditionalOccupancyDecoder, PointFeatureMLP
 from recon.encoders import GlobalEncoder, UNetFeatureEncoder
 from recon.geometry import camera_centres, project_to_pixels, sample_features, world_to_camera
@@ -112,8 +111,8 @@ class PixelAlignedOccupancy(nn.Module):
         spec = MODEL_SPECS[cfg.name]
         if spec.family != "pixel-aligned":
             raise ValueError(f"not a pixel-aligned model: {cfg.name!r}")
-        self.use_camera_centre = "camera_centre" in spec.options
-        self.use_variance = "variance" in spec.options
+        self.use_camera_centre = spec.options.camera_centre
+        self.use_variance = spec.options.variance
         self.variance = cfg.variance
         C, D = cfg.feature_channels, cfg.hidden_dim
         self.encoder = UNetFeatureEncoder(cfg.backbone, C, cfg.unet_decoder_channels, cfg.encoder_weights)
@@ -164,7 +163,7 @@ class GlobalFeatureOccupancy(nn.Module):
         spec = MODEL_SPECS[cfg.name]
         if spec.family != "global-feature":
             raise ValueError(f"not an OccNet model: {cfg.name!r}")
-        self.view_centric = "view_centric" in spec.options
+        self.view_centric = spec.options.view_centric
         self.encoder = GlobalEncoder(cfg.global_backbone, cfg.global_dim, cfg.encoder_weights, cfg.global_norm)
         self.decoder = ConditionalOccupancyDecoder(3, cfg.global_dim, cfg.hidden_dim, cfg.decoder_blocks)
 
@@ -184,8 +183,15 @@ class GlobalFeatureOccupancy(nn.Module):
         return self.decode(self.encode(images, K, T), points)
 
 
+#: The network of each model family (:attr:`recon.config.ModelSpec.family`): the class that
+#: :func:`build_model` builds, with the row's :class:`recon.config.ModelOptions` read in its ``__init__``.
+ARCHITECTURES: dict[ModelFamily, type[nn.Module]] = {
+    "pixel-aligned": PixelAlignedOccupancy,
+    "global-feature": GlobalFeatureOccupancy,
+}
+
+
 def build_model(cfg: ModelConfig) -> nn.Module:
-    """The model named by ``cfg.name``: its :class:`recon.config.ModelSpec`'s builder (an
-    ``nn.Module`` that is an :class:`OccupancyModel`)."""
-    module, _, name = MODEL_SPECS[cfg.name].builder.partition(":")
-    return getattr(importlib.import_module(module), name)(cfg)
+    """The model named by ``cfg.name``: the class of its family (:data:`ARCHITECTURES`) built from
+    ``cfg`` (an ``nn.Module`` that is an :class:`OccupancyModel`)."""
+    return ARCHITECTURES[MODEL_SPECS[cfg.name].family](cfg)

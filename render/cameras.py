@@ -8,7 +8,7 @@
   so ``cx = W/2 - offset_x * W`` and ``cy = H/2 - offset_y * H``.
 * OpenGL/Blender (nerfstudio ``transforms.json``): x right, y up, z backwards, camera-to-world.
 
-All functions take and return float64 numpy arrays and check their shapes.
+All functions take and return float64 numpy arrays and check their shapes (:func:`core.checks.check_shape`).
 """
 
 from __future__ import annotations
@@ -17,18 +17,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.checks import check_shape
+
 #: OpenCV camera axes expressed in Mitsuba's camera axes (and back): flip x and y.
 OPENCV_TO_MITSUBA = np.diag([-1.0, -1.0, 1.0, 1.0])
 #: OpenCV camera axes to OpenGL camera axes: flip y and z.
 OPENCV_TO_OPENGL = np.diag([1.0, -1.0, -1.0, 1.0])
 
-
-def _check(name: str, array: np.ndarray, shape: tuple[int | None, ...]) -> np.ndarray:
-    array = np.asarray(array, dtype=np.float64)
-    if array.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, array.shape)):
-        want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
-        raise ValueError(f"{name} must have shape {want}, got {array.shape}")
-    return array
 
 
 def intrinsics_from_fov(
@@ -51,7 +46,7 @@ def intrinsics_from_fov(
 
 def fov_from_intrinsics(K: np.ndarray, width: int, height: int, fov_axis: str = "x") -> float:
     """Field of view in degrees along ``fov_axis`` of pixel intrinsics ``K`` (3, 3)."""
-    K = _check("K", K, (3, 3))
+    K = check_shape("K", np.asarray(K, float), "3 3")
     if fov_axis == "x":
         return float(np.degrees(2.0 * np.arctan(0.5 * width / K[0, 0])))
     if fov_axis == "y":
@@ -65,13 +60,14 @@ def look_at(eye: np.ndarray, target: np.ndarray = (0.0, 0.0, 0.0), up: np.ndarra
     Image "up" (-y of the camera) points along ``up`` projected on the image plane; when the view
     direction is parallel to ``up``, world +z is used to fix the image x axis instead.
     """
-    return look_at_batch(_check("eye", eye, (3,))[None], target, up)[0]
+    return look_at_batch(check_shape("eye", np.asarray(eye, float), "3")[None], target, up)[0]
 
 
 def look_at_batch(eyes: np.ndarray, target: np.ndarray = (0.0, 0.0, 0.0), up: np.ndarray = (0.0, 1.0, 0.0)) -> np.ndarray:
     """:func:`look_at` for many cameras: ``eyes`` (N, 3) -> ``T`` (N, 3, 4)."""
-    eyes = _check("eyes", eyes, (None, 3))
-    target, up = _check("target", target, (3,)), _check("up", up, (3,))
+    eyes = check_shape("eyes", np.asarray(eyes, float), "N 3")
+    target = check_shape("target", np.asarray(target, float), "3")
+    up = check_shape("up", np.asarray(up, float), "3")
     forward = target - eyes
     norm = np.linalg.norm(forward, axis=1, keepdims=True)
     if np.any(norm < 1e-12):
@@ -96,27 +92,18 @@ def spherical_to_position(azimuth_deg: np.ndarray, elevation_deg: np.ndarray, di
 
 def position_to_spherical(position: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Inverse of :func:`spherical_to_position`: (azimuth_deg in [0, 360), elevation_deg, distance)."""
-    p = _check("position", position, (None, 3))
+    p = check_shape("position", np.asarray(position, float), "N 3")
     d = np.linalg.norm(p, axis=1)
     el = np.degrees(np.arcsin(np.clip(p[:, 1] / np.maximum(d, 1e-300), -1.0, 1.0)))
     az = np.degrees(np.arctan2(p[:, 0], p[:, 2])) % 360.0
     return az, el, d
 
 
-def _check_last(name: str, array: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
-    """``array`` as float64 when its trailing dimensions are ``shape`` (any leading batch shape)."""
-    array = np.asarray(array, dtype=np.float64)
-    if array.ndim < len(shape) or array.shape[array.ndim - len(shape):] != shape:
-        want = "(..., " + ", ".join(map(str, shape)) + ")"
-        raise ValueError(f"{name} must have shape {want}, got {array.shape}")
-    return array
-
-
 def camera_center(T: np.ndarray) -> np.ndarray:
     """Camera centre in the world, ``C = -R^T t``, of ``T`` (..., 3, 4) -> (..., 3).
 
     The torch twin is :func:`recon.geometry.camera_centres` (tested against this one)."""
-    T = _check_last("T", T, (3, 4))
+    T = check_shape("T", np.asarray(T, float), "* 3 4")
     return -np.einsum("...ji,...j->...i", T[..., :3], T[..., 3])
 
 
@@ -125,9 +112,21 @@ def resize_intrinsics(K: np.ndarray, old_size: tuple[int, int], new_size: tuple[
 
     Pixel edges at 0 and W (docs/conventions.md), so resizing scales u and v: ``K' = diag(sx, sy, 1) K``.
     The torch twin is :func:`recon.geometry.resize_intrinsics`."""
-    K = _check_last("K", K, (3, 3))
+    K = check_shape("K", np.asarray(K, float), "* 3 3")
     S = np.diag([new_size[0] / old_size[0], new_size[1] / old_size[1], 1.0])
     return S @ K
+
+
+def rotation_problem(T: np.ndarray) -> str | None:
+    """What is wrong with the rotation of extrinsics ``T`` (3, 4), or None (finite, orthonormal, det +1)."""
+    if not np.isfinite(T).all():
+        return "non-finite T"
+    R = T[:, :3]
+    if not np.allclose(R @ R.T, np.eye(3), atol=1e-4):
+        return "the rotation of T is not orthonormal (R R^T != I)"
+    if np.linalg.det(R) < 0:
+        return "the rotation of T is a reflection (det R = -1): not a right-handed OpenCV camera"
+    return None
 
 
 def pose_problem(K: np.ndarray, T: np.ndarray, size: tuple[int, int], radius: float = 0.5 * 3 ** 0.5) -> str | None:
@@ -144,8 +143,6 @@ def pose_problem(K: np.ndarray, T: np.ndarray, size: tuple[int, int], radius: fl
         return f"K must be 3x3 and T 3x4, got {K.shape} and {T.shape}"
     if not (np.isfinite(K).all() and np.isfinite(T).all()):
         return "non-finite K or T"
-    from render.viewpoints import rotation_problem
-
     problem = rotation_problem(T)
     if problem:
         return problem
@@ -171,7 +168,7 @@ def fit_distance(K: np.ndarray, size: tuple[int, int], radius: float) -> float:
     """Smallest distance from which a sphere of ``radius`` centred on the optical axis lies inside an
     image ``size`` (W, H) of intrinsics ``K`` (3, 3): ``radius / sin(a)``, with ``a`` the smallest
     angle from the principal point to an image edge."""
-    K = _check("K", K, (3, 3))
+    K = check_shape("K", np.asarray(K, float), "3 3")
     (fx, _, cx), (_, fy, cy) = K[0], K[1]
     half_angle = min(np.arctan(min(cx, size[0] - cx) / fx), np.arctan(min(cy, size[1] - cy) / fy))
     if not half_angle > 0:
@@ -190,13 +187,14 @@ def _sphere_probe(radius: float, n: int = 256) -> np.ndarray:
 
 def to_homogeneous(T: np.ndarray) -> np.ndarray:
     """(3, 4) -> (4, 4) with a last row ``[0, 0, 0, 1]``."""
-    T = _check("T", T, (3, 4))
+    T = check_shape("T", np.asarray(T, float), "3 4")
     return np.concatenate([T, [[0.0, 0.0, 0.0, 1.0]]], axis=0)
 
 
 def project(points: np.ndarray, K: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Project world ``points`` (N, 3): pixel coordinates (N, 2) ``(u, v)`` and z-depth (N,)."""
-    points, K, T = _check("points", points, (None, 3)), _check("K", K, (3, 3)), _check("T", T, (3, 4))
+    points = check_shape("points", np.asarray(points, float), "N 3")
+    K, T = check_shape("K", np.asarray(K, float), "3 3"), check_shape("T", np.asarray(T, float), "3 4")
     cam = points @ T[:, :3].T + T[:, 3]
     pix = cam @ K.T
     return pix[:, :2] / pix[:, 2:3], cam[:, 2]
@@ -210,7 +208,7 @@ def pixel_centers(width: int, height: int) -> np.ndarray:
 
 def pixel_rays(K: np.ndarray, width: int, height: int) -> np.ndarray:
     """Camera-frame ray directions (H, W, 3) through pixel centres, scaled to z = 1."""
-    K = _check("K", K, (3, 3))
+    K = check_shape("K", np.asarray(K, float), "3 3")
     uv = pixel_centers(width, height)
     homo = np.concatenate([uv, np.ones_like(uv[..., :1])], axis=-1)
     return homo @ np.linalg.inv(K).T
@@ -218,8 +216,8 @@ def pixel_rays(K: np.ndarray, width: int, height: int) -> np.ndarray:
 
 def unproject_depth(depth: np.ndarray, K: np.ndarray, T: np.ndarray) -> np.ndarray:
     """World points (H, W, 3) of z-``depth`` (H, W) at pixel centres (background depth 0 -> camera centre)."""
-    depth = _check("depth", depth, (None, None))
-    T = _check("T", T, (3, 4))
+    depth = check_shape("depth", np.asarray(depth, float), "H W")
+    T = check_shape("T", np.asarray(T, float), "3 4")
     cam = pixel_rays(K, depth.shape[1], depth.shape[0]) * depth[..., None]
     return (cam - T[:, 3]) @ T[:, :3]  # R^T (x_cam - t)
 
@@ -248,7 +246,7 @@ def opencv_to_mitsuba(K: np.ndarray, T: np.ndarray, width: int, height: int) -> 
 
     Mitsuba's perspective sensor has square pixels and no skew: ``fx != fy`` or a skew raise.
     """
-    K, T = _check("K", K, (3, 3)), _check("T", T, (3, 4))
+    K, T = check_shape("K", np.asarray(K, float), "3 3"), check_shape("T", np.asarray(T, float), "3 4")
     if abs(K[0, 0] - K[1, 1]) > 1e-6 * K[0, 0] or abs(K[0, 1]) > 1e-9 * K[0, 0]:
         raise ValueError(f"Mitsuba's perspective sensor needs fx == fy and no skew, got K={K.tolist()}")
     cam_to_world = np.linalg.inv(to_homogeneous(T))
@@ -262,7 +260,7 @@ def opencv_to_mitsuba(K: np.ndarray, T: np.ndarray, width: int, height: int) -> 
 
 def mitsuba_to_opencv(camera: MitsubaCamera, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
     """OpenCV ``(K (3, 3), T (3, 4))`` of Mitsuba sensor parameters (inverse of :func:`opencv_to_mitsuba`)."""
-    to_world = _check("to_world", camera.to_world, (4, 4))
+    to_world = check_shape("to_world", np.asarray(camera.to_world, float), "4 4")
     cx = width * (0.5 - camera.principal_point_offset_x)
     cy = height * (0.5 - camera.principal_point_offset_y)
     K = intrinsics_from_fov(camera.fov_deg, width, height, "x", principal_point=(cx, cy))
@@ -277,7 +275,7 @@ def opengl_camera_to_world(T: np.ndarray) -> np.ndarray:
 
 def opencv_from_opengl(camera_to_world: np.ndarray) -> np.ndarray:
     """OpenCV ``T`` (3, 4) of an OpenGL camera-to-world pose (inverse of :func:`opengl_camera_to_world`)."""
-    pose = _check("camera_to_world", camera_to_world, (4, 4))
+    pose = check_shape("camera_to_world", np.asarray(camera_to_world, float), "4 4")
     return np.linalg.inv(pose @ OPENCV_TO_OPENGL)[:3]
 
 
@@ -291,7 +289,7 @@ def world_mat_from_normalized(T: np.ndarray, loc: np.ndarray, scale: float) -> n
 
     With ``x_n = (x_o - loc) / scale``: ``world_mat = [R / scale | t - R @ loc / scale]``.
     """
-    T, loc = _check("T", T, (3, 4)), _check("loc", loc, (3,))
+    T, loc = check_shape("T", np.asarray(T, float), "3 4"), check_shape("loc", np.asarray(loc, float), "3")
     R, t = T[:, :3], T[:, 3]
     return np.concatenate([R / scale, (t - R @ loc / scale)[:, None]], axis=1)
 
@@ -299,6 +297,7 @@ def world_mat_from_normalized(T: np.ndarray, loc: np.ndarray, scale: float) -> n
 def normalized_from_world_mat(world_mat: np.ndarray, loc: np.ndarray, scale: float) -> np.ndarray:
     """Normalized-frame ``T`` (..., 3, 4) recovered as OccNet's ``fix_Rt_camera`` from its
     ``world_mat`` (..., 3, 4): ``R' = R s``, ``t' = t + R loc``."""
-    world_mat, loc = _check_last("world_mat", world_mat, (3, 4)), _check("loc", loc, (3,))
+    world_mat = check_shape("world_mat", np.asarray(world_mat, float), "* 3 4")
+    loc = check_shape("loc", np.asarray(loc, float), "3")
     R, t = world_mat[..., :3], world_mat[..., 3]
     return np.concatenate([R * scale, (t + R @ loc)[..., None]], axis=-1)

@@ -28,9 +28,12 @@ from typing import Any
 
 import numpy as np
 
+from core.checks import check_shape
 from core.errors import InputError
 from render import cameras
 from render import variant as variant_lib
+from render.observations import ObservedViews
+from render.renderer import placeholder_mesh
 
 #: Name of the mesh inside the scene (its parameters are ``object.vertex_positions`` / ``object.faces``).
 MESH_KEY = "object"
@@ -81,8 +84,6 @@ class DiffRenderer:
         props = mi.Properties()
         props["bsdf"] = mi.load_dict({"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.0}})
         props["emitter"] = mi.load_dict({"type": "area", "radiance": {"type": "rgb", "value": 1.0}})
-        from render.renderer import placeholder_mesh
-
         cube = placeholder_mesh()
         shape = mi.Mesh(MESH_KEY, len(cube.vertices), len(cube.faces), props=props)
         self.scene = mi.load_dict({"type": "scene", MESH_KEY: shape})
@@ -102,8 +103,8 @@ class DiffRenderer:
         """Put a mesh (vertices (V, 3), faces (F, 3), normalized frame) into the scene."""
         vertices = np.ascontiguousarray(vertices, np.float32)
         faces = np.ascontiguousarray(faces, np.uint32)
-        if vertices.ndim != 2 or vertices.shape[1] != 3 or faces.ndim != 2 or faces.shape[1] != 3:
-            raise ValueError(f"expected vertices (V, 3) and faces (F, 3), got {vertices.shape} and {faces.shape}")
+        check_shape("vertices", vertices, "V 3")
+        check_shape("faces", faces, "F 3")
         self.params[FACE_KEY] = self.mi.UInt32(faces.ravel())
         self.params[VERTEX_KEY] = self.mi.Float(vertices.ravel())
         self.params.update()
@@ -128,8 +129,9 @@ class DiffRenderer:
         Mitsuba's perspective sensor has square pixels: ``fx != fy`` is an InputError.
         """
         K, T = np.asarray(K, np.float64), np.asarray(T, np.float64)
-        if K.ndim != 3 or K.shape[1:] != (3, 3) or T.shape != (len(K), 3, 4):
-            raise ValueError(f"expected K (N, 3, 3) and T (N, 3, 4), got {K.shape} and {T.shape}")
+        views: dict[str, int] = {}
+        check_shape("K", K, "N 3 3", views)
+        check_shape("T", T, "N 3 4", views)
         width, height = int(size[0]), int(size[1])
         pool = self._pool.setdefault((width, height), [])
         while len(pool) < len(K):
@@ -218,8 +220,6 @@ class DiffRenderer:
         """What a data set would store of a mesh (V, 3), (F, 3) in the views K (N, 3, 3), T (N, 3, 4)
         at ``size`` (W, H): :class:`render.observations.ObservedViews` with pixel-centre masks and
         z-depth (views named ``000``, ``001``, ...). Leaves that mesh and those views set."""
-        from render.observations import ObservedViews
-
         self.set_mesh(vertices, faces)
         self.set_views(K, T, size)
         masks, depths = zip(*(self.cast(k) for k in range(len(K))))

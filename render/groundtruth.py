@@ -26,6 +26,7 @@ import numpy as np
 import trimesh
 
 from core.atomic import write_npz
+from core.checks import check_shape
 from core.errors import InputError
 from render.meshes import occnet_normalization
 
@@ -87,10 +88,11 @@ class GroundTruth:
 
 
 def _check_mesh(vertices: np.ndarray, faces: np.ndarray) -> None:
-    if vertices.ndim != 2 or vertices.shape[1] != 3:
-        raise InputError(f"vertices must be (V, 3), got {vertices.shape}")
-    if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0:
-        raise InputError(f"faces must be (F>0, 3), got {faces.shape}")
+    """InputError for a mesh the ground truth cannot use: wrong shapes, no faces, non-finite vertices."""
+    check_shape("vertices", vertices, "V 3", error=InputError)
+    check_shape("faces", faces, "F 3", error=InputError)
+    if len(faces) == 0:
+        raise InputError("the mesh has no faces")
     if not np.isfinite(vertices).all():
         raise InputError("mesh has NaN or infinite vertices")
 

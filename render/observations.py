@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from core.checks import check_shape
 from core.errors import InputError
 from render import cameras, layout
 
@@ -48,14 +49,14 @@ class ObservedViews:
     """A name per view (its image or mask file), for reports."""
 
     def __post_init__(self) -> None:
-        n = len(self.K)
-        if self.K.shape != (n, 3, 3) or self.T.shape != (n, 3, 4) or self.masks.ndim != 3 or len(self.masks) != n:
-            raise ValueError(f"expected K (N, 3, 3), T (N, 3, 4), masks (N, H, W); got "
-                             f"{self.K.shape}, {self.T.shape}, {self.masks.shape}")
-        if self.depth is not None and self.depth.shape != self.masks.shape:
-            raise ValueError(f"depth {self.depth.shape} must have the masks' shape {self.masks.shape}")
-        if len(self.names) != n:
-            raise ValueError(f"{len(self.names)} names for {n} views")
+        sizes: dict[str, int] = {}
+        check_shape("K", self.K, "N 3 3", sizes)
+        check_shape("T", self.T, "N 3 4", sizes)
+        check_shape("masks", self.masks, "N H W", sizes)
+        if self.depth is not None:
+            check_shape("depth", self.depth, "N H W", sizes)
+        if len(self.names) != sizes["N"]:
+            raise ValueError(f"{len(self.names)} names for {sizes['N']} views")
 
     def __len__(self) -> int:
         return len(self.K)

@@ -134,7 +134,7 @@ def load_poses(path: str | Path) -> Viewpoints:
         if T.ndim != 3 or T.shape[1:] != (3, 4):
             raise InputError(f"each T must be 3x4, got {T.shape[1:]}", path)
         for k, pose in enumerate(T):
-            problem = rotation_problem(pose)
+            problem = cameras.rotation_problem(pose)
             if problem:
                 raise InputError(f"pose {k}: {problem}", path)
         return from_extrinsics(T)
@@ -146,18 +146,6 @@ def load_poses(path: str | Path) -> Viewpoints:
     if not all(np.isfinite(v).all() for v in values):
         raise InputError("non-finite azimuth, elevation or distance", path)
     return views
-
-
-def rotation_problem(T: np.ndarray) -> str | None:
-    """What is wrong with the rotation of extrinsics ``T`` (3, 4), or None (finite, orthonormal, det +1)."""
-    if not np.isfinite(T).all():
-        return "non-finite T"
-    R = T[:, :3]
-    if not np.allclose(R @ R.T, np.eye(3), atol=1e-4):
-        return "the rotation of T is not orthonormal (R R^T != I)"
-    if np.linalg.det(R) < 0:
-        return "the rotation of T is a reflection (det R = -1): not a right-handed OpenCV camera"
-    return None
 
 
 def check_viewpoint_config(config: ViewpointConfig) -> None:

@@ -45,7 +45,12 @@ def test_the_model_table_is_the_one_source():
     assert single.data.num_views == 1 and single.model.name == "3d43d-sv"
     assert MODEL_SPECS["3d43d-sv"].options == MODEL_SPECS["3d43d"].options
     assert MODEL_SPECS["3d43d-sv"].protocol_of == "3d43d" and all(
-        MODEL_SPECS[m.protocol_of].builder == m.builder for m in MODELS if m.protocol_of)
+        MODEL_SPECS[m.protocol_of].family == m.family for m in MODELS if m.protocol_of)
+    from recon.models import ARCHITECTURES  # each row's network is its family's class
+
+    assert all(type(tiny(m.name)) is ARCHITECTURES[m.family] for m in MODELS)
+    assert MODEL_SPECS["3d43d"].options.variance and not MODEL_SPECS["p+c"].options.variance
+    assert tiny("3d43d").use_variance and not tiny("p+c").use_variance and tiny("occnet-v").view_centric
     with pytest.raises(InputError, match="unknown model 'pix2vox'"):
         resolve_config("cpu", "pix2vox")
 
