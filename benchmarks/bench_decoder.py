@@ -32,8 +32,10 @@ import recon.models
 from recon.config import resolve_config
 from recon.decoders import ConditionalOccupancyDecoder, Conv1dOccupancyDecoder
 from recon.extraction import ExtractionConfig, extract_mesh
-from recon.synthetic import make_recon_dataset
 from recon.train import Trainer
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the tests' analytic data sets
+from synthetic import make_recon_dataset  # noqa: E402
 
 LAYOUTS = {"linear": ConditionalOccupancyDecoder, "conv1d": Conv1dOccupancyDecoder}
 

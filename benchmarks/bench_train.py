@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import multiprocessing
 import resource
+import sys
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -23,8 +24,10 @@ import torch
 
 from recon.config import MODEL_NAMES, resolve_config
 from recon.data import collate
-from recon.synthetic import make_recon_dataset
 from recon.train import Trainer
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the tests' analytic data sets
+from synthetic import make_recon_dataset  # noqa: E402
 
 
 def peak_rss_mib() -> float:

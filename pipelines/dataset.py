@@ -25,7 +25,7 @@ import numpy as np
 import yaml
 
 from core.atomic import atomic_dir, output_lock, remove_stale_temporaries, write_json, write_text
-from core.configs import apply_overrides, config_id, to_dict
+from core.configs import apply_overrides, config_id, require, to_dict
 from core.errors import InputError
 from core.workers import run_in_workers
 from render import layout
@@ -33,7 +33,6 @@ from render.groundtruth import GROUND_TRUTH_FILES, GroundTruthConfig, ground_tru
 from render.layout import DATASET_FILE, METADATA_FILE, SPLITS
 from render.meshes import MESH_SUFFIXES
 from render.renderer import RenderConfig, RenderSettings, object_seed
-from render.renderer import check_config as check_render_settings
 from render.shapes import CATEGORIES, SYNSETS, generate
 from render.viewpoints import ViewpointConfig
 
@@ -64,6 +63,19 @@ class DatasetConfig:
     """Fractions of each category's objects in train, val, test."""
     ground_truth: GroundTruthConfig = field(default_factory=GroundTruthConfig)
     """Point counts and near-surface sampling of the ground-truth files."""
+
+    def __post_init__(self) -> None:
+        """InputError naming the setting when no data set can be built with these values (the
+        render settings check their own; :func:`require_source` checks the source itself)."""
+        require(self.per_category >= 0, f"per_category must be >= 0, got {self.per_category}")
+        r = self.render
+        require(r.views.count >= 1 and min(r.width, r.height) >= 8,
+                f"need render.views.count >= 1 and render.width, render.height >= 8; "
+                f"got {r.views.count}, {r.width}x{r.height}")
+        require(r.views.kind != "poses", "render.views.kind = poses renders the same poses for every object; a data "
+                "set needs a sampler (sphere, ring, r2n2, band)")
+        require(min(self.splits) >= 0 and abs(sum(self.splits) - 1.0) <= 1e-6,
+                f"splits must be three fractions >= 0 summing to 1, got {self.splits}")
 
 
 @dataclass(frozen=True)
@@ -153,20 +165,13 @@ def render_config(cfg: DatasetConfig, threads: int = 0) -> RenderConfig:
                         seed=cfg.seed, threads=threads)
 
 
-def check_config(cfg: DatasetConfig) -> None:
-    """Raise InputError naming the setting when ``cfg`` cannot build a data set."""
-    if cfg.per_category < 0 or (cfg.per_category == 0 and cfg.source == "procedural"):
-        raise InputError(f"per_category must be >= 1 for procedural data (0 = all found only for files), got {cfg.per_category}")
-    r = cfg.render
-    if r.views.count < 1 or min(r.width, r.height) < 8:
-        raise InputError(f"need render.views.count >= 1 and render.width, render.height >= 8; "
-                         f"got {r.views.count}, {r.width}x{r.height}")
-    if r.views.kind == "poses":
-        raise InputError("render.views.kind = poses renders the same poses for every object; a data set needs a sampler "
-                         "(sphere, ring, r2n2, band)")
-    check_render_settings(r)
-    if min(cfg.splits) < 0 or abs(sum(cfg.splits) - 1.0) > 1e-6:
-        raise InputError(f"splits must be three fractions >= 0 summing to 1, got {cfg.splits}")
+def require_source(cfg: DatasetConfig) -> None:
+    """InputError when the objects of ``cfg`` cannot be listed: a procedural data set needs a count
+    per category (0 = all found is for files), a ShapeNet or mesh source its folder. Checked where
+    the objects are listed, not when the config is made: a data set's stored config stays readable
+    after its source folder moved, and ``--per_category 0 --meshes DIR`` sets the source last."""
+    if cfg.per_category == 0 and cfg.source == "procedural":
+        raise InputError("per_category must be >= 1 for procedural data (0 = all found only for files), got 0")
     if cfg.source != "procedural" and not (cfg.path and Path(cfg.path).is_dir()):
         raise InputError(f"source={cfg.source} needs path to be a folder", cfg.path or "<empty path>")
 
@@ -196,7 +201,7 @@ def _shapenet_models(synset_dir: Path) -> list[tuple[str, Path]]:
 
 def list_tasks(cfg: DatasetConfig) -> list[ObjectTask]:
     """Every object of ``cfg``, in category then model order."""
-    check_config(cfg)
+    require_source(cfg)
     n = cfg.per_category
     if cfg.source == "procedural":
         return [ObjectTask(name, f"{name}-{seed:05d}", name, seed=seed)

@@ -41,11 +41,15 @@ import numpy as np
 from core.configs import add_alias
 from core.configs import add_arguments as add_config_arguments
 from core.configs import apply_overrides, overrides_from_args
+from core.atomic import atomic_path, write_json
+from core.devices import resolve_device
 from core.errors import InputError
 from render import cameras
-from render.observations import camera_arrays, check_camera_sees_object, read_camera_json
+from render.observations import (MASK_HINT, ObservedViews, camera_arrays, check_camera_sees_object, check_cameras,
+                                 mask_from_image, parse_colour, read_camera_json, read_depth, read_image, views_json)
+from render.refine import RefineConfig, refine_with_progress
 
-if TYPE_CHECKING:  # torch is imported where the work starts, so --help and errors stay fast
+if TYPE_CHECKING:  # torch (and the modules that import it) only inside the functions: --help and errors stay fast
     import torch
 
 HELP = "reconstruct a mesh from your own posed images with a trained run"
@@ -53,7 +57,6 @@ HELP = "reconstruct a mesh from your own posed images with a trained run"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from recon.extraction import ExtractionConfig
-    from render.refine import RefineConfig
 
     parser.add_argument("--run", required=True, metavar="RUN_DIR", help="a training run folder")
     parser.add_argument("images", nargs="+", metavar="IMAGE", help="input images (PNG/JPEG, RGB or RGBA)")
@@ -133,12 +136,7 @@ def load_inputs(args: argparse.Namespace, size: int, native: list | None = None)
     masks = [Path(p) for p in args.masks] if args.masks else [None] * len(images)
     if len(masks) != len(images):
         raise InputError(f"{len(images)} images but {len(masks)} masks")
-    try:
-        background = np.array([float(c) for c in args.background.split(",")], np.float32)
-    except ValueError:
-        background = np.zeros(0)
-    if background.shape != (3,) or not ((0 <= background) & (background <= 1)).all():
-        raise InputError(f"--background must be R,G,B in [0, 1], got {args.background!r}")
+    background = parse_colour(args.background, "--background").astype(np.float32)
     camera_file = Path(args.cameras)
     K, T, camera_size = read_camera_file(camera_file, images)
     tensors, Ks = [], []
@@ -163,8 +161,6 @@ def load_inputs(args: argparse.Namespace, size: int, native: list | None = None)
 
 
 def run(args: argparse.Namespace) -> int:
-    from core.atomic import atomic_path
-    from core.devices import resolve_device
     from recon.extraction import ExtractionConfig
     from recon.predict import reconstruct
     from recon.runs import load_model
@@ -203,8 +199,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 def refine_config(args: argparse.Namespace):
-    from render.refine import RefineConfig
-
     overrides = {k.removeprefix("refine."): v for k, v in overrides_from_args(args).items() if k.startswith("refine.")}
     if args.refine_poses:
         overrides["poses.enabled"] = True
@@ -215,9 +209,6 @@ def refine_config(args: argparse.Namespace):
 
 def observed_views(args: argparse.Namespace, native: list):
     """The evidence refinement compares against: each image's mask (and depth) with its camera."""
-    from render.cli_refine import parse_colour
-    from render.observations import MASK_HINT, ObservedViews, check_cameras, mask_from_image, read_depth, read_image
-
     background = parse_colour(args.mask_background, "--mask-background")
     if args.depths and len(args.depths) != len(args.images):
         raise InputError(f"{len(args.images)} images but {len(args.depths)} depth files")
@@ -243,10 +234,6 @@ def observed_views(args: argparse.Namespace, native: list):
 def refine_prediction(mesh, views, cfg, output: Path):
     """The predicted mesh refined against ``views`` (the guard may keep it as it is); prints what happened."""
     import trimesh
-
-    from core.atomic import write_json
-    from render.cli_refine import refine_with_progress
-    from render.observations import views_json
 
     result = refine_with_progress(mesh.vertices, mesh.faces, views, cfg)
     after = result.after.mask_iou if result.after else float("nan")

@@ -19,15 +19,18 @@ from typing import Any
 
 import numpy as np
 import torch
+import torch.nn as nn
 import torch.nn.functional as F
+from torch.nn.parallel import DistributedDataParallel
+from tqdm import tqdm
 
 from core.atomic import write_json, write_text
 from core.configs import to_dict
 from core.devices import resolve_device
 from core.errors import InputError
 from recon import runs
-from recon.config import ExperimentConfig, uses_only_group_norm
-from recon.data import OccupancyDataset, collate, dataset_id, list_objects, training_batch
+from recon.config import DataConfig, ExperimentConfig, TrainConfig, uses_only_group_norm
+from recon.data import ObjectRecord, OccupancyDataset, collate, dataset_id, list_objects, training_batch
 from recon.distributed import Distributed, global_batch_norm
 from recon.models import build_model
 
@@ -36,7 +39,6 @@ log = logging.getLogger(__name__)
 #: config sections/keys a resumed run may change (they do not change what a step computes).
 RESUMABLE_CHANGES = ("train.max_steps", "train.epochs", "train.val_every", "train.checkpoint_every",
                      "train.log_every", "train.device", "train.tensorboard", "data.root")
-
 
 
 def occupancy_loss(logits: torch.Tensor, occupancies: torch.Tensor) -> torch.Tensor:
@@ -84,83 +86,137 @@ class RunState:
     best_step: int = -1
 
 
+def split_records(cfg: DataConfig) -> tuple[list[ObjectRecord], list[ObjectRecord]]:
+    """The training objects and the validation objects (the first ``val_objects`` of the split)."""
+    train = list_objects(cfg.root, cfg.categories, cfg.train_split)
+    val = list_objects(cfg.root, cfg.categories, cfg.val_split)[: cfg.val_objects] if cfg.val_objects else []
+    return train, val
+
+
+def build_datasets(cfg: DataConfig, train: list[ObjectRecord], val: list[ObjectRecord],
+                   progress: bool = True) -> tuple[OccupancyDataset, OccupancyDataset | None]:
+    """The training data set and the validation one (None without validation objects), loaded."""
+    return OccupancyDataset(train, cfg, progress=progress), OccupancyDataset(val, cfg, progress=progress) if val else None
+
+
+def build_optimizer(cfg: TrainConfig, model: nn.Module) -> torch.optim.Optimizer:
+    """Adam over every parameter (PyTorch's default settings); :meth:`Trainer.learning_rate` sets each step's rate."""
+    return torch.optim.Adam(model.parameters(), lr=cfg.lr)
+
+
+def resumable_changes(cfg: TrainConfig) -> tuple[str, ...]:
+    """The config keys a run may change when it resumes: :data:`RESUMABLE_CHANGES`, except the
+    length of training under a cosine schedule (it sets every step's rate)."""
+    return tuple(k for k in RESUMABLE_CHANGES
+                 if cfg.lr_schedule == "constant" or k not in ("train.max_steps", "train.epochs"))
+
+
 class Trainer:
-    """Trains ``cfg`` into ``run_dir``. Every input check happens in ``__init__``, before any work."""
+    """Trains ``cfg`` into ``run_dir``. Every input check happens in ``__init__``, before any work.
+
+    Built in steps as OccNet's trainer is, from small factories: the checkpoint to resume (if
+    any), where it runs, the objects, the model and optimizer (:func:`recon.models.build_model`,
+    :func:`build_optimizer`, or the checkpoint's), the data (:func:`build_datasets`), the length
+    of training, and the DDP wrapper under torchrun.
+    """
 
     def __init__(self, cfg: ExperimentConfig, run_dir: str | Path, resume: bool = False, progress: bool = True):
         self.run_dir = Path(run_dir)
-        last = runs.checkpoint_path(self.run_dir, "last")
-        resume_state = None
-        if resume:
-            resume_state = runs.read_checkpoint(last)
-            saved = runs.checkpoint_config(resume_state, last)
-            # the length of training sets a cosine schedule's every step: not resumable then
-            resumable = [k for k in RESUMABLE_CHANGES
-                         if cfg.train.lr_schedule == "constant" or k not in ("train.max_steps", "train.epochs")]
-            changed = [k for k in config_differences(saved, cfg) if k not in resumable]
-            if changed:
-                raise InputError(f"incompatible checkpoint: the run was trained with other {', '.join(changed)}", last)
-        elif last.exists():
-            raise InputError("run folder already holds a checkpoint; pass --resume or another --out", self.run_dir)
+        resume_state = self._checkpoint_to_resume(cfg) if resume else self._check_fresh_folder()
         if not cfg.data.root:
             raise InputError("no data set given (--data ROOT)")
         self.cfg = cfg
-        self.dist = Distributed.from_env()
-        self.device = resolve_device(cfg.train.device, "train.device")
-        if self.dist.enabled and self.device.type == "cuda":
-            self.device = torch.device("cuda", self.dist.local_rank)  # one GPU per local rank
-        if self.dist.enabled:
-            self.dist.shard(cfg.train.batch_size)  # the batch must split evenly, checked before any work
+        self.dist, self.device = self._placement(cfg.train)
         self.progress = progress and self.dist.is_main
-        d = cfg.data
-        train_records = list_objects(d.root, d.categories, d.train_split)
-        val_records = list_objects(d.root, d.categories, d.val_split)[: d.val_objects] if d.val_objects else []
-        self.dataset_id = dataset_id(d.root, train_records)
+        train_records, val_records = split_records(cfg.data)
+        self.dataset_id = dataset_id(cfg.data.root, train_records)
         if resume_state is not None and resume_state["dataset_id"] != self.dataset_id:
             raise InputError(f"incompatible checkpoint: trained on data set {resume_state['dataset_id']}, "
-                             f"now {self.dataset_id}", last)
+                             f"now {self.dataset_id}", self.last_checkpoint)
         self.categories = sorted({r.category for r in train_records})
         # The model comes before the data are loaded: a bad encoder-weights file fails at once.
         torch.manual_seed(cfg.train.seed)
-        self.state = RunState()
-        self.metrics: list[dict[str, Any]] = []
         if resume_state is None:
-            self.model = build_model(cfg.model).to(self.device)
-            self.optimizer = torch.optim.Adam(self.model.parameters(), lr=cfg.train.lr)
+            self._start_new()
         else:
-            self.model = runs.model_from_state(cfg, resume_state, last).to(self.device)
-            self.optimizer = torch.optim.Adam(self.model.parameters(), lr=cfg.train.lr)
-            try:
-                self.optimizer.load_state_dict(resume_state["optimizer"])
-            except (KeyError, ValueError) as exc:
-                raise InputError(f"incompatible checkpoint optimizer state: {exc}", last) from None
-            reshape_optimizer_state(self.optimizer)
-            self.state = RunState(int(resume_state["step"]), float(resume_state["best_iou"]), int(resume_state["best_step"]))
-            path = runs.metrics_path(self.run_dir)
-            if path.is_file():
-                lines = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-                self.metrics = [m for m in lines if m["step"] <= self.state.step]
-        self.train_set = OccupancyDataset(train_records, d, progress=progress)
-        self.val_set = OccupancyDataset(val_records, d, progress=progress) if val_records else None
-        # Every batch is full (drop-last): a last batch of one object would give OccNet's batch
-        # norms a single image. A data set smaller than a batch is one batch per epoch.
-        self.steps_per_epoch = max(1, len(self.train_set) // cfg.train.batch_size)
-        if min(len(self.train_set), cfg.train.batch_size) * d.num_views < 2 and not uses_only_group_norm(cfg.model):
-            raise InputError(f"training needs at least 2 images per step, but the split has "
-                             f"{len(self.train_set)} object(s) and data.num_views is {d.num_views}", d.root)
-        limit = cfg.train.epochs * self.steps_per_epoch
-        self.total_steps = min(limit, cfg.train.max_steps) if cfg.train.max_steps else limit
+            self._start_from(resume_state)
+        self.train_set, self.val_set = build_datasets(cfg.data, train_records, val_records, progress)
+        self.steps_per_epoch, self.total_steps = self._training_length()
         self.autocast = (torch.autocast("cuda", dtype=torch.bfloat16)
                          if self.device.type == "cuda" and cfg.train.mixed_precision else contextlib.nullcontext())
-        self.network = self.model  # what the steps call: the model, or its DDP wrapper under torchrun
-        if self.dist.enabled:
-            self.dist.start(self.device)
-            if cfg.train.sync_batch_norm:
-                self.model = global_batch_norm(self.model, self.device)
-            from torch.nn.parallel import DistributedDataParallel
+        self.network = self._network()
 
-            self.network = DistributedDataParallel(
-                self.model, device_ids=[self.device.index] if self.device.type == "cuda" else None)
+    # -- construction steps --------------------------------------------------------------------
+    @property
+    def last_checkpoint(self) -> Path:
+        return runs.checkpoint_path(self.run_dir, "last")
+
+    def _check_fresh_folder(self) -> None:
+        if self.last_checkpoint.exists():
+            raise InputError("run folder already holds a checkpoint; pass --resume or another --out", self.run_dir)
+
+    def _checkpoint_to_resume(self, cfg: ExperimentConfig) -> dict[str, Any]:
+        """The 'last' checkpoint, when ``cfg`` differs from its config only where a resumed run may."""
+        last = self.last_checkpoint
+        state = runs.read_checkpoint(last)
+        allowed = resumable_changes(cfg.train)
+        changed = [k for k in config_differences(runs.checkpoint_config(state, last), cfg) if k not in allowed]
+        if changed:
+            raise InputError(f"incompatible checkpoint: the run was trained with other {', '.join(changed)}", last)
+        return state
+
+    @staticmethod
+    def _placement(cfg: TrainConfig) -> tuple[Distributed, torch.device]:
+        """The torchrun world (one process outside torchrun) and this process's device."""
+        dist = Distributed.from_env()
+        device = resolve_device(cfg.device, "train.device")
+        if dist.enabled and device.type == "cuda":
+            device = torch.device("cuda", dist.local_rank)  # one GPU per local rank
+        if dist.enabled:
+            dist.shard(cfg.batch_size)  # the batch must split evenly, checked before any work
+        return dist, device
+
+    def _start_new(self) -> None:
+        self.state, self.metrics = RunState(), []
+        self.model = build_model(self.cfg.model).to(self.device)
+        self.optimizer = build_optimizer(self.cfg.train, self.model)
+
+    def _start_from(self, checkpoint: dict[str, Any]) -> None:
+        """The model, optimizer, counters and metric lines of the checkpoint this run resumes."""
+        last = self.last_checkpoint
+        self.model = runs.model_from_state(self.cfg, checkpoint, last).to(self.device)
+        self.optimizer = build_optimizer(self.cfg.train, self.model)
+        try:
+            self.optimizer.load_state_dict(checkpoint["optimizer"])
+        except (KeyError, ValueError) as exc:
+            raise InputError(f"incompatible checkpoint optimizer state: {exc}", last) from None
+        reshape_optimizer_state(self.optimizer)
+        self.state = RunState(int(checkpoint["step"]), float(checkpoint["best_iou"]), int(checkpoint["best_step"]))
+        path = runs.metrics_path(self.run_dir)
+        lines = [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
+        self.metrics = [m for m in lines if m["step"] <= self.state.step]
+
+    def _training_length(self) -> tuple[int, int]:
+        """(steps per epoch, total steps). Every batch is full (drop-last): a last batch of one
+        object would give OccNet's batch norms a single image. A data set smaller than a batch is
+        one batch per epoch."""
+        d, t = self.cfg.data, self.cfg.train
+        steps_per_epoch = max(1, len(self.train_set) // t.batch_size)
+        if min(len(self.train_set), t.batch_size) * d.num_views < 2 and not uses_only_group_norm(self.cfg.model):
+            raise InputError(f"training needs at least 2 images per step, but the split has "
+                             f"{len(self.train_set)} object(s) and data.num_views is {d.num_views}", d.root)
+        limit = t.epochs * steps_per_epoch
+        return steps_per_epoch, min(limit, t.max_steps) if t.max_steps else limit
+
+    def _network(self) -> nn.Module:
+        """What the steps call: the model, or its DDP wrapper under torchrun (global batch norms
+        first with ``train.sync_batch_norm``)."""
+        if not self.dist.enabled:
+            return self.model
+        self.dist.start(self.device)
+        if self.cfg.train.sync_batch_norm:
+            self.model = global_batch_norm(self.model, self.device)
+        return DistributedDataParallel(self.model, device_ids=[self.device.index] if self.device.type == "cuda" else None)
 
     # -- one step ----------------------------------------------------------------------------
     def batch_indices(self, step: int) -> np.ndarray:
@@ -261,8 +317,6 @@ class Trainer:
 
     def run(self) -> dict[str, Any]:
         """Train to ``total_steps``; returns (and writes) the summary."""
-        from tqdm import tqdm
-
         t = self.cfg.train
         if self.dist.is_main:
             runs.save_config(self.run_dir, self.cfg)

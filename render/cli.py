@@ -162,11 +162,9 @@ def _views_per_object(cfg: RenderConfig) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from render.renderer import check_config
     from render.scene import load_template
 
-    cfg = resolve_config(args)
-    check_config(cfg)
+    cfg = resolve_config(args)  # checked as it is built (RenderConfig.__post_init__)
     load_template(cfg.scene)  # a bad template, setting or variant fails here, before any work starts
     variant.configure(cfg.variant or None)
     if args.workers < 1:

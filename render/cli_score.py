@@ -1,7 +1,36 @@
-"""``3d43d score MESH --views ...``: the reprojection score of a mesh (see render/cli_refine.py)."""
+"""``3d43d score MESH --views ...``: the reprojection score of a mesh against posed views.
 
-from render.cli_refine import SCORE_HELP as HELP
-from render.cli_refine import add_score_arguments as add_arguments
-from render.cli_refine import run_score as run
+    3d43d score MESH --views OBJECT_FOLDER_OR_CAMERAS_JSON [--json OUT]
 
-__all__ = ["HELP", "add_arguments", "run"]
+``MESH`` is in the frame of the cameras (the normalized object frame of docs/conventions.md);
+``--views`` as for ``3d43d refine`` (render/cli_refine.py). No ground truth is needed: the score
+is the mask IoU and depth error of the mesh cast into every view (render/score.py).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from core.atomic import write_json
+from render.cli_views import add_view_arguments, load_views
+from render.diffrender import DiffRenderer
+from render.refine import read_mesh
+from render.score import score_mesh, score_table
+
+HELP = "score a mesh against posed views (mask IoU, depth error) with no ground truth"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_view_arguments(parser)
+    parser.add_argument("--variant", default="", help="Mitsuba variant: llvm_ad_rgb (default here) or cuda_ad_rgb")
+
+
+def run(args: argparse.Namespace) -> int:
+    vertices, faces = read_mesh(args.mesh)
+    views = load_views(args)
+    score = score_mesh(DiffRenderer(args.variant), vertices, faces, views)
+    print(score_table(score))
+    if args.json:
+        write_json(args.json, {"mesh": str(args.mesh), "views": str(args.views), **score.as_dict()})
+        print(f"wrote {args.json}")
+    return 0

@@ -160,6 +160,19 @@ def read_depth(path: Path, shape: tuple[int, int]) -> np.ndarray:
     return depth
 
 
+def parse_colour(text: str | None, flag: str) -> np.ndarray | None:
+    """The colour ``"R,G,B"`` (each in [0, 1]) given with ``flag``, as (3,) float64; None for None."""
+    if text is None:
+        return None
+    try:
+        colour = np.array([float(c) for c in text.split(",")], np.float64)
+    except ValueError:
+        colour = np.zeros(0)
+    if colour.shape != (3,) or not ((0 <= colour) & (colour <= 1)).all():
+        raise InputError(f"{flag} must be R,G,B in [0, 1], got {text!r}")
+    return colour
+
+
 def mask_from_image(image: np.ndarray, background: np.ndarray | None, tolerance: float = 0.02) -> np.ndarray | None:
     """Object mask (H, W) float32 of an image (H, W, 3|4) in [0, 1]: its alpha, else pixels farther
     than ``tolerance`` from the ``background`` colour (3,), else None."""

@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from render.cameras import camera_center
+
 
 def quaternion(omega: np.ndarray) -> np.ndarray:
     """Unit quaternion (x, y, z, w) of the rotation vector ``omega`` (3,) (module docstring)."""
@@ -58,8 +60,6 @@ def rotation_error_deg(T_a: np.ndarray, T_b: np.ndarray) -> float:
 
 def centre_error(T_a: np.ndarray, T_b: np.ndarray) -> float:
     """Distance between the camera centres ``-R^T t`` of ``T_a`` and ``T_b`` (normalized units)."""
-    from render.cameras import camera_center
-
     return float(np.linalg.norm(camera_center(T_a) - camera_center(T_b)))
 
 
@@ -67,8 +67,6 @@ def perturb(T: np.ndarray, rotation_deg: float, translation_fraction: float, rng
     """``T`` (3, 4) with camera noise: a rotation by exactly ``rotation_deg`` about a random axis
     (about the camera centre) and a move of the centre by ``translation_fraction`` × its distance
     to the origin in a random direction."""
-    from render.cameras import camera_center
-
     axis = rng.normal(size=3)
     axis /= np.linalg.norm(axis)
     angle = np.radians(rotation_deg)

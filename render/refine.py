@@ -28,13 +28,18 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from pathlib import Path
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
 import numpy as np
+from tqdm import tqdm
 
+from core.configs import require
 from core.errors import InputError
+from render.diffrender import DiffRenderer
 from render.observations import ObservedViews
+from render.poses import correct, move_vertices
 from render.score import Score, score_mesh
 
 
@@ -54,6 +59,10 @@ class PoseConfig:
     """Largest rotation change of one view per iteration (degrees): the step-size limit."""
     max_translation_step: float = 0.004
     """Largest translation change of one view per iteration (normalized units)."""
+
+    def __post_init__(self) -> None:
+        require(self.iterations_before >= 0, f"refine iterations must be >= 0, got poses.iterations_before = "
+                f"{self.iterations_before}")
 
 
 @dataclass(frozen=True)
@@ -97,18 +106,13 @@ class RefineConfig:
     poses: PoseConfig = field(default_factory=PoseConfig)
     """Camera pose correction."""
 
-
-def check_config(config: RefineConfig) -> None:
-    """InputError for settings no refinement can use."""
-    positive = {"resolution": config.resolution, "spp": config.spp, "vertex_budget": config.vertex_budget,
-                "check_every": config.check_every}
-    for name, value in positive.items():
-        if value < 1:
-            raise InputError(f"refine {name} must be >= 1, got {value}")
-    if config.iterations < 0 or config.poses.iterations_before < 0:
-        raise InputError("refine iterations must be >= 0")
-    if not (config.lr > 0 and config.smoothness > 0 and config.bound > 0 and config.depth_truncation > 0):
-        raise InputError("refine lr, smoothness, bound and depth_truncation must be > 0")
+    def __post_init__(self) -> None:
+        """InputError for settings no refinement can use."""
+        for name in ("resolution", "spp", "vertex_budget", "check_every"):
+            require(getattr(self, name) >= 1, f"refine {name} must be >= 1, got {getattr(self, name)}")
+        require(self.iterations >= 0, f"refine iterations must be >= 0, got {self.iterations}")
+        require(self.lr > 0 and self.smoothness > 0 and self.bound > 0 and self.depth_truncation > 0,
+                "refine lr, smoothness, bound and depth_truncation must be > 0")
 
 
 @dataclass
@@ -151,6 +155,20 @@ class RefineResult:
         }
 
 
+@dataclass
+class RefineState:
+    """A state of the optimization that the guard can return to: the shape and the pose corrections."""
+
+    vertices: np.ndarray
+    """(V, 3) float32 vertex positions."""
+    faces: np.ndarray
+    """(F, 3) uint32 (remeshing changes them)."""
+    omega: dict[int, np.ndarray]
+    """Rotation vector (3,) of each corrected view (views 1..N-1 with pose refinement, else none)."""
+    tau: dict[int, np.ndarray]
+    """Translation (3,) of each corrected view."""
+
+
 # ---------------------------------------------------------------------------------------------
 # Preparation
 # ---------------------------------------------------------------------------------------------
@@ -164,6 +182,22 @@ def check_mesh(vertices: np.ndarray, faces: np.ndarray, where: str | None = None
         raise InputError("the mesh has non-finite vertex coordinates", where)
     if faces.min() < 0 or faces.max() >= len(vertices):
         raise InputError("the mesh has faces that index missing vertices", where)
+
+
+def read_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices (V, 3), faces (F, 3)) of a mesh file to score or refine; InputError for a missing,
+    unreadable, empty or non-finite one."""
+    import trimesh  # here, not at the top: the refine and score commands' --help stay fast
+
+    if not path.is_file():
+        raise InputError("no such mesh file", path)
+    try:
+        mesh = trimesh.load(path, force="mesh", process=False)
+    except Exception as exc:  # noqa: BLE001 - trimesh raises many kinds
+        raise InputError(f"unreadable mesh: {exc}".splitlines()[0], path) from None
+    vertices, faces = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64).reshape(-1, 3)
+    check_mesh(vertices, faces, str(path))
+    return vertices, faces
 
 
 def prepare_mesh(vertices: np.ndarray, faces: np.ndarray, config: RefineConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -261,8 +295,6 @@ class _Problem:
 
     def step(self, iteration: int, shape: bool, poses: bool, use_depth: bool) -> float:
         """Render every view, back-propagate, update; the summed loss (NaN when it diverged)."""
-        from render.poses import move_vertices
-
         mi, dr, cfg = self.mi, self.dr, self.config
         total, pose_grads = 0.0, {}
         for k in range(len(self.views)):
@@ -314,25 +346,23 @@ class _Problem:
 
     # -- state ----------------------------------------------------------------------------------
 
-    def cameras(self, state: dict[str, Any] | None = None) -> np.ndarray:
+    def cameras(self, state: RefineState | None = None) -> np.ndarray:
         """The given cameras corrected by the current pose corrections (or those of ``state``)."""
-        from render.poses import correct
-
-        omega, tau = (self.omega, self.tau) if state is None else (state["omega"], state["tau"])
+        omega, tau = (self.omega, self.tau) if state is None else (state.omega, state.tau)
         T = self.views.T.copy()
         for k in omega:
             T[k] = correct(T[k], omega[k], tau[k])
         return T
 
-    def snapshot(self) -> dict[str, Any]:
-        return {"vertices": self.vertices(), "faces": self.faces, "omega": {k: v.copy() for k, v in self.omega.items()},
-                "tau": {k: v.copy() for k, v in self.tau.items()}}
+    def snapshot(self) -> RefineState:
+        return RefineState(self.vertices(), self.faces, {k: v.copy() for k, v in self.omega.items()},
+                           {k: v.copy() for k, v in self.tau.items()})
 
-    def restore(self, state: dict[str, Any], lr: float) -> None:
-        self.omega = {k: v.copy() for k, v in state["omega"].items()}
-        self.tau = {k: v.copy() for k, v in state["tau"].items()}
+    def restore(self, state: RefineState, lr: float) -> None:
+        self.omega = {k: v.copy() for k, v in state.omega.items()}
+        self.tau = {k: v.copy() for k, v in state.tau.items()}
         self._moments = {k: [np.zeros(6), np.zeros(6), 0] for k in self.pose_views}
-        self.set_shape(state["vertices"], state["faces"], lr)
+        self.set_shape(state.vertices, state.faces, lr)
 
     def score(self) -> Score:
         """Score of the current state on the (refinement-resolution) views, corrected cameras."""
@@ -342,19 +372,88 @@ class _Problem:
         return score
 
 
+@dataclass
+class _Guard:
+    """The best state met so far and the step sizes: what the guard of step 4 remembers."""
+
+    best: RefineState
+    best_score: Score
+    lr: float
+    rollbacks: int = 0
+
+    def check(self, problem: _Problem, depth_weight: float) -> None:
+        """Keep the current state when it scores no worse than the best; else roll back to the best
+        with halved step sizes."""
+        score = problem.score()
+        if score.better_than(self.best_score, depth_weight) or score.objective() == self.best_score.objective():
+            self.best, self.best_score = problem.snapshot(), score
+        else:
+            self.rollbacks += 1
+            self.lr *= 0.5
+            problem.pose_lr *= 0.5
+            problem.restore(self.best, self.lr)
+
+
+@dataclass
+class _Optimization:
+    """What the optimization left: the best state, and how it got there."""
+
+    best: RefineState
+    iterations: int
+    """Iterations run (up to the one that diverged)."""
+    rollbacks: int
+    losses: list[float]
+    diverged: bool
+    """A NaN stopped it at iteration ``iterations``."""
+
+
+def _schedule(config: RefineConfig) -> list[tuple[bool, int]]:
+    """(shape?, index within its phase) of every iteration: the pose-only ones, then the shape ones."""
+    poses_first = config.poses.iterations_before if config.poses.enabled else 0
+    return [(False, i) for i in range(poses_first)] + [(True, i) for i in range(config.iterations)]
+
+
+def _optimize(problem: _Problem, config: RefineConfig, use_depth: bool, remesh_edge: float,
+              on_iteration: Callable[[int, float], None] | None) -> _Optimization:
+    """Steps 2-4 of the module docstring: the schedule of pose and shape iterations, remeshing,
+    and the guard's checks every ``check_every`` iterations."""
+    guard = _Guard(problem.snapshot(), problem.score(), config.lr)
+    losses: list[float] = []
+    schedule = _schedule(config)
+    for n, (shape, i) in enumerate(schedule, start=1):
+        poses = config.poses.enabled and (not shape or config.poses.joint)
+        loss = problem.step(n, shape, poses, use_depth and (not shape or i >= config.depth_start))
+        if not math.isfinite(loss) or not np.isfinite(problem.vertices()).all():
+            return _Optimization(guard.best, n, guard.rollbacks, losses, diverged=True)
+        losses.append(loss)
+        if on_iteration is not None:
+            on_iteration(n, loss)
+        if shape and config.remesh_every and (i + 1) % config.remesh_every == 0 and i + 1 < config.iterations:
+            problem.set_shape(*remesh(problem.vertices(), problem.faces, remesh_edge), guard.lr)
+        if n % config.check_every == 0 or n == len(schedule):
+            guard.check(problem, config.depth_weight)
+    return _Optimization(guard.best, len(schedule), guard.rollbacks, losses, diverged=False)
+
+
+def _rejection(state: RefineState, after: Score, before: Score, config: RefineConfig) -> str | None:
+    """Step 5: why the refined ``state`` (scoring ``after``) is not kept, or None when it is."""
+    if not np.all(np.abs(state.vertices) <= config.bound):
+        return f"left the padded cube |x| <= {config.bound:g}: kept the input mesh"
+    if not after.better_than(before, config.depth_weight):
+        return "the reprojection score did not improve: kept the input mesh"
+    return None
+
+
 def refine_mesh(
     vertices: np.ndarray, faces: np.ndarray, views: ObservedViews, config: RefineConfig | None = None,
-    renderer=None, on_iteration: Callable[[int, float], None] | None = None,
+    renderer: DiffRenderer | None = None, on_iteration: Callable[[int, float], None] | None = None,
 ) -> RefineResult:
     """Refine a mesh (normalized frame) against ``views``; see the module docstring.
 
     ``renderer``: a :class:`render.diffrender.DiffRenderer` to reuse (one is made otherwise);
     ``on_iteration(i, loss)`` is called after each iteration (progress bars).
     """
-    from render.diffrender import DiffRenderer
-
     config = config or RefineConfig()
-    check_config(config)
     vertices, faces = np.asarray(vertices, np.float32), np.asarray(faces, np.int64)
     check_mesh(vertices, faces)
     if config.poses.enabled and len(views) < 2:
@@ -363,53 +462,34 @@ def refine_mesh(
     renderer = renderer or DiffRenderer(config.variant)
     before = score_mesh(renderer, vertices, faces, views)
     small = views.downsampled(config.resolution)
-    use_depth = config.use_depth and small.depth is not None
     prepared = prepare_mesh(vertices, faces, config)
     renderer.set_views(small.K, small.T, small.size)
     problem = _Problem(renderer, small, *prepared, config)
+    run = _optimize(problem, config, config.use_depth and small.depth is not None,
+                    config.remesh_edge or mean_edge(*prepared), on_iteration)
+    kept_input = RefineResult(
+        vertices=vertices, faces=faces, T=views.T.copy(), accepted=False, reason="", before=before, after=None,
+        iterations=run.iterations, rollbacks=run.rollbacks, losses=run.losses, seconds=0.0,
+        prepared_vertices=len(prepared[0]))
+    if run.diverged:
+        return replace(kept_input, reason=f"NaN at iteration {run.iterations}: kept the input mesh",
+                       seconds=time.perf_counter() - start)
+    best, T = run.best, problem.cameras(run.best)
+    after = score_mesh(renderer, best.vertices, best.faces, views.with_cameras(T))
+    reason = _rejection(best, after, before, config)
+    if reason is not None:
+        return replace(kept_input, reason=reason, after=after, seconds=time.perf_counter() - start)
+    return replace(kept_input, vertices=best.vertices, faces=best.faces.astype(np.int64), T=T, accepted=True,
+                   reason="improved", after=after, seconds=time.perf_counter() - start)
 
-    def result(accepted: bool, reason: str, after: Score | None, state: dict | None, iterations: int,
-               rollbacks: int, losses: list[float]) -> RefineResult:
-        keep = accepted and state is not None
-        return RefineResult(
-            vertices=state["vertices"] if keep else vertices, faces=state["faces"].astype(np.int64) if keep else faces,
-            T=state["T"] if keep else views.T.copy(), accepted=accepted, reason=reason, before=before, after=after,
-            iterations=iterations, rollbacks=rollbacks, losses=losses, seconds=time.perf_counter() - start,
-            prepared_vertices=len(prepared[0]))
 
-    losses: list[float] = []
-    best, best_score, rollbacks, lr = problem.snapshot(), problem.score(), 0, config.lr
-    schedule = [("poses", i) for i in range(config.poses.iterations_before if config.poses.enabled else 0)]
-    schedule += [("shape", i) for i in range(config.iterations)]
-    edge = config.remesh_edge or mean_edge(*prepared)
-    for n, (phase, i) in enumerate(schedule, start=1):
-        shape = phase == "shape"
-        poses = config.poses.enabled and (not shape or config.poses.joint)
-        loss = problem.step(n, shape, poses, use_depth and (not shape or i >= config.depth_start))
-        if not math.isfinite(loss) or not np.isfinite(problem.vertices()).all():
-            return result(False, f"NaN at iteration {n}: kept the input mesh", None, None, n, rollbacks, losses)
-        losses.append(loss)
-        if on_iteration is not None:
-            on_iteration(n, loss)
-        if shape and config.remesh_every and (i + 1) % config.remesh_every == 0 and i + 1 < config.iterations:
-            problem.set_shape(*remesh(problem.vertices(), problem.faces, edge), lr)
-        if n % config.check_every == 0 or n == len(schedule):
-            score = problem.score()
-            if score.better_than(best_score, config.depth_weight) or score.objective() == best_score.objective():
-                best, best_score = problem.snapshot(), score
-            else:
-                rollbacks += 1
-                lr *= 0.5
-                problem.pose_lr *= 0.5
-                problem.restore(best, lr)
-    best["T"] = problem.cameras(best)
-    inside = bool(np.all(np.abs(best["vertices"]) <= config.bound))
-    after = score_mesh(renderer, best["vertices"], best["faces"], views.with_cameras(best["T"]))
-    if not inside:
-        return result(False, f"left the padded cube |x| <= {config.bound:g}: kept the input mesh", after, best,
-                      len(schedule), rollbacks, losses)
-    if not after.better_than(before, config.depth_weight):
-        return result(False, "the reprojection score did not improve: kept the input mesh", after, best,
-                      len(schedule), rollbacks, losses)
-    return result(True, "improved", after, best, len(schedule), rollbacks, losses)
+def refine_with_progress(vertices: np.ndarray, faces: np.ndarray, views: ObservedViews, config: RefineConfig,
+                         progress: bool = True) -> RefineResult:
+    """:func:`refine_mesh` with a progress bar over the iterations showing the loss."""
+    total = len(_schedule(config))
+    with tqdm(total=total, desc="refine", unit="it", disable=not progress) as bar:
+        def on_iteration(i: int, loss: float) -> None:
+            bar.set_postfix_str(f"loss {loss:.4f}")
+            bar.update()
 
+        return refine_mesh(vertices, faces, views, config, on_iteration=on_iteration)

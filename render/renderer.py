@@ -22,7 +22,7 @@ from typing import Any, Callable, Literal
 
 import numpy as np
 
-from core.configs import to_dict
+from core.configs import require, to_dict
 from core.errors import InputError
 from render import cameras
 from render import scene as scene_lib
@@ -69,6 +69,16 @@ class RenderSettings:
     """Meshes with more faces are rendered as they are, with a warning in warnings.json (0: no budget)."""
     views: ViewpointConfig = field(default_factory=ViewpointConfig)
     """Viewpoint sampler."""
+
+    def __post_init__(self) -> None:
+        """InputError for settings no render can use (sizes, spp, fov, colours); ``views`` checks its own."""
+        require(self.width >= 1 and self.height >= 1, f"width and height must be >= 1, got {self.width}x{self.height}")
+        require(self.spp >= 1, f"spp must be >= 1, got {self.spp}")
+        require(0.0 < self.fov_deg < 180.0, f"fov_deg must be in (0, 180), got {self.fov_deg}")
+        for name in ("background", "default_color"):
+            value = getattr(self, name)
+            require(len(value) == 3 and all(0.0 <= c <= 1.0 for c in value),
+                    f"{name} must be three numbers in [0, 1], got {list(value)}")
 
 
 @dataclass
@@ -123,23 +133,6 @@ class RenderResult:
         return int(self.depth.shape[2]), int(self.depth.shape[1])
 
 
-def check_config(config: RenderSettings) -> None:
-    """Raise InputError for settings no render can use (sizes, spp, fov, colours)."""
-    if config.width < 1 or config.height < 1:
-        raise InputError(f"width and height must be >= 1, got {config.width}x{config.height}")
-    if config.spp < 1:
-        raise InputError(f"spp must be >= 1, got {config.spp}")
-    if not 0.0 < config.fov_deg < 180.0:
-        raise InputError(f"fov_deg must be in (0, 180), got {config.fov_deg}")
-    for name in ("background", "default_color"):
-        value = getattr(config, name)
-        if len(value) != 3 or not all(0.0 <= c <= 1.0 for c in value):
-            raise InputError(f"{name} must be three numbers in [0, 1], got {list(value)}")
-    from render.viewpoints import check_viewpoint_config
-
-    check_viewpoint_config(config.views)
-
-
 def object_seed(base_seed: int, category: str, model_id: str) -> int:
     """The seed of object ``category/model_id`` in a run with ``base_seed`` (independent of order and workers)."""
     key = zlib.crc32(f"{category}/{model_id}".encode())
@@ -189,7 +182,6 @@ class Renderer:
 
     def __init__(self, config: RenderConfig | None = None):
         self.config = config = config or RenderConfig()
-        check_config(config)
         self.variant = variant.configure(config.variant or None)
         self._mi = mi = variant.mitsuba_module(config.variant or None)
         variant.set_thread_count(config.threads)

@@ -67,6 +67,19 @@ class Score:
         }
 
 
+def format_value(x: float | None, digits: int = 4) -> str:
+    """A score value for a table: ``digits`` decimals, "—" for none (no depth)."""
+    return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+
+
+def score_table(score: Score) -> str:
+    """The per-view scores and their mean as a plain-text table (what ``3d43d score`` prints)."""
+    rows = [f"{'view':<16} {'mask IoU':>9} {'depth MAE':>10}"]
+    rows += [f"{v.name:<16} {v.mask_iou:>9.4f} {format_value(v.depth_mae):>10}" for v in score.views]
+    rows.append(f"{'mean':<16} {score.mask_iou:>9.4f} {format_value(score.depth_mae):>10}")
+    return "\n".join(rows)
+
+
 def _json_float(x: float) -> float | None:
     return None if math.isnan(x) else float(x)
 

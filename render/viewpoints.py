@@ -30,6 +30,7 @@ from typing import Literal
 
 import numpy as np
 
+from core.configs import require
 from core.errors import InputError
 from render import cameras
 
@@ -63,6 +64,21 @@ class ViewpointConfig:
     unit-largest-edge objects, so no view crops any object)."""
     poses_file: str = ""
     """JSON file of explicit poses (kind=poses)."""
+
+    def __post_init__(self) -> None:
+        """InputError, before any object, for sampler settings no object can use."""
+        require(self.kind == "poses" or self.count >= 1, f"views.count must be >= 1, got {self.count}")
+        lo, hi = self.elevation_range
+        require(self.kind != "band" or -90.0 <= lo <= hi <= 90.0,
+                f"views.elevation_range must satisfy -90 <= lo <= hi <= 90, got {(lo, hi)}")
+        require(self.kind not in ("sphere", "ring", "band") or self.distance > 0.5,
+                f"views.distance {self.distance:g} puts the camera inside every object (normalized "
+                "objects reach 0.5 from the origin): use a distance above ~1")
+        require(self.kind != "poses" or bool(self.poses_file), "views.kind=poses needs views.poses_file")
+        require(self.r2n2_framing in ("object", "fixed"),
+                f"views.r2n2_framing must be 'object' or 'fixed', got {self.r2n2_framing!r}")
+        require(not (self.kind == "r2n2" and self.r2n2_framing == "fixed") or self.r2n2_diagonal > 0,
+                f"views.r2n2_diagonal must be > 0, got {self.r2n2_diagonal}")
 
 
 @dataclass(frozen=True)
@@ -148,31 +164,10 @@ def load_poses(path: str | Path) -> Viewpoints:
     return views
 
 
-def check_viewpoint_config(config: ViewpointConfig) -> None:
-    """InputError, before any object, for sampler settings no object can use."""
-    if config.kind != "poses" and config.count < 1:
-        raise InputError(f"views.count must be >= 1, got {config.count}")
-    if config.kind == "band":
-        lo, hi = config.elevation_range
-        if not -90.0 <= lo <= hi <= 90.0:
-            raise InputError(f"views.elevation_range must satisfy -90 <= lo <= hi <= 90, got {(lo, hi)}")
-    if config.kind in ("sphere", "ring", "band") and config.distance <= 0.5:
-        raise InputError(f"views.distance {config.distance:g} puts the camera inside every object (normalized "
-                         "objects reach 0.5 from the origin): use a distance above ~1")
-    if config.kind == "poses" and not config.poses_file:
-        raise InputError("views.kind=poses needs views.poses_file")
-    if config.r2n2_framing not in ("object", "fixed"):
-        raise InputError(f"views.r2n2_framing must be 'object' or 'fixed', got {config.r2n2_framing!r}")
-    if config.kind == "r2n2" and config.r2n2_framing == "fixed" and not config.r2n2_diagonal > 0:
-        raise InputError(f"views.r2n2_diagonal must be > 0, got {config.r2n2_diagonal}")
-
-
 def r2n2_unit(config: ViewpointConfig, object_diagonal: float | None) -> float:
     """The length the r2n2 distances are relative to: the object's diagonal or the constant."""
     if config.r2n2_framing == "fixed":
         return config.r2n2_diagonal
-    if config.r2n2_framing != "object":
-        raise InputError(f"views.r2n2_framing must be 'object' or 'fixed', got {config.r2n2_framing!r}")
     if object_diagonal is None or not np.isfinite(object_diagonal) or object_diagonal <= 0:
         raise ValueError(f"r2n2 framing 'object' needs the object's bounding-box diagonal > 0, got {object_diagonal}")
     return float(object_diagonal)
@@ -181,7 +176,7 @@ def r2n2_unit(config: ViewpointConfig, object_diagonal: float | None) -> float:
 def sample_viewpoints(
     config: ViewpointConfig, seed: int, object_diagonal: float | None = None, fit_distance: float = 0.0,
 ) -> Viewpoints:
-    """The viewpoints of ``config``, reproducible given ``seed``.
+    """The viewpoints of ``config`` (checked when it was made), reproducible given ``seed``.
 
     Args:
         object_diagonal: bounding-box diagonal of the normalized object (needed by the r2n2
@@ -191,15 +186,11 @@ def sample_viewpoints(
             draws are moved out to it, so no view crops the object.
     """
     n = config.count
-    if config.kind != "poses" and n < 1:
-        raise InputError(f"views.count must be >= 1, got {n}")
     rng = np.random.default_rng(seed)
     if config.kind == "sphere":
         return from_spherical(rng.uniform(0.0, 360.0, n), _uniform_elevation(rng, n, -90.0, 90.0), config.distance)
     if config.kind == "band":
         lo, hi = config.elevation_range
-        if not -90.0 <= lo <= hi <= 90.0:
-            raise InputError(f"views.elevation_range must satisfy -90 <= lo <= hi <= 90, got {(lo, hi)}")
         return from_spherical(rng.uniform(0.0, 360.0, n), _uniform_elevation(rng, n, lo, hi), config.distance)
     if config.kind == "ring":
         start = rng.uniform(0.0, 360.0) if config.random_start else 0.0
@@ -212,7 +203,5 @@ def sample_viewpoints(
             d = np.maximum(d, fit_distance)
         return from_spherical(az, el, d)
     if config.kind == "poses":
-        if not config.poses_file:
-            raise InputError("views.kind=poses needs views.poses_file")
         return load_poses(config.poses_file)
     raise InputError(f"unknown viewpoint sampler {config.kind!r}")

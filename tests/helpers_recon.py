@@ -1,3 +1,3 @@
-"""Shared test helpers of the reconstruction tests: the analytic data sets of recon.synthetic."""
+"""Shared test helpers of the reconstruction tests: the analytic data sets of tests/synthetic.py."""
 
-from recon.synthetic import LOC, SCALE, intrinsics, look_at, make_recon_dataset, write_object  # noqa: F401
+from synthetic import LOC, SCALE, intrinsics, look_at, make_recon_dataset, write_object  # noqa: F401

@@ -1,0 +1,30 @@
+"""The flags of the commands that check a mesh against posed views (``3d43d score``, ``3d43d refine``).
+
+Not a command itself: the arguments both commands take, and the views they read from them
+(render/observations.py reads them).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from render.observations import ObservedViews, parse_colour, read_views
+
+
+def add_view_arguments(parser: argparse.ArgumentParser) -> None:
+    """Flags shared by score and refine: the mesh, its views, and where masks come from."""
+    parser.add_argument("mesh", type=Path, metavar="MESH", help="mesh in the cameras' (normalized object) frame")
+    parser.add_argument("--views", required=True, type=Path, metavar="FOLDER_OR_JSON",
+                        help="object folder (cameras.json + mask/ [+ depth/]) or a cameras.json naming its images")
+    parser.add_argument("--masks", nargs="+", metavar="MASK", help="mask images, one per view of a camera file (255 = object)")
+    parser.add_argument("--mask-background", metavar="R,G,B",
+                        help="background colour in [0, 1] of images without alpha: other pixels are the object")
+    parser.add_argument("--no-depth", action="store_true", help="ignore the views' depth even when they have it")
+    parser.add_argument("--json", type=Path, metavar="OUT", help="write the per-view scores / the report as JSON here")
+
+
+def load_views(args: argparse.Namespace) -> ObservedViews:
+    """The views the flags of :func:`add_view_arguments` name."""
+    return read_views(args.views, args.masks, parse_colour(args.mask_background, "--mask-background"),
+                      depth=not args.no_depth)
