@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from core.configs import apply_overrides, from_dict, load_toml, merge_tables
+from core.configs import apply_overrides, from_dict, load_toml, merge_tables, require
 from core.errors import InputError
 from pipelines.dataset import DatasetConfig
 from pipelines.paper import resolve_paper_tables
@@ -95,26 +95,21 @@ class StudyConfig:
     ``table-4-5v``, ``table-5``: :data:`pipelines.paper.PAPER_TABLE_GROUPS`); the report sets the
     paper's numbers beside the study's."""
 
-
-def check_study(cfg: StudyConfig) -> None:
-    """Checks that need more than types; InputError names the key."""
-    if not cfg.models:
-        raise InputError("models must name at least one model")
-    for model in cfg.models:
-        if model not in MODEL_NAMES:
-            raise InputError(f"unknown model {model!r} in models (choose from {', '.join(MODEL_NAMES)})")
-    if len(set(cfg.models)) != len(cfg.models):
-        raise InputError("models lists a model twice")
-    for model in cfg.model_overrides:
-        if model not in cfg.models:
-            raise InputError(f"model_overrides names {model!r}, which is not in models")
-    if cfg.preset not in PRESETS:
-        raise InputError(f"unknown preset {cfg.preset!r} (choose from {', '.join(PRESETS)})")
-    if not cfg.train_categories:
-        raise InputError("train_categories must name at least one category")
-    if cfg.evaluation.categories:
-        raise InputError("evaluation.categories is set by the study: use test_categories / scope.seen_categories")
-    resolve_paper_tables(cfg.paper_tables)
+    def __post_init__(self) -> None:
+        """Checks that need more than types; InputError names the key."""
+        require(bool(self.models), "models must name at least one model")
+        for model in self.models:
+            require(model in MODEL_NAMES, f"unknown model {model!r} in models (choose from {', '.join(MODEL_NAMES)})")
+        require(len(set(self.models)) == len(self.models), "models lists a model twice")
+        for model in self.model_overrides:
+            require(model in self.models, f"model_overrides names {model!r}, which is not in models")
+        require(self.preset in PRESETS, f"unknown preset {self.preset!r} (choose from {', '.join(PRESETS)})")
+        require(bool(self.train_categories), "train_categories must name at least one category")
+        require(not self.evaluation.categories,
+                "evaluation.categories is set by the study: use test_categories / scope.seen_categories")
+        resolve_paper_tables(self.paper_tables)
+        if self.eval_dataset:
+            apply_overrides(self.dataset, self.eval_dataset, where="eval_dataset")  # the overrides must fit
 
 
 def study_tables(path: str | Path, _chain: tuple[Path, ...] = ()) -> dict[str, Any]:
@@ -138,9 +133,6 @@ def load_study(path: str | Path, overrides: dict[str, Any] | None = None) -> Stu
         cfg = from_dict(StudyConfig, data)
         if overrides:
             cfg = apply_overrides(cfg, overrides)
-        if cfg.eval_dataset:
-            apply_overrides(cfg.dataset, cfg.eval_dataset, where="eval_dataset")
-        check_study(cfg)
     except InputError as exc:
         raise InputError(exc.message, path) from None
     return cfg

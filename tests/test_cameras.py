@@ -156,3 +156,20 @@ def test_look_at_batch_is_a_rotation_facing_the_target():
         np.testing.assert_allclose(T[:, :3] @ T[:, :3].T, np.eye(3), atol=1e-12)
         assert T[1, 1] <= 1e-12  # camera y (down) never points up
         assert np.linalg.det(T[:, :3]) == pytest.approx(1.0)
+
+
+def test_rotation_problem_names_what_is_wrong_with_R():
+    T = cameras.look_at(np.array([0.0, 0.5, 2.0]))
+    assert cameras.rotation_problem(T) is None
+    assert "non-finite" in cameras.rotation_problem(np.full((3, 4), np.nan))
+    assert "not orthonormal" in cameras.rotation_problem(np.concatenate([2 * T[:, :3], T[:, 3:]], axis=1))
+    assert "reflection" in cameras.rotation_problem(np.diag([-1.0, 1.0, 1.0, 1.0])[:3] @ np.vstack([T, [0, 0, 0, 1]]))
+    assert "reflection" in cameras.pose_problem(cameras.intrinsics_from_fov(50.0, 32, 32), np.diag([-1.0, 1.0, 1.0]) @ T,
+                                                (32, 32))
+
+
+def test_shape_errors_name_the_array_and_both_shapes():
+    with pytest.raises(ValueError, match=r"T must have shape \(\.\.\., 3, 4\), got \(3, 3\)"):
+        cameras.camera_center(np.eye(3))
+    with pytest.raises(ValueError, match=r"points must have shape \(N, 3\), got \(4, 2\)"):
+        cameras.project(np.zeros((4, 2)), np.eye(3), np.eye(3, 4))

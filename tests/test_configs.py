@@ -164,3 +164,61 @@ def test_merge_tables_merges_at_every_depth_and_replaces_lists():
     assert merge_tables(base, own) == {"a": 1, "t": {"x": 1, "y": 2, "inner": {"p": 1, "q": 3}}, "l": [3], "b": 4}
     assert base == {"a": 1, "t": {"x": 1, "inner": {"p": 1, "q": 2}}, "l": [1, 2]}  # neither input changed
     assert own == {"t": {"inner": {"q": 3}, "y": 2}, "l": [3], "b": 4}
+
+
+def test_merge_overrides_layers_dotted_and_nested_later_wins():
+    layers = ({"inner.lr": 1.0, "views": (1,)}, {"inner": {"steps": 3}}, {"inner.lr": 2.0, "name": "y"})
+    merged = configs.merge_overrides(Outer, *layers)
+    assert merged == {"inner": {"lr": 2.0, "steps": 3}, "views": (1,), "name": "y"}
+    one_by_one = Outer()
+    for layer in layers:
+        one_by_one = configs.apply_overrides(one_by_one, layer)
+    assert configs.apply_overrides(Outer(), merged) == one_by_one
+    # unknown keys are left for apply_overrides to name, with its closest-key hint
+    with pytest.raises(InputError, match=re.escape("unknown config key 'inner.stpes' (did you mean 'steps'?)")):
+        configs.apply_overrides(Outer(), configs.merge_overrides(Outer, {"inner.stpes": 1}))
+
+
+@dataclass(frozen=True)
+class Checked:
+    low: int = 0
+    """Lower end."""
+    high: int = 1
+    """Upper end."""
+
+    def __post_init__(self) -> None:
+        configs.require(self.low < self.high, f"low must be below high, got {self.low} and {self.high}")
+
+
+def test_a_config_checks_itself_however_it_is_made(tmp_path):
+    with pytest.raises(InputError, match="low must be below high, got 2 and 1"):
+        Checked(low=2)
+    with pytest.raises(InputError, match="low must be below high"):
+        configs.from_dict(Checked, {"low": 5})
+    with pytest.raises(InputError, match="low must be below high"):
+        configs.apply_overrides(Checked(), {"low": 1})
+    # a layer that only makes sense with the next one is fine once the layers are merged
+    assert configs.apply_overrides(Checked(), configs.merge_overrides(Checked, {"low": 5}, {"high": 9})) == Checked(5, 9)
+
+
+@pytest.mark.parametrize("module, name, values, message", [
+    ("render.viewpoints", "ViewpointConfig", {"count": 0}, "views.count must be >= 1"),
+    ("render.viewpoints", "ViewpointConfig", {"kind": "poses"}, "needs views.poses_file"),
+    ("render.renderer", "RenderSettings", {"spp": 0}, "spp must be >= 1"),
+    ("render.renderer", "RenderConfig", {"fov_deg": 180.0}, "fov_deg must be in"),
+    ("render.refine", "RefineConfig", {"iterations": -1}, "iterations must be >= 0"),
+    ("render.refine", "PoseConfig", {"iterations_before": -1}, "iterations must be >= 0"),
+    ("render.groundtruth", "GroundTruthConfig", {"n_uniform": 0}, "n_uniform"),
+    ("recon.config", "DataConfig", {"num_views": 0}, "data.num_views must be >= 1"),
+    ("recon.config", "TrainConfig", {"lr": 0.0}, "train.lr must be > 0"),
+    ("recon.config", "ModelConfig", {"hidden_dim": 0}, "model widths"),
+    ("pipelines.dataset", "DatasetConfig", {"splits": (0.5, 0.5, 0.5)}, "splits must be"),
+    ("pipelines.study_config", "StudyConfig", {"models": ("3d43d", "3d43d")}, "models lists a model twice"),
+])
+def test_every_config_checks_its_values_on_construction(module, name, values, message):
+    import importlib
+
+    cls = getattr(importlib.import_module(module), name)
+    cls()  # the defaults are valid
+    with pytest.raises(InputError, match=re.escape(message)):
+        cls(**values)

@@ -95,6 +95,17 @@ def test_unknown_keys_and_bad_values_fail(tmp_path):
         apply_overrides(ExperimentConfig(), {"model.name": "pifu"})
 
 
+
+def test_layers_are_checked_together_not_one_by_one(tmp_path):
+    """A config file may name a model whose view count only the flags then set (OccNet-v needs one view)."""
+    toml = tmp_path / "c.toml"
+    toml.write_text('[model]\nname = "occnet-v"\n')
+    with pytest.raises(InputError, match="num_views must be 1 for occnet-v"):
+        resolve_config("cpu", config_file=toml)
+    cfg = resolve_config("cpu", config_file=toml, overrides={"data.num_views": 1, "train.lr": 1e-3})
+    assert (cfg.model.name, cfg.data.num_views, cfg.train.lr, cfg.model.hidden_dim) == ("occnet-v", 1, 1e-3, 64)
+
+
 def test_loss_and_iou_known_answers():
     logits = torch.zeros(2, 10)
     torch.testing.assert_close(occupancy_loss(logits, torch.ones(2, 10)), torch.tensor(10 * 0.6931472))
