@@ -18,7 +18,7 @@ from core.errors import InputError
 from render import layout, variant
 from render.meshes import find_meshes
 from render.objects import render_meshes
-from render.renderer import RenderConfig, check_config
+from render.renderer import RenderConfig
 from render.scene import load_template
 
 HELP = "render posed RGB, masks, depth and normals of meshes into OccNet-style object folders"
@@ -41,8 +41,7 @@ def resolve_config(args: argparse.Namespace) -> RenderConfig:
 
 
 def run(args: argparse.Namespace) -> int:
-    cfg = resolve_config(args)
-    check_config(cfg)
+    cfg = resolve_config(args)  # checked as it is built (RenderConfig.__post_init__)
     load_template(cfg.scene)  # a bad template, setting or variant fails here, before any work starts
     variant.configure(cfg.variant or None)
     executor = executor_from_args(args)

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from core.checks import check_shape
 from core.errors import InputError
 from render import cameras, layout
 
@@ -48,14 +49,14 @@ class ObservedViews:
     """A name per view (its image or mask file), for reports."""
 
     def __post_init__(self) -> None:
-        n = len(self.K)
-        if self.K.shape != (n, 3, 3) or self.T.shape != (n, 3, 4) or self.masks.ndim != 3 or len(self.masks) != n:
-            raise ValueError(f"expected K (N, 3, 3), T (N, 3, 4), masks (N, H, W); got "
-                             f"{self.K.shape}, {self.T.shape}, {self.masks.shape}")
-        if self.depth is not None and self.depth.shape != self.masks.shape:
-            raise ValueError(f"depth {self.depth.shape} must have the masks' shape {self.masks.shape}")
-        if len(self.names) != n:
-            raise ValueError(f"{len(self.names)} names for {n} views")
+        sizes: dict[str, int] = {}
+        check_shape("K", self.K, "N 3 3", sizes)
+        check_shape("T", self.T, "N 3 4", sizes)
+        check_shape("masks", self.masks, "N H W", sizes)
+        if self.depth is not None:
+            check_shape("depth", self.depth, "N H W", sizes)
+        if len(self.names) != sizes["N"]:
+            raise ValueError(f"{len(self.names)} names for {sizes['N']} views")
 
     def __len__(self) -> int:
         return len(self.K)
@@ -157,6 +158,19 @@ def read_depth(path: Path, shape: tuple[int, int]) -> np.ndarray:
     if not np.isfinite(depth).all() or (depth < 0).any():
         raise InputError("depth must be finite and >= 0 (0 = no depth)", path)
     return depth
+
+
+def parse_colour(text: str | None, flag: str) -> np.ndarray | None:
+    """The colour ``"R,G,B"`` (each in [0, 1]) given with ``flag``, as (3,) float64; None for None."""
+    if text is None:
+        return None
+    try:
+        colour = np.array([float(c) for c in text.split(",")], np.float64)
+    except ValueError:
+        colour = np.zeros(0)
+    if colour.shape != (3,) or not ((0 <= colour) & (colour <= 1)).all():
+        raise InputError(f"{flag} must be R,G,B in [0, 1], got {text!r}")
+    return colour
 
 
 def mask_from_image(image: np.ndarray, background: np.ndarray | None, tolerance: float = 0.02) -> np.ndarray | None:
