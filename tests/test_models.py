@@ -10,7 +10,6 @@ from helpers_recon import intrinsics, look_at
 from recon.config import MODEL_NAMES, resolve_config
 from recon.decoders import ConditionalBatchNorm1d, ConditionalOccupancyDecoder, PointFeatureMLP
 from recon.encoders import GlobalEncoder, UNetFeatureEncoder, load_encoder_weights, normalize_imagenet
-from recon.geometry import world_to_camera
 from recon.models import aggregate_views, build_model
 from core.errors import InputError
 
@@ -50,8 +49,20 @@ def test_the_model_table_is_the_one_source():
         resolve_config("cpu", "pix2vox")
 
 
+def conditioned(model):
+    """``model`` with random weights on its decoder's conditioning code, as a trained model has:
+    at initialization they are zero (as in im2mesh), which would hide whatever the code holds."""
+    g = torch.Generator().manual_seed(1)
+    with torch.no_grad():
+        for module in model.decoder.modules():
+            if isinstance(module, ConditionalBatchNorm1d):
+                for layer in (module.gamma, module.beta):
+                    layer.weight.copy_(torch.randn(layer.weight.shape, generator=g))
+    return model
+
+
 @pytest.mark.parametrize("name", MODEL_NAMES)
-def test_shapes_and_encode_decode_equals_forward(name):
+def test_shapes_and_finite_output(name):
     from recon.models import OccupancyModel
 
     torch.manual_seed(0)
@@ -60,31 +71,121 @@ def test_shapes_and_encode_decode_equals_forward(name):
     images, K, T, points = views()
     with torch.no_grad():
         out = model(images, K, T, points)
-        again = model.decode(model.encode(images, K, T), points)
     assert out.shape == (2, 40) and torch.isfinite(out).all()
-    torch.testing.assert_close(out, again)
+
+
+@pytest.mark.parametrize("variance", ["elementwise", "norm"])
+def test_the_variance_reaches_the_decoder(variance):
+    """3D43D is P+C with ĝ as the decoder's conditioning code: with the same weights the two agree
+    on one view (ĝ = 0) and differ on two or more (ĝ != 0)."""
+    torch.manual_seed(0)
+    full = conditioned(tiny("3d43d", variance=variance)).eval()
+    mean_only = tiny("p+c", variance=variance).eval()
+    own = mean_only.state_dict()
+    shared = {k: v for k, v in full.state_dict().items() if own[k].shape == v.shape}
+    # only the code's weights of the conditional batch norms may differ in shape (D inputs against 1)
+    assert full.state_dict().keys() == own.keys()
+    assert all(k.endswith((".gamma.weight", ".beta.weight")) for k in own.keys() - shared.keys())
+    mean_only.load_state_dict({**own, **shared})
+    for V in (1, 2, 3):
+        images, K, T, points = views(V=V)
+        with torch.no_grad():
+            a, b = full(images, K, T, points), mean_only(images, K, T, points)
+        if V == 1:
+            torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
+        else:
+            gap = float((a - b).abs().mean())
+            assert gap > 0.05 * float(b.abs().mean()) and gap > 1e-2, (V, gap)
 
 
 @pytest.mark.parametrize("name", ["3d43d", "p", "p+c", "occnet"])
 def test_output_does_not_depend_on_view_order(name):
+    # train mode: batch statistics (permuted with the views, so the same); an untrained encoder
+    # with its initial running statistics gives every image the same global feature
     torch.manual_seed(0)
-    model = tiny(name).eval()
+    model = conditioned(tiny(name)).train()
     images, K, T, points = views(V=3)
-    order = torch.tensor([2, 0, 1])
     with torch.no_grad():
         a = model(images, K, T, points)
-        b = model(images[:, order], K[:, order], T[:, order], points)
-    torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
+        for order in ([2, 0, 1], [1, 0, 2], [0, 2, 1]):
+            b = model(images[:, order], K[:, order], T[:, order], points)
+            torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
+        # the views matter (the equality above is not that of a constant): another set changes it
+        other = model(images[:, [0, 1, 1]], K[:, [0, 1, 1]], T[:, [0, 1, 1]], points)
+    assert float((other - a).abs().max()) > 1e-3
+
+
+class RampEncoder(torch.nn.Module):
+    """Feature maps (C, H, W) whose channel 0 is the column coordinate u and channel 1 the row
+    coordinate v of each pixel centre (i + 0.5, j + 0.5): sampled bilinearly inside the image they
+    read back the pixel coordinates the model projected a point to."""
+
+    def __init__(self, channels: int, width: int, height: int):
+        super().__init__()
+        self.channels, self.width, self.height = channels, width, height
+
+    def forward(self, images):
+        maps = torch.zeros(images.shape[0], self.channels, self.height, self.width)
+        maps[:, 0] = (torch.arange(self.width) + 0.5)[None, :]
+        maps[:, 1] = (torch.arange(self.height) + 0.5)[:, None]
+        return maps
+
+
+def _rotation_y(deg: float) -> np.ndarray:
+    c, s = np.cos(np.radians(deg)), np.sin(np.radians(deg))
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def test_pixel_aligned_models_sample_where_k_and_t_project(monkeypatch):
+    """docs/conventions.md: ``x_cam = R p + t``, ``(u, v) = (fx x/z + cx, fy y/z + cy)``, pixel
+    (i, j) centred at (i + 0.5, j + 0.5), camera centre ``-R^T t``: worked out by hand for one
+    point seen by an off-centre, non-square camera on a 40 x 24 image."""
+    W, H = 40, 24
+    R, t = _rotation_y(30.0), np.array([0.1, -0.2, 2.0])
+    K = np.array([[30.0, 0.0, 17.0], [0.0, 26.0, 13.0], [0.0, 0.0, 1.0]])
+    p = np.array([0.2, -0.1, 0.3])
+    x_cam = np.array([0.1 * np.sqrt(3) + 0.15 + 0.1, -0.3, -0.1 + 0.15 * np.sqrt(3) + 2.0])  # R p + t
+    u = 30.0 * x_cam[0] / x_cam[2] + 17.0  # 22.36: column 22
+    v = 26.0 * x_cam[1] / x_cam[2] + 13.0  # 9.39: row 8, 0.89 of the way to row 9's centre
+    centre = np.array([-0.1 * np.sqrt(3) / 2 + 1.0, 0.2, -0.05 - np.sqrt(3)])  # -R^T t
+    model = tiny("3d43d").eval()
+    C = model.encoder(torch.rand(1, 3, 32, 32)).shape[1]
+    monkeypatch.setattr(model, "encoder", RampEncoder(C, W, H))
+    seen = []
+    model.point_mlp.register_forward_pre_hook(lambda module, args: seen.append(args[0]))
+    T = torch.tensor(np.concatenate([R, t[:, None]], axis=1), dtype=torch.float32)
+    with torch.no_grad():
+        model(torch.zeros(1, 1, 3, H, W), torch.tensor(K, dtype=torch.float32)[None, None], T[None, None],
+              torch.tensor(p, dtype=torch.float32)[None, None])
+    (inputs,) = seen  # g's input [c (C), p' (3), camera centre (3)] of the one point in the one view
+    sampled, p_cam, t_i = inputs[0, 0, 0, :C], inputs[0, 0, 0, C:C + 3], inputs[0, 0, 0, C + 3:]
+    torch.testing.assert_close(sampled[:2], torch.tensor([u, v], dtype=torch.float32), atol=1e-4, rtol=0)
+    torch.testing.assert_close(p_cam, torch.tensor(x_cam, dtype=torch.float32), atol=1e-6, rtol=0)
+    torch.testing.assert_close(t_i, torch.tensor(centre, dtype=torch.float32), atol=1e-6, rtol=0)
 
 
 def test_occnet_v_works_in_the_first_views_frame():
+    """OccNet-v's decoder gets the point in view 0's camera frame (R_0 p + t_0, by hand), OccNet's
+    in the world frame; so view 0's pose changes OccNet-v's output and another view's pose does not."""
+    R0, t0 = _rotation_y(90.0), np.array([0.0, 0.1, 1.5])  # x_cam = (p_z, p_y + 0.1, 1.5 - p_x)
+    p = torch.tensor([[[0.2, -0.1, 0.3], [-0.25, 0.05, 0.1]]])
+    by_hand = torch.tensor([[[0.3, 0.0, 1.3], [0.1, 0.15, 1.75]]])
     torch.manual_seed(0)
-    model = tiny("occnet-v").eval()
-    images, K, T, points = views(V=2)
-    with torch.no_grad():
-        code = model.encode(images, K, T)
-        direct = model.decoder(world_to_camera(points, T[:, :1])[:, 0], code.feature[:, None])
-        torch.testing.assert_close(model.decode(code, points), direct)
+    images, K, T, _ = views(B=1, V=2)
+    T[:, 0] = torch.tensor(np.concatenate([R0, t0[:, None]], axis=1), dtype=torch.float32)
+    moved_first, moved_other = T.clone(), T.clone()
+    moved_first[:, 0, :, 3] += 0.3
+    moved_other[:, 1, :, 3] += 0.3
+    for name, expected in (("occnet-v", by_hand), ("occnet", p)):
+        model = conditioned(tiny(name)).eval()
+        seen = []
+        model.decoder.register_forward_pre_hook(lambda module, args: seen.append(args[0]))
+        with torch.no_grad():
+            out = model(images, K, T, p)
+            torch.testing.assert_close(model(images, K, moved_other, p), out)
+            changed = float((model(images, K, moved_first, p) - out).abs().max())
+        torch.testing.assert_close(seen[0], expected, atol=1e-6, rtol=0)
+        assert (changed > 1e-3) == (name == "occnet-v"), (name, changed)
 
 
 @pytest.mark.parametrize("variance", ["elementwise", "norm"])
