@@ -43,22 +43,37 @@ def _parameters(run_dir: Path) -> dict[str, torch.Tensor]:
     return runs.read_checkpoint(runs.checkpoint_path(run_dir, "last"))["model"]
 
 
-def _assert_same_training(one: Path, two: Path, steps: int, lr: float = 1e-4) -> None:
-    """The tolerance: the global-batch loss of every step equal to 1e-4 (relative); parameters
-    with a median difference under 1e-5, and none above 2 lr per step: Adam divides each gradient
-    by its own running size, so a parameter whose gradient is float noise around 0 (a bias just
-    before a batch norm, which cannot change the output) moves by about ±lr whatever the noise's
-    sign, and small gradients' last bits (summed in another order over two halves) grow the same way."""
+def _moments(run_dir: Path) -> dict[str, torch.Tensor]:
+    """Adam's running means of the gradients and of their squares, every parameter's in one vector."""
+    state = runs.read_checkpoint(runs.checkpoint_path(run_dir, "last"))["optimizer"]["state"]
+    return {key: torch.cat([state[i][key].double().flatten() for i in sorted(state)])
+            for key in ("exp_avg", "exp_avg_sq")}
+
+
+def _assert_same_training(one: Path, two: Path) -> None:
+    """The tolerance: Adam's two moments (the gradients' running mean and mean square, which the
+    gradient all-reduce feeds) equal to 1e-2 (relative, over every parameter; measured 5e-5 after
+    3 steps, 6e-4 after 5 resumed), where one rank's gradients dropped, no all-reduce, or a sum
+    instead of a mean (to which Adam's steps are blind) give 0.13 to 1; the global-batch loss of
+    every step equal to 1e-4 (relative). The parameters themselves agree with a median difference
+    under 1e-5 only: Adam divides each gradient by its own running size, so a parameter whose
+    gradient is float noise around 0 (a bias just before a batch norm, which cannot change the
+    output) moves by about ±lr whatever the noise's sign, and the moments drift apart a little
+    with each step after it."""
     def losses(run):
         return [m["loss"] for m in map(json.loads, (run / "metrics.jsonl").read_text().splitlines())
                 if m["split"] == "train"]
 
+    for key, expected in _moments(one).items():
+        got = _moments(two)[key]
+        assert got.shape == expected.shape
+        relative = float((got - expected).norm() / expected.norm())
+        assert relative < 1e-2, f"Adam's {key} of two processes differs by {relative:.3g} (relative) from one's"
     torch.testing.assert_close(torch.tensor(losses(two)), torch.tensor(losses(one)), rtol=1e-4, atol=0)
     a, b = _parameters(one), _parameters(two)
     assert a.keys() == b.keys()
-    diffs = {k: float((a[k].double() - b[k].double()).abs().max()) for k in a if a[k].is_floating_point()}
-    assert max(diffs.values()) <= 2 * lr * steps + 1e-6, max(diffs.items(), key=lambda kv: kv[1])
-    assert float(torch.tensor(sorted(diffs.values())).median()) < 1e-5
+    diffs = [float((a[k].double() - b[k].double()).abs().max()) for k in a if a[k].is_floating_point()]
+    assert float(torch.tensor(sorted(diffs)).median()) < 1e-5
 
 
 def test_world_from_the_environment_and_its_errors():
@@ -80,7 +95,7 @@ def test_two_gloo_processes_train_what_one_process_trains(tmp_path):
     done = _torchrun(["train", *FLAGS, "--data", str(data), "--out", str(two), "--train.max_steps", "3",
                       "--train.sync_batch_norm"])
     assert done.returncode == 0, done.stderr[-3000:]
-    _assert_same_training(one, two, steps=3)
+    _assert_same_training(one, two)
     # rank 0 alone wrote: one metrics line per step, one summary
     lines = [json.loads(x) for x in (two / "metrics.jsonl").read_text().splitlines()]
     assert [m["step"] for m in lines if m["split"] == "train"] == [1, 2, 3]
@@ -90,7 +105,7 @@ def test_two_gloo_processes_train_what_one_process_trains(tmp_path):
     done = _torchrun(["train", *FLAGS, "--data", str(data), "--out", str(two), "--train.max_steps", "5", "--resume",
                       "--train.sync_batch_norm"])
     assert done.returncode == 0, done.stderr[-3000:]
-    _assert_same_training(tmp_path / "five", two, steps=5)
+    _assert_same_training(tmp_path / "five", two)
 
 
 def test_broken_worlds_are_one_line_errors(tmp_path, capsys):
