@@ -27,15 +27,35 @@ def _spacing(area: float, n: int) -> float:
     return 0.5 * math.sqrt(area / n)
 
 
-def test_identical_meshes_are_perfect():
+def test_identical_meshes_are_perfect_up_to_the_sampling():
+    """The prediction's surface samples are drawn independently of the ground truth's (seed 0
+    against 1): each nearest-neighbour distance is then that of a Poisson process of density
+    n / area on the surface, mean 0.5 sqrt(area / n), mean square area / (pi n), and
+    P(d <= t) = 1 - exp(-pi t² n / area) (so F@1% is 0.983 here, not 1)."""
     mesh = icosphere(0.35, subdivisions=4)
+    n = FEW.n_surface_points
     # ground truth occupancy as render/groundtruth decides it: the winding number of the same mesh
-    truth = ground_truth_of(mesh, lambda p: mesh_occupancy(mesh, p), n_surface=FEW.n_surface_points)
-    m = evaluate_mesh(mesh, truth, MetricsConfig(n_surface_points=20_000, seed=1))  # same samples
-    assert m.iou == 1.0
-    assert m.chamfer_l1 == pytest.approx(0.0, abs=1e-6) and m.chamfer_l2 == pytest.approx(0.0, abs=1e-9)
-    assert m.normal_consistency == pytest.approx(1.0, abs=1e-3)  # float16-free, exact samples
-    assert all(v == 1.0 for v in m.fscore.values()) and not m.empty
+    truth = ground_truth_of(mesh, lambda p: mesh_occupancy(mesh, p), n_surface=n, seed=1)
+    m = evaluate_mesh(mesh, truth, MetricsConfig(n_surface_points=n, seed=0))
+    assert m.iou == 1.0 and not m.empty
+    density = n / mesh.area
+    assert m.accuracy == pytest.approx(_spacing(mesh.area, n), rel=0.03)  # measured 0.2%
+    assert m.completeness == pytest.approx(_spacing(mesh.area, n), rel=0.03)
+    assert m.chamfer_l1 == pytest.approx(_spacing(mesh.area, n), rel=0.03)
+    assert m.chamfer_l2 == pytest.approx(1 / (math.pi * density), rel=0.05)  # measured 0.1%
+    for t, f in m.fscore.items():
+        assert f == pytest.approx(1 - math.exp(-math.pi * t * t * density), abs=0.005), t
+    assert m.normal_consistency == pytest.approx(1.0, abs=1e-3)  # a neighbour across an edge: 0.9996
+    # the same mesh moved by s along x: a point of the sphere at cos(angle to x) = c lies
+    # |sqrt(r² + 2 r s c + s²) - r| from the sphere, and c is uniform on [-1, 1]
+    r, s = 0.35, 0.04
+    c = np.linspace(-1, 1, 200_001)
+    expected = float(np.abs(np.sqrt(r * r + 2 * r * s * c + s * s) - r).mean())  # 0.0200: s / 2
+    moved = evaluate_mesh(mesh.copy().apply_translation([s, 0, 0]), truth, MetricsConfig(n_surface_points=n, seed=0))
+    tol = _spacing(mesh.area, n)  # the sampling's own distance, at most (added in quadrature, less)
+    assert moved.accuracy == pytest.approx(expected, abs=tol)
+    assert moved.completeness == pytest.approx(expected, abs=tol)
+    assert moved.chamfer_l1 == pytest.approx(expected, abs=tol) and moved.chamfer_l1 > 3 * m.chamfer_l1
 
 
 def test_concentric_spheres_analytic_iou_and_chamfer():
