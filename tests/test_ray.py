@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-ray = pytest.importorskip("ray")
+import ray  # a hard dependency (pyproject.toml): a broken install fails here, it does not skip
 
 from core.atomic import write_text  # noqa: E402
 from core.errors import InputError  # noqa: E402
