@@ -1,5 +1,4 @@
 import csv
-import importlib.util
 import json
 from pathlib import Path
 
@@ -31,7 +30,10 @@ def test_choose_views_is_seeded_distinct_and_respects_regimes():
     a = choose_views(T, 3, "all", seed=0, key="cat/obj")
     assert a == choose_views(T, 3, "all", seed=0, key="cat/obj")
     assert len(set(a)) == 3
-    assert a != choose_views(T, 3, "all", seed=0, key="cat/other") or a != choose_views(T, 3, "all", seed=1, key="cat/obj")
+    # another object or another seed: other views (20 draws of 3 among 12 give 19.1 distinct sets on average)
+    by_key = {frozenset(choose_views(T, 3, "all", seed=0, key=f"cat/obj-{k}")) for k in range(20)}
+    by_seed = {frozenset(choose_views(T, 3, "all", seed=s, key="cat/obj")) for s in range(20)}
+    assert len(by_key) >= 15 and len(by_seed) >= 15, (len(by_key), len(by_seed))
     elevation = np.degrees(np.arcsin(view_directions(T)[:, 1]))
     high = choose_views(T, 2, "elevation:30:60", seed=0, key="cat/obj")
     assert all(30 - 1e-6 <= elevation[v] <= 60 + 1e-6 for v in high)
@@ -224,7 +226,6 @@ def test_bad_inputs(tmp_path):
         EvaluationConfig(views=(0,))
 
 
-@pytest.mark.skipif(importlib.util.find_spec("recon.cli_train") is None, reason="3d43d train (model helper) not landed")
 def test_evaluate_command_on_a_smoke_run(tmp_path, capsys):
     """End to end: ``3d43d train --preset smoke`` then ``3d43d evaluate`` on its run folder."""
     from pipelines.cli import main
@@ -263,13 +264,25 @@ def test_evaluate_command_on_a_smoke_run(tmp_path, capsys):
 
     model, _, info = load_model(run_dir)
     views = load_views(root / "ball" / "ball-00000", [0, 2], info["image_size"], image_folder="auto")
-    config = ExtractionConfig(resolution_0=8, upsampling_steps=2)
+    probe = np.random.default_rng(0).uniform(-0.55, 0.55, (20_000, 3))
+    # after 2 steps the field lies above the default threshold (0.2) everywhere: extract at the
+    # level that 30% of the cube exceeds, so that there is a surface to find
+    with torch.no_grad():
+        code = model.encode(views["images"][None], views["K"][None], views["T"][None])
+        field = torch.sigmoid(model.decode(code, torch.tensor(probe, dtype=torch.float32)[None]))[0]
+    config = ExtractionConfig(resolution_0=8, upsampling_steps=2, threshold=float(field.quantile(0.7)))
     mise = reconstruct(model, views["images"], views["K"], views["T"], config, torch.device("cpu"))
     dense = reconstruct(model, views["images"], views["K"], views["T"], dense_config(config), torch.device("cpu"))
-    probe = np.random.default_rng(0).uniform(-0.55, 0.55, (20_000, 3))
-    agreement = iou(mesh_occupancy(mise.mesh, probe), mesh_occupancy(dense.mesh, probe))
-    print(f"smoke model: IoU(MISE, dense) {agreement:.4f}, queries x{dense.n_queries / mise.n_queries:.1f} fewer")
-    assert agreement >= 0.99 and mise.n_queries < dense.n_queries
+    # both meshes have a surface that holds some of the probe points, not all (two empty meshes
+    # have IoU 1), and the comparison tells a mesh moved by 5% of the cube from the dense one
+    assert len(mise.mesh.faces) > 0 and len(dense.mesh.faces) > 0, (len(mise.mesh.faces), len(dense.mesh.faces))
+    inside_dense, inside_mise = mesh_occupancy(dense.mesh, probe), mesh_occupancy(mise.mesh, probe)
+    assert 0.01 < inside_dense.mean() < 0.99 and 0.01 < inside_mise.mean() < 0.99
+    agreement = iou(inside_mise, inside_dense)
+    moved = iou(mesh_occupancy(dense.mesh.copy().apply_translation([0.055, 0, 0]), probe), inside_dense)
+    print(f"smoke model: IoU(MISE, dense) {agreement:.4f} (dense moved by 0.055: {moved:.4f}), inside "
+          f"{inside_dense.mean():.3f}, queries x{dense.n_queries / mise.n_queries:.1f} fewer")
+    assert agreement >= 0.99 and moved < 0.95 and mise.n_queries < dense.n_queries
 
 
 # ---------------------------------------------------------------------------------------------
