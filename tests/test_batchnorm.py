@@ -115,4 +115,6 @@ def test_evaluation_with_recomputed_statistics(smoke_run, tmp_path):
     assert (tmp_path / "bn-2" / "batch-norm" / "3D43D.pt").is_file()
     # the worker processes got the statistics the driver recomputed: the same numbers
     assert means["bn-1"]["iou"] == pytest.approx(means["bn-2"]["iou"], abs=1e-6)
-    assert means["bn-1"] != means["as-trained"]
+    # and they are not the statistics the run was trained with: Chamfer-L1 moves by 1.4e-3 (measured),
+    # where one and two workers differ by 1e-11 (float noise, which `!=` would have accepted)
+    assert abs(means["bn-1"]["chamfer_l1"] - means["as-trained"]["chamfer_l1"]) > 1e-4, means
