@@ -28,7 +28,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
-from typing import Any, Callable, Generic, Iterable, Literal, Sequence, TypeVar
+from typing import Any, Callable, Generic, Iterable, Literal, Sequence, TypeVar, get_args
 
 from core.atomic import remove_stale_temporaries, write_json
 from core.errors import InputError
@@ -40,8 +40,10 @@ S = TypeVar("S")
 T = TypeVar("T")
 """An item of work (a mesh, an object task, a (run, object) pair)."""
 
-#: Where per-object work runs: this machine (this process or spawned processes), or Ray actors.
-KINDS = ("local", "ray")
+#: Where per-object work runs: this machine (this process or spawned processes), or Ray actors. A new
+#: kind is added here and in :func:`dispatch`; every command, study file and flag takes it from here.
+ExecutorKind = Literal["local", "ray"]
+KINDS: tuple[str, ...] = get_args(ExecutorKind)
 #: Written at an output root when some objects failed.
 FAILURES_FILE = "failures.json"
 #: Written at an output root when some objects were done with warnings (fallback materials, face budget).
@@ -63,7 +65,7 @@ def threads_per_worker(workers: int, cores: int | None = None) -> int:
 class Executor:
     """Where a batch's per-object work runs; checked when made (InputError naming the flag)."""
 
-    kind: Literal["local", "ray"] = "local"
+    kind: ExecutorKind = "local"
     """local: this machine (one worker: this process; more: spawned processes); ray: Ray actors."""
     workers: int = 1
     """Local processes or Ray actors, >= 1 (never more than there are items to do)."""

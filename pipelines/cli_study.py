@@ -7,6 +7,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from core.batch import KINDS
+
 HELP = "run a study (data set, training of each model, evaluation grid, report); cached and resumable"
 
 DEFAULT_OUT = Path("runs/studies")
@@ -23,7 +25,7 @@ def add_study_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="override a study setting, e.g. --set evaluation.max_objects=3 (value parsed as JSON when it can be)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
-    parser.add_argument("--executor", choices=("local", "ray"), default=None,
+    parser.add_argument("--executor", choices=KINDS, default=None,
                         help="where data sets are built and objects evaluated (default: the study's [executor], local)")
     parser.add_argument("--until", choices=("dataset", "train", "all"), default="all",
                         help="stop after this stage kind (default: all; e.g. train here, evaluate elsewhere)")

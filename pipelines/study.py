@@ -193,18 +193,12 @@ def describe_plan(plan: StudyPlan) -> str:
 # --------------------------------------------------------------------------------------------
 
 
-def _executor_args(executor: ExecutorConfig, workers: int) -> dict[str, Any]:
-    """``executor``, ``workers`` and ``ray_address`` for make_dataset / evaluate_runs."""
-    return {"executor": executor.kind, "workers": executor.workers or workers,
-            "ray_address": executor.ray_address or None}
-
-
 def _build_dataset(stage: Stage, dataset_cfg: Any, cache: Path, workers: int, progress: bool,
                    executor: ExecutorConfig = ExecutorConfig()) -> Path:
     from pipelines.dataset import make_dataset
 
     def body(folder: Path) -> dict[str, Any]:
-        summary = make_dataset(dataset_cfg, folder / "data", progress=progress, **_executor_args(executor, workers))
+        summary = make_dataset(dataset_cfg, folder / "data", progress=progress, executor=executor.executor(workers))
         if summary.get("failed"):
             raise InputError(f"{summary['failed']} objects failed; see {folder / 'data' / 'failures.json'}", folder)
         return {"root": str(folder / "data")}
@@ -258,7 +252,7 @@ def _evaluate(plan: EvalPlan, root: Path, run_dir: Path, data_root: Path, catego
 
     def body(folder: Path) -> dict[str, Any]:
         summary = evaluate_runs([run_dir], data_root, folder, cfg, progress=progress,
-                                **_executor_args(executor, workers))
+                                executor=executor.executor(workers))
         return {"objects": sum(cell["objects"] for run in summary["results"].values() for cell in run.values())}
 
     plan.stage.run(root, body)

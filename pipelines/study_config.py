@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from core.batch import Executor, ExecutorKind
 from core.configs import apply_overrides, from_dict, load_toml, merge_tables, require
 from core.errors import InputError
 from pipelines.dataset import DatasetConfig
@@ -49,12 +50,17 @@ class StudyScope:
 class ExecutorConfig:
     """Where a study's per-object stages (data sets, evaluation) run; training stays in-process."""
 
-    kind: Literal["local", "ray"] = "local"
-    """local: processes on this machine (``--workers``); ray: Ray actors."""
+    kind: ExecutorKind = "local"
+    """local: processes on this machine (``--workers``); ray: Ray actors (:data:`core.batch.KINDS`)."""
     workers: int = 0
     """Processes (local) or Ray actors (ray) for data-set building and evaluation (0: the command's ``--workers``)."""
     ray_address: str = ""
     """Ray cluster to join (auto, HOST:PORT); empty: start a local Ray instance."""
+
+    def executor(self, workers: int) -> Executor:
+        """The :class:`core.batch.Executor` of this section; ``workers``: the command's ``--workers``,
+        used when the study file names none."""
+        return Executor(self.kind, self.workers or workers, self.ray_address or None)
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,6 @@ from core.errors import InputError
 from render import layout
 from render.meshes import MeshSource
 from render.renderer import RenderConfig, Renderer, object_seed
-from render.viewpoints import load_poses
 from render.writer import write_object_folder
 
 
@@ -47,11 +46,6 @@ def render_object(out: Path, renderer: Renderer, source: MeshSource,
                       partial(write_object_folder, result, object_folder(out, source)), str(source.path))
 
 
-def views_per_object(cfg: RenderConfig) -> int:
-    """Views every object gets (the progress bar's units per object)."""
-    return len(load_poses(cfg.views.poses_file)) if cfg.views.kind == "poses" else cfg.views.count
-
-
 def render_meshes(cfg: RenderConfig, sources: list[MeshSource], out: Path, executor: Executor = Executor(),
                   progress: bool = True, renderer: Renderer | None = None) -> BatchResult[MeshSource]:
     """Render what is not complete yet of ``sources`` into the data set root ``out`` with
@@ -59,6 +53,6 @@ def render_meshes(cfg: RenderConfig, sources: list[MeshSource], out: Path, execu
     ``renderer``: a Renderer of ``cfg`` to reuse when the work runs in this process."""
     work = Work(init=partial(new_renderer, cfg), run=partial(render_object, out), describe=lambda s: str(s.path),
                 process="render worker", state=renderer)
-    return run_batch(sources, work, executor, bar=Bar(unit="view", per_item=views_per_object(cfg), enabled=progress),
+    return run_batch(sources, work, executor, bar=Bar(unit="view", per_item=cfg.views.views_per_object(), enabled=progress),
                      complete=lambda s: layout.is_complete(object_folder(out, s)),
                      temporaries=[out / s.category for s in sources], record=ObjectRecord(out))

@@ -65,6 +65,10 @@ class ViewpointConfig:
     poses_file: str = ""
     """JSON file of explicit poses (kind=poses)."""
 
+    def views_per_object(self) -> int:
+        """Views every object gets: ``count``, or every pose of ``poses_file`` (kind=poses)."""
+        return len(load_poses(self.poses_file)) if self.kind == "poses" else self.count
+
     def __post_init__(self) -> None:
         """InputError, before any object, for sampler settings no object can use."""
         require(self.kind == "poses" or self.count >= 1, f"views.count must be >= 1, got {self.count}")
