@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -14,10 +15,7 @@ from render.viewpoints import ViewpointConfig
 def small_config(**overrides) -> RenderConfig:
     """A fast render config (48x40 px, 4 spp, 3 views on the sphere)."""
     views = overrides.pop("views", ViewpointConfig(kind="sphere", count=3, distance=2.2))
-    cfg = RenderConfig(width=48, height=40, spp=4, fov_deg=45.0, views=views)
-    for key, value in overrides.items():
-        setattr(cfg, key, value)
-    return cfg
+    return replace(RenderConfig(width=48, height=40, spp=4, fov_deg=45.0, views=views), **overrides)  # checked again
 
 
 def lumpy_mesh() -> trimesh.Trimesh:
