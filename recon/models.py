@@ -20,6 +20,7 @@ from typing import Any, Protocol, runtime_checkable
 import torch
 import torch.nn as nn
 
+from core.checks import check_shape
 from recon.config import MODEL_SPECS, ModelConfig, ModelFamily
 from recon.decoders import ConditionalOccupancyDecoder, PointFeatureMLP
 from recon.encoders import GlobalEncoder, UNetFeatureEncoder
@@ -41,19 +42,16 @@ class OccupancyModel(Protocol):
 
 
 def check_views(images: torch.Tensor, K: torch.Tensor, T: torch.Tensor) -> None:
-    """Shape checks of a batch of posed views."""
-    if images.dim() != 5 or images.shape[2] != 3:
-        raise ValueError(f"images must be (B, V, 3, H, W), got {tuple(images.shape)}")
-    B, V = images.shape[:2]
-    if K.shape != (B, V, 3, 3):
-        raise ValueError(f"K must be ({B}, {V}, 3, 3), got {tuple(K.shape)}")
-    if T.shape != (B, V, 3, 4):
-        raise ValueError(f"T must be ({B}, {V}, 3, 4), got {tuple(T.shape)}")
+    """Shape checks of a batch of posed views: images (B, V, 3, H, W), K (B, V, 3, 3), T (B, V, 3, 4)."""
+    sizes: dict[str, int] = {}
+    check_shape("images", images, "B V 3 H W", sizes)
+    check_shape("K", K, "B V 3 3", sizes)
+    check_shape("T", T, "B V 3 4", sizes)
 
 
 def check_points(points: torch.Tensor, batch: int) -> None:
-    if points.dim() != 3 or points.shape[0] != batch or points.shape[2] != 3:
-        raise ValueError(f"points must be ({batch}, N, 3), got {tuple(points.shape)}")
+    """Query points (B, N, 3) of a batch of ``batch`` objects."""
+    check_shape("points", points, "B N 3", {"B": batch})
 
 
 def aggregate_views(g: torch.Tensor, variance: str) -> tuple[torch.Tensor, torch.Tensor]:

@@ -247,7 +247,7 @@ def test_points_behind_or_outside_all_views_give_finite_output():
 def test_shape_errors_name_expected_shape():
     model = tiny("3d43d")
     images, K, T, points = views()
-    with pytest.raises(ValueError, match=r"K must be \(2, 3, 3, 3\)"):
+    with pytest.raises(ValueError, match=r"K must have shape \(B=2, V=3, 3, 3\), got \(2, 2, 3, 3\)"):
         model(images, K[:, :2], T, points)
     with pytest.raises(ValueError, match="points"):
         model(images, K, T, points[..., :2])
