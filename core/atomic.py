@@ -14,6 +14,8 @@ import tempfile
 from pathlib import Path
 from typing import Any, Iterator
 
+from core.errors import InputError
+
 
 def _umask() -> int:
     """The process umask (read without changing it for longer than the call)."""
@@ -103,8 +105,6 @@ def output_lock(root: str | Path, command: str) -> Iterator[None]:
     the kernel drops it when the holder dies, so a killed run never leaves a stale lock.
     """
     import fcntl
-
-    from core.errors import InputError
 
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)

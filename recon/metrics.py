@@ -31,6 +31,10 @@ from scipy.spatial import cKDTree
 
 from core.checks import check_shape
 from core.errors import InputError
+from render.cameras import camera_center, project
+from render.groundtruth import occupancy, read_points
+from render.groundtruth import sample_surface as sample_mesh_surface
+from render.poses import centre_error, rotation_error_deg
 
 #: Chamfer-L1 in OccNet's table unit (1/10 of the max bounding-box edge = 0.1 normalized units)
 CHAMFER_L1_TABLE_SCALE = 10.0
@@ -143,9 +147,6 @@ def pose_errors(T_given, T_true, K=None, points=None) -> PoseErrors:
     object together with a sideways move changes the image of a small object far less than either
     alone (weak perspective), so two cameras degrees apart can agree to a fraction of a pixel.
     """
-    from render.cameras import camera_center, project
-    from render.poses import centre_error, rotation_error_deg
-
     T_given, T_true = np.asarray(T_given, np.float64), np.asarray(T_true, np.float64)
     if T_given.shape != T_true.shape or T_given.ndim != 3 or T_given.shape[1:] != (3, 4):
         raise ValueError(f"pose_errors: expected two (V, 3, 4) camera arrays of one shape, got {T_given.shape} and {T_true.shape}")
@@ -222,8 +223,6 @@ def unit_vectors(vectors: np.ndarray) -> np.ndarray:
 def mesh_occupancy(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
     """Inside test (N,) bool of points (N, 3): the ground truth's own rule
     (:func:`render.groundtruth.occupancy`, generalized winding number > 0.5)."""
-    from render.groundtruth import occupancy
-
     points = check_shape("points", np.asarray(points), "N 3")
     if len(mesh.faces) == 0:
         return np.zeros(len(points), dtype=bool)
@@ -244,8 +243,6 @@ def iou(occupancy_pred: np.ndarray, occupancy_gt: np.ndarray) -> float:
 def sample_surface(mesh: trimesh.Trimesh, count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Area-uniform surface samples of ``mesh`` -> points (count, 3), unit face normals (count, 3),
     drawn as the ground truth's ``pointcloud.npz`` (:func:`render.groundtruth.sample_surface`)."""
-    from render.groundtruth import sample_surface as sample_mesh_surface
-
     points, normals = sample_mesh_surface(mesh.vertices, mesh.faces, count, np.random.default_rng(seed))
     return points, unit_vectors(normals)
 
@@ -327,8 +324,6 @@ def evaluate_mesh(mesh: trimesh.Trimesh | None, truth: GroundTruth, config: Metr
 
 def load_ground_truth(object_dir: str | Path) -> GroundTruth:
     """Read ``points.npz`` (via :func:`render.groundtruth.read_points`) and ``pointcloud.npz`` of an object."""
-    from render.groundtruth import read_points
-
     object_dir = Path(object_dir)
     uniform = read_points(object_dir / "points.npz")
     path = object_dir / "pointcloud.npz"

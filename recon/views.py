@@ -31,6 +31,7 @@ import numpy as np
 from core.errors import InputError
 from render import cameras
 from render.cameras import position_to_spherical
+from render.poses import perturb
 
 
 @dataclass(frozen=True)
@@ -98,8 +99,6 @@ def parse_regime(spec: str) -> ViewpointRegime:
 
 def camera_noise(T: np.ndarray, regime: str, seed: int, key: str) -> np.ndarray:
     """The chosen views' extrinsics T (V, 3, 4) with the regime's camera noise (views 1..; view 0 exact)."""
-    from render.poses import perturb
-
     spec = parse_regime(regime)
     if spec.noise_deg == 0 and spec.noise_fraction == 0:
         return T

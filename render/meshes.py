@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from core.errors import InputError
+from render.materials import forgiving_resolver, missing_references
 
 #: Mesh file extensions read through trimesh.
 MESH_SUFFIXES = (".obj", ".ply", ".stl", ".glb", ".gltf", ".off")
@@ -155,8 +156,6 @@ def load_mesh(path: str | Path, strict_materials: bool = False) -> tuple[list, l
     """Read a mesh file into a list of ``trimesh.Trimesh`` (one per material, transforms applied)
     and the warnings about missing material and texture files (errors when ``strict_materials``)."""
     import trimesh
-
-    from render.materials import forgiving_resolver, missing_references
 
     path = Path(path)
     if not path.is_file():
