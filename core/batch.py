@@ -293,7 +293,8 @@ class _Progress:
             self.bar.update(1)
         elif outcome.error is not None:
             self.bar.update(self.spec.per_item)  # a bad item fails before its first unit
-        self.bar.set_description(self._desc())
+        if self.spec.unit != "object":  # a per-object bar's label does not change (and update drew it)
+            self.bar.set_description(self._desc())
 
     def close(self) -> None:
         self.bar.close()
