@@ -11,6 +11,7 @@ import json
 import os
 import shutil
 import tempfile
+import threading
 from pathlib import Path
 from typing import Any, Iterator
 
@@ -92,23 +93,25 @@ def atomic_dir(path: str | Path) -> Iterator[Path]:
             shutil.rmtree(tmp, ignore_errors=True)
 
 
-#: Lock file of an output root (``render``, ``dataset make``): one writer at a time.
+#: Lock file of an output folder (``render``, ``dataset make``, ``train``, ``evaluate``, a study's
+#: cached stages): one writer at a time.
 LOCK_FILE = ".3d43d.lock"
 
 
-@contextlib.contextmanager
-def output_lock(root: str | Path, command: str) -> Iterator[None]:
-    """Hold an exclusive lock on the output folder ``root`` while ``command`` writes into it.
+#: The output locks this process holds: (pid, resolved lock file) -> [fd, depth]. A command that
+#: writes into a folder its own caller already holds (a study's evaluate stage running
+#: ``evaluate_runs`` into the stage folder) enters it again instead of refusing itself: ``flock`` on
+#: a second descriptor of the same file conflicts even within one process. The pid keeps a forked
+#: child from mistaking its parent's lock for its own.
+_HELD: dict[tuple[int, str], list[int]] = {}
+_HELD_GUARD = threading.Lock()
 
-    A second command into the same folder fails at once with an InputError naming the holder,
-    instead of silently doing all the work again. The lock is ``flock`` on ``root/.3d43d.lock``:
-    the kernel drops it when the holder dies, so a killed run never leaves a stale lock.
-    """
+
+def _take_lock(path: Path, root: Path, command: str) -> int:
+    """A descriptor of ``path`` holding its exclusive ``flock``, the holder named in the file;
+    InputError naming the holder when another one has it."""
     import fcntl
 
-    root = Path(root)
-    root.mkdir(parents=True, exist_ok=True)
-    path = root / LOCK_FILE
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -120,10 +123,42 @@ def output_lock(root: str | Path, command: str) -> Iterator[None]:
     try:
         os.ftruncate(fd, 0)
         os.write(fd, f"3d43d {command} (pid {os.getpid()})".encode())
+    except BaseException:
+        os.close(fd)  # closing the descriptor drops the lock
+        raise
+    return fd
+
+
+@contextlib.contextmanager
+def output_lock(root: str | Path, command: str) -> Iterator[None]:
+    """Hold an exclusive lock on the output folder ``root`` while ``command`` writes into it.
+
+    A second command into the same folder fails at once with an InputError naming the holder,
+    instead of silently doing all the work again or mixing its files with the first one's. The
+    lock is ``flock`` on ``root/.3d43d.lock``: the kernel drops it when the holder dies, so a
+    killed run never leaves a stale lock. Re-entrant within one process (see :data:`_HELD`): the
+    lock is released when the outermost holder leaves.
+    """
+    import fcntl
+
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    path = root / LOCK_FILE
+    key = (os.getpid(), str(path.resolve()))
+    with _HELD_GUARD:
+        entry = _HELD.get(key)
+        if entry is None:
+            entry = _HELD[key] = [_take_lock(path, root, command), 0]
+        entry[1] += 1
+    try:
         yield
     finally:
-        fcntl.flock(fd, fcntl.LOCK_UN)
-        os.close(fd)
+        with _HELD_GUARD:
+            entry[1] -= 1
+            if entry[1] == 0:
+                del _HELD[key]
+                fcntl.flock(entry[0], fcntl.LOCK_UN)
+                os.close(entry[0])
 
 
 def remove_stale_temporaries(folder: str | Path) -> int:

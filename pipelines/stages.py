@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from core.atomic import write_json
+from core.atomic import output_lock, write_json
 from core.configs import config_id
 from pipelines.provenance import code_commit
 
@@ -55,11 +55,20 @@ class Stage:
         return json.loads(marker.read_text()).get("outputs", {}) if marker.is_file() else {}
 
     def run(self, root: Path, body: Callable[[Path], dict[str, Any] | None]) -> dict[str, Any]:
-        """Run ``body(folder)`` unless done; record its outputs in ``stage.json``."""
+        """Run ``body(folder)`` unless done; record its outputs in ``stage.json``.
+
+        The stage holds its folder's output lock while it runs, so two studies sharing a cache
+        never work on one stage at once: the second one stops with an error naming the first.
+        """
         folder = self.folder(root)
         if self.is_done(root):
             return self.outputs(root)
-        folder.mkdir(parents=True, exist_ok=True)
+        with output_lock(folder, f"study ({self.kind} stage {self.name})"):
+            if self.is_done(root):  # finished by another study between the check and the lock
+                return self.outputs(root)
+            return self._run_body(folder, body)
+
+    def _run_body(self, folder: Path, body: Callable[[Path], dict[str, Any] | None]) -> dict[str, Any]:
         write_json(folder / "inputs.json", {"kind": self.kind, "name": self.name, "id": self.id, "inputs": self.inputs})
         start = time.time()
         outputs = body(folder) or {}

@@ -24,7 +24,7 @@ import torch.nn.functional as F
 from torch.nn.parallel import DistributedDataParallel
 from tqdm import tqdm
 
-from core.atomic import write_json, write_text
+from core.atomic import output_lock, write_json, write_text
 from core.configs import to_dict
 from core.devices import resolve_device
 from core.errors import InputError
@@ -122,6 +122,32 @@ class Trainer:
 
     def __init__(self, cfg: ExperimentConfig, run_dir: str | Path, resume: bool = False, progress: bool = True):
         self.run_dir = Path(run_dir)
+        self._lock = contextlib.ExitStack()
+        try:
+            existed = self.run_dir.is_dir()
+            if existed:  # a folder that holds something is locked before it is read
+                self._hold_lock()
+            self._build(cfg, resume, progress)
+            if not existed:  # a new folder is made only once every check passed
+                self._hold_lock()
+                self._check_fresh_folder()  # another training may have begun in it meanwhile
+        except BaseException:
+            self.release()
+            raise
+
+    def _hold_lock(self) -> None:
+        """Hold the run folder's output lock until :meth:`release` (the end of :meth:`run`): a
+        second training into the same folder stops at once, naming this one, instead of mixing its
+        checkpoints with this one's. Under torchrun only rank 0 takes it (the ranks of one world
+        would refuse each other)."""
+        if Distributed.from_env().is_main:  # re-entrant: a second call only deepens it
+            self._lock.enter_context(output_lock(self.run_dir, "train"))
+
+    def release(self) -> None:
+        """Give the run folder's lock back (done by :meth:`run`; for a Trainer that never runs)."""
+        self._lock.close()
+
+    def _build(self, cfg: ExperimentConfig, resume: bool, progress: bool) -> None:
         resume_state = self._checkpoint_to_resume(cfg) if resume else self._check_fresh_folder()
         if not cfg.data.root:
             raise InputError("no data set given (--data ROOT)")
@@ -316,7 +342,14 @@ class Trainer:
         return SummaryWriter(str(self.run_dir / "tensorboard"))
 
     def run(self) -> dict[str, Any]:
-        """Train to ``total_steps``; returns (and writes) the summary."""
+        """Train to ``total_steps``; returns (and writes) the summary. The run folder's lock is
+        given back at the end, whether training finished or stopped."""
+        try:
+            return self._train()
+        finally:
+            self.release()
+
+    def _train(self) -> dict[str, Any]:
         t = self.cfg.train
         if self.dist.is_main:
             runs.save_config(self.run_dir, self.cfg)

@@ -1,0 +1,148 @@
+"""Issue 40's faults of run folders, cached stages and evaluations: locks, caches that must cover
+the data, provenance of checkpoints, bad training lengths, full disks, batch-norm data."""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import json
+import logging
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from core.atomic import output_lock
+from core.configs import apply_overrides
+from core.errors import InputError
+from helpers_eval import SphereModel, make_eval_dataset, stand_in_loader
+from pipelines.cli import main
+from recon import runs
+from recon.config import resolve_config
+from recon.evaluate import EvaluationConfig, evaluate_runs
+from recon.extraction import ExtractionConfig
+from recon.metrics import MetricsConfig
+from recon.train import Trainer
+
+REPO = Path(__file__).resolve().parents[1]
+SMALL = dict(extraction=ExtractionConfig(resolution_0=8, upsampling_steps=1), metrics=MetricsConfig(n_surface_points=500),
+             reprojection=False)
+
+# -- locks held by another process ---------------------------------------------------------------
+
+_HOLD = ("import sys; from core.atomic import output_lock\n"
+         "with output_lock(sys.argv[1], sys.argv[2]):\n"
+         "    print('held', flush=True); sys.stdin.read()\n")
+_TRY = ("import sys; from core.atomic import output_lock; from core.errors import InputError\n"
+        "try:\n    with output_lock(sys.argv[1], 'probe'): pass\nexcept InputError: sys.exit(3)\n")
+
+
+def _python(code: str, *args: str, **kwargs) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    return subprocess.Popen([sys.executable, "-c", code, *args], cwd=REPO, env=env, text=True, **kwargs)
+
+
+@contextlib.contextmanager
+def held_elsewhere(folder: Path, command: str = "train"):
+    """``folder``'s output lock held by another process for the block."""
+    holder = _python(_HOLD, str(folder), command, stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        yield holder.pid
+    finally:
+        holder.stdin.close()
+        holder.wait(timeout=60)
+
+
+def free_elsewhere(folder: Path) -> bool:
+    """Whether another process can take ``folder``'s output lock now."""
+    return _python(_TRY, str(folder)).wait(timeout=60) == 0
+
+
+def test_output_lock_is_reentrant_within_a_process_and_exclusive_between_processes(tmp_path):
+    folder = tmp_path / "out"
+    with output_lock(folder, "study (evaluate stage x)"):
+        with output_lock(folder / ".." / "out", "evaluate"):  # the same folder, by another path
+            assert not free_elsewhere(folder)
+        assert not free_elsewhere(folder)  # the inner holder leaving keeps the outer one's lock
+        assert "study (evaluate stage x)" in (folder / ".3d43d.lock").read_text()
+    assert free_elsewhere(folder)
+    with held_elsewhere(folder, "render") as pid:
+        with pytest.raises(InputError, match=rf"3d43d render \(pid {pid}\) is writing into this folder"):
+            with output_lock(folder, "evaluate"):
+                pass
+    with output_lock(folder, "evaluate"):  # and free again once the other process let go
+        pass
+
+
+# -- item 1: two trainings into one run folder; study stages ------------------------------------
+
+
+@pytest.fixture(scope="module")
+def data_root(tmp_path_factory):
+    return make_eval_dataset(tmp_path_factory.mktemp("faults") / "data", per_category=2, views=4,
+                             splits=("train", "val", "test"))
+
+
+def smoke(root: Path, **overrides):
+    return resolve_config("smoke", overrides={"data.root": str(root), "train.max_steps": 2, **overrides})
+
+
+@pytest.fixture(scope="module")
+def trained(data_root, tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("trained") / "run"
+    Trainer(smoke(data_root), run_dir, progress=False).run()
+    return run_dir
+
+
+def test_a_second_training_into_a_run_folder_stops_naming_the_first(data_root, tmp_path, capsys):
+    run_dir = tmp_path / "k1"
+    trainer = Trainer(smoke(data_root), run_dir, progress=False)
+    assert not free_elsewhere(run_dir)  # held from the checks until training ends
+    trainer.run()
+    assert free_elsewhere(run_dir)
+    other = tmp_path / "k2"
+    with held_elsewhere(other) as pid:
+        rc = main(["train", "--preset", "smoke", "--model", "p", "--data", str(data_root), "--out", str(other),
+                   "--no-progress"])
+        err = capsys.readouterr().err.strip()
+    assert rc == 2 and "\n" not in err and f"3d43d train (pid {pid}) is writing into this folder" in err, err
+    assert not (other / "checkpoints").exists() and not (other / "config.toml").exists()
+
+
+def test_under_torchrun_only_rank_0_locks_the_run_folder(tmp_path, monkeypatch):
+    trainer = Trainer.__new__(Trainer)  # the lock step alone: a world of 2 would wait for its other rank
+    trainer.run_dir, trainer._lock = tmp_path / "run", contextlib.ExitStack()
+    monkeypatch.setenv("WORLD_SIZE", "2")
+    monkeypatch.setenv("RANK", "1")
+    trainer._hold_lock()
+    assert free_elsewhere(trainer.run_dir)
+    monkeypatch.setenv("RANK", "0")
+    trainer._hold_lock()
+    assert not free_elsewhere(trainer.run_dir)
+    trainer.release()
+    assert free_elsewhere(trainer.run_dir)
+
+
+def test_a_cached_stage_is_locked_while_it_runs_and_its_body_may_lock_it_again(tmp_path):
+    from pipelines.stages import Stage
+
+    stage = Stage("evaluate", "x", {"a": 1})
+    folder = stage.folder(tmp_path)
+
+    def body(where: Path):
+        assert not free_elsewhere(where)
+        with output_lock(where, "evaluate"):  # evaluate_runs(out=<the stage folder>)
+            pass
+        return {"ok": True}
+
+    assert stage.run(tmp_path, body) == {"ok": True} and free_elsewhere(folder)
+    second = Stage("train", "y", {"a": 2})
+    with held_elsewhere(second.folder(tmp_path), "study (train stage y)") as pid:
+        with pytest.raises(InputError, match=rf"study \(train stage y\) \(pid {pid}\) is writing"):
+            second.run(tmp_path, lambda where: pytest.fail("the body ran"))
+    assert not second.is_done(tmp_path)
