@@ -46,7 +46,7 @@ from typing import TYPE_CHECKING, Any, Callable
 import numpy as np
 import torch
 
-from core.atomic import atomic_path, write_json, write_text
+from core.atomic import atomic_path, output_lock, write_json, write_text
 from core.batch import Bar, Executor, Outcome, Work, as_executor, run_batch
 from core.configs import config_id, to_dict
 from core.devices import resolve_device
@@ -516,10 +516,11 @@ def evaluate_runs(
     records = select_objects(data_root, config)
     device = resolve_device(config.device, "evaluation.device")
     evaluation = _Evaluation(load_runs(run_dirs, config, device, load_model), records, config, out)
-    todo = evaluation.pending()
-    reused = len(evaluation.rows)
-    _dispatch(evaluation, todo, run_dirs, load_model, device, executor, progress)
-    return _write_outputs(evaluation, data_root, reused)
+    with output_lock(out, "evaluate"):  # a second evaluation into ``out`` stops, naming this one
+        todo = evaluation.pending()
+        reused = len(evaluation.rows)
+        _dispatch(evaluation, todo, run_dirs, load_model, device, executor, progress)
+        return _write_outputs(evaluation, data_root, reused)
 
 
 # ---------------------------------------------------------------------------------------------

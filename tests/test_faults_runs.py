@@ -146,3 +146,17 @@ def test_a_cached_stage_is_locked_while_it_runs_and_its_body_may_lock_it_again(t
         with pytest.raises(InputError, match=rf"study \(train stage y\) \(pid {pid}\) is writing"):
             second.run(tmp_path, lambda where: pytest.fail("the body ran"))
     assert not second.is_done(tmp_path)
+
+
+# -- item 19: two evaluations into one --out ------------------------------------------------------
+
+
+def test_a_second_evaluation_into_one_out_stops(tmp_path):
+    root = make_eval_dataset(tmp_path / "data", categories=("ball",), per_category=1, views=3)
+    (tmp_path / "r").mkdir()
+    out = tmp_path / "ev"
+    with held_elsewhere(out, "evaluate") as pid:
+        with pytest.raises(InputError, match=rf"3d43d evaluate \(pid {pid}\) is writing into this folder"):
+            evaluate_runs([tmp_path / "r"], root, out, EvaluationConfig(views=(1,), **SMALL),
+                          load_model=stand_in_loader({"r": SphereModel()}), progress=False)
+    assert not (out / "objects").exists()
