@@ -319,12 +319,31 @@ def _file_digest(path: str | None) -> str | None:
     return digest.hexdigest()
 
 
-def _fingerprint(config: EvaluationConfig, run: RunHandle) -> str:
-    """Id of what an object's rows depend on: the settings and the checkpoint's content."""
+def _run_fingerprint(config: EvaluationConfig, run: RunHandle) -> str:
+    """Id of what a run's rows depend on besides the object: the settings and the checkpoint's content."""
     settings = to_dict(dataclasses.replace(config, save_meshes=False, device="auto", categories=(), max_objects=0))
     checkpoint = run.info.get("checkpoint")
     return config_id({"evaluation": settings, "checkpoint": checkpoint, "step": run.info.get("step"),
                       "weights": _file_digest(checkpoint)})
+
+
+def _object_files(object_dir: Path) -> list[tuple[str, int, int]]:
+    """(path in the object folder, size, mtime in ns) of every file of an object (cameras, images,
+    masks, depth, point files): what its evaluation reads, cheap to compare (no file is read)."""
+    found = []
+    for path in sorted(Path(object_dir).rglob("*")):
+        if path.is_file() and not any(part.startswith(".") for part in path.relative_to(object_dir).parts):
+            stat = path.stat()
+            found.append((path.relative_to(object_dir).as_posix(), stat.st_size, stat.st_mtime_ns))
+    return found
+
+
+def _fingerprint(run_fingerprint: str, data_id: str, object_dir: Path) -> str:
+    """Id of what one object's rows depend on: the run's settings and checkpoint
+    (:func:`_run_fingerprint`), the data set's id and the object's files, so that rows are reused
+    only for the same object of the same data (another data set with the same object ids, or an
+    object rendered again, is evaluated again)."""
+    return config_id({"run": run_fingerprint, "dataset": data_id, "files": _object_files(object_dir)})
 
 
 def _cached_rows(path: Path, fingerprint: str, config: EvaluationConfig, out: Path) -> list[EvaluationRow] | None:
@@ -412,23 +431,34 @@ class _Evaluation:
     """The evaluation settings."""
     out: Path
     """The output folder (``objects/`` holds the cache)."""
+    data_id: str
+    """The evaluated data set's id (:func:`recon.data.dataset_id` of no objects: its dataset.json id)."""
     fingerprints: list[str] = field(init=False)
-    """Per run: what its rows depend on (:func:`_fingerprint`)."""
+    """Per run: what its rows depend on besides the object (:func:`_run_fingerprint`)."""
     rows: dict[tuple[int, str, str], list[EvaluationRow]] = field(default_factory=dict, init=False)
     """(run index, category, model id) -> rows, from the cache or just evaluated."""
+    _object_fingerprints: dict[tuple[int, str], str] = field(default_factory=dict, init=False)
 
     def __post_init__(self) -> None:
-        self.fingerprints = [_fingerprint(self.config, run) for run in self.runs]
+        self.fingerprints = [_run_fingerprint(self.config, run) for run in self.runs]
 
     def cache_path(self, run: int, record: ObjectRecord) -> Path:
         return self.out / "objects" / label_folder(self.runs[run].label) / record.category / f"{record.model_id}.json"
+
+    def fingerprint(self, run: int, record: ObjectRecord) -> str:
+        """What the rows of ``run`` on ``record`` depend on (:func:`_fingerprint`), as the object
+        was when this evaluation began (found once)."""
+        key = (run, str(record.path))
+        if key not in self._object_fingerprints:
+            self._object_fingerprints[key] = _fingerprint(self.fingerprints[run], self.data_id, record.path)
+        return self._object_fingerprints[key]
 
     def pending(self) -> list[Item]:
         """The (run, object) pairs without cached rows of the same settings; the others' rows are kept."""
         todo = []
         for r in range(len(self.runs)):
             for record in self.records:
-                cached = _cached_rows(self.cache_path(r, record), self.fingerprints[r], self.config, self.out)
+                cached = _cached_rows(self.cache_path(r, record), self.fingerprint(r, record), self.config, self.out)
                 if cached is None:
                     todo.append((r, record))
                 else:
@@ -440,7 +470,7 @@ class _Evaluation:
         r, record = outcome.item
         rows = outcome.payload if outcome.error is None else failed_rows(self.runs[r].label, record, self.config,
                                                                           outcome.error)
-        write_json(self.cache_path(r, record), {"fingerprint": self.fingerprints[r],
+        write_json(self.cache_path(r, record), {"fingerprint": self.fingerprint(r, record),
                                                  "rows": [row.to_dict() for row in rows]})
         self.rows[(r, record.category, record.model_id)] = rows
 
@@ -507,6 +537,8 @@ def evaluate_runs(
     into ``out``, which every node must see). Either way a worker that dies fails only the object
     it held (worst-case rows, status ``failed``). Returns the summary (as written to summary.json).
     """
+    from recon.data import dataset_id
+
     config = config or EvaluationConfig()
     executor = as_executor(executor, workers, ray_address)
     out, data_root = Path(out), Path(data_root)
@@ -515,7 +547,8 @@ def evaluate_runs(
     run_dirs = [Path(r) for r in run_dirs]
     records = select_objects(data_root, config)
     device = resolve_device(config.device, "evaluation.device")
-    evaluation = _Evaluation(load_runs(run_dirs, config, device, load_model), records, config, out)
+    evaluation = _Evaluation(load_runs(run_dirs, config, device, load_model), records, config, out,
+                             dataset_id(data_root, []))
     with output_lock(out, "evaluate"):  # a second evaluation into ``out`` stops, naming this one
         todo = evaluation.pending()
         reused = len(evaluation.rows)

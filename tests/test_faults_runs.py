@@ -160,3 +160,31 @@ def test_a_second_evaluation_into_one_out_stops(tmp_path):
             evaluate_runs([tmp_path / "r"], root, out, EvaluationConfig(views=(1,), **SMALL),
                           load_model=stand_in_loader({"r": SphereModel()}), progress=False)
     assert not (out / "objects").exists()
+
+
+# -- item 2: evaluation rows reused from another data set -----------------------------------------
+
+
+def test_evaluation_rows_are_not_reused_from_another_data_set_with_the_same_objects(tmp_path):
+    from PIL import Image
+
+    ds = make_eval_dataset(tmp_path / "ds", categories=("ball",), per_category=2, views=3)
+    alt = tmp_path / "ds_alt"
+    shutil.copytree(ds, alt)
+    for image in (alt / "ball").glob("*/img/*.png"):  # the same object ids, other (darker) views
+        Image.new("RGB", (24, 24), (60, 60, 60)).save(image)
+    (tmp_path / "r").mkdir()
+    loader = stand_in_loader({"r": SphereModel()})
+    config = EvaluationConfig(views=(2,), **SMALL)
+    out = tmp_path / "ev"
+
+    def iou(summary):
+        return summary["results"]["3D43D"]["2-views/all"]["mean"]["iou"]
+
+    first = evaluate_runs([tmp_path / "r"], ds, out, config, load_model=loader, progress=False)
+    other = evaluate_runs([tmp_path / "r"], alt, out, config, load_model=loader, progress=False)
+    assert other["reused_objects"] == 0
+    fresh = evaluate_runs([tmp_path / "r"], alt, tmp_path / "fresh", config, load_model=loader, progress=False)
+    assert iou(other) == pytest.approx(iou(fresh)) and abs(iou(other) - iou(first)) > 0.01
+    again = evaluate_runs([tmp_path / "r"], alt, out, config, load_model=loader, progress=False)
+    assert again["reused_objects"] == 2 and iou(again) == pytest.approx(iou(fresh))  # the same data: reused
