@@ -378,6 +378,7 @@ def _evaluation_state(run_dirs: list[Path], config: EvaluationConfig, load_model
     ``threads`` > 0 sets PyTorch's intra-op threads (local workers share the machine's cores)."""
     if threads > 0:
         torch.set_num_threads(threads)
+    logging.getLogger("recon.runs").setLevel(logging.ERROR)  # the driver said its provenance notes once
     device = resolve_device(config.device, "evaluation.device")
     runs = load_runs(run_dirs, config, device, load_model)
     for run, path in zip(runs, batch_norm_files):

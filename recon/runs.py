@@ -4,10 +4,12 @@ Layout of ``runs/NAME/``::
 
     config.toml            the resolved ExperimentConfig (every field)
     metrics.jsonl          one JSON object per line: {"step", "split": "train"|"val", ...}
-    checkpoints/last.pt    latest state (model, optimizer, step, config, data-set id, best IoU)
+    checkpoints/last.pt    latest state (model, optimizer, step, config, data-set id, best IoU,
+                           total steps, the data set's path relative to the run folder)
     checkpoints/best.pt    the state with the best validation IoU so far
-    summary.json           written at the end of training
+    summary.json           written at the end of training (removed while a session trains)
     tensorboard/           only when the tensorboard package is installed
+    .3d43d.lock            held by the training that writes into the folder (core.atomic.output_lock)
 
 Checkpoints hold only tensors and plain values and are read with ``weights_only=True``.
 """
@@ -16,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 from pathlib import Path
 from typing import Any
 
@@ -26,8 +29,10 @@ import torch.nn as nn
 from core.atomic import atomic_path, write_text
 from core.configs import load_toml, to_dict
 from core.errors import InputError
-from recon.config import ExperimentConfig, config_from_dict
+from recon.config import ADDED_DEFAULTS, ExperimentConfig, config_from_dict
 from recon.models import build_model
+
+log = logging.getLogger(__name__)
 
 CHECKPOINTS = ("best", "last")
 
@@ -78,10 +83,55 @@ def read_checkpoint(path: Path) -> dict[str, Any]:
 
 
 def checkpoint_config(state: dict[str, Any], path: Path) -> ExperimentConfig:
+    """The training config a checkpoint records. Keys it lacks (written by older code) take
+    today's defaults, said once per checkpoint; a config that is not a JSON table is an InputError."""
     try:
-        return config_from_dict(json.loads(state["config"]))
+        data = json.loads(state["config"])
+    except (TypeError, ValueError):
+        data = None
+    if not isinstance(data, dict):
+        raise InputError("corrupt checkpoint: its 'config' is not a JSON table of settings", path)
+    try:
+        cfg = config_from_dict(data)
     except InputError as exc:
         raise InputError(f"incompatible checkpoint config: {exc.message}", path) from None
+    _note_defaults(path, cfg, _absent_keys(to_dict(ExperimentConfig()), data))
+    return cfg
+
+
+def _absent_keys(defaults: dict[str, Any], data: dict[str, Any], prefix: str = "") -> list[str]:
+    """Dotted keys of ``defaults`` (a config as a dict) that ``data`` lacks."""
+    absent = []
+    for key, value in defaults.items():
+        if key not in data:
+            absent.append(prefix + key)
+        elif isinstance(value, dict) and isinstance(data[key], dict):
+            absent += _absent_keys(value, data[key], f"{prefix}{key}.")
+    return absent
+
+
+#: (checkpoint, note) pairs said in this process: each provenance note once.
+_SAID: set[tuple[str, str]] = set()
+
+
+def _say_once(path: Path, note: str) -> None:
+    key = (str(Path(path).resolve()), note)
+    if key not in _SAID:
+        _SAID.add(key)
+        log.warning("%s: %s", path, note)
+
+
+def _note_defaults(path: Path, cfg: ExperimentConfig, absent: list[str]) -> None:
+    """Say which settings a checkpoint's config lacked and took today's defaults for (those of
+    :data:`recon.config.ADDED_DEFAULTS` are left out: their defaults are what older code did)."""
+    absent = [k for k in absent if k not in ADDED_DEFAULTS]
+    if absent:
+        from recon.train import flatten  # recon.train imports this module
+
+        flat = flatten(cfg)
+        filled = ", ".join(f"{k} = {flat[k]!r}" if k in flat else k for k in absent)
+        _say_once(path, f"its config has no {', '.join(absent)} (written by older code): today's defaults "
+                        f"are used ({filled})")
 
 
 def model_from_state(cfg: ExperimentConfig, state: dict[str, Any], path: Path) -> nn.Module:
@@ -100,7 +150,13 @@ def load_model(run_dir: str | Path, which: str = "best", device: str | torch.dev
 
     Returns ``(model, config, info)``; ``info`` has ``dataset_id``, ``step``, ``image_size`` (the
     square input size the model expects), ``model`` (its name), ``categories``, ``best_iou``,
-    ``best_step``, ``train_views`` and ``checkpoint`` (the file).
+    ``best_step``, ``train_views``, ``checkpoint`` (the file) and ``data_root`` (the training data
+    set relative to the run folder, as the trainer recorded it; None for older checkpoints).
+
+    Provenance: a checkpoint whose model is not the one the run's ``config.toml`` names is an
+    InputError (:func:`check_run_config`); a run whose training did not finish
+    (:func:`note_unfinished`) and settings an older checkpoint lacks (:func:`checkpoint_config`)
+    are warnings, said once.
     """
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
@@ -108,7 +164,9 @@ def load_model(run_dir: str | Path, which: str = "best", device: str | torch.dev
     path = checkpoint_path(run_dir, which)
     state = read_checkpoint(path)
     cfg = checkpoint_config(state, path)
+    check_run_config(run_dir, cfg, path)
     model = model_from_state(cfg, state, path).to(device).eval()
+    note_unfinished(run_dir, state, path)
     info = {
         "dataset_id": state["dataset_id"],
         "step": int(state["step"]),
@@ -121,3 +179,36 @@ def load_model(run_dir: str | Path, which: str = "best", device: str | torch.dev
         "checkpoint": str(path),
     }
     return model, cfg, info
+
+
+def check_run_config(run_dir: Path, cfg: ExperimentConfig, path: Path) -> None:
+    """InputError when the run's ``config.toml`` names another model than checkpoint ``path``
+    (two trainings went into one folder): the checkpoint would be evaluated under a wrong label."""
+    if not config_path(run_dir).is_file():
+        return
+    recorded = read_config(run_dir).model
+    if recorded != cfg.model:
+        if recorded.name != cfg.model.name:
+            what = f"is of model {cfg.model.name!r} but the run's config.toml says {recorded.name!r}"
+        else:
+            differ = [f.name for f in dataclasses.fields(recorded) if getattr(recorded, f.name) != getattr(cfg.model, f.name)]
+            what = f"and the run's config.toml differ in model.{', model.'.join(differ)}"
+        raise InputError(f"the checkpoint {what}: two trainings went into this folder (train again into a new one)", path)
+
+
+def note_unfinished(run_dir: Path, state: dict[str, Any], path: Path) -> None:
+    """Warn (once) when the run's training did not finish: no ``summary.json`` (the trainer
+    removes it when a session starts and writes it at the end), or one older than the checkpoint."""
+    summary = Path(run_dir) / "summary.json"
+    try:
+        finished = int(json.loads(summary.read_text())["steps"]) if summary.is_file() else None
+    except (ValueError, KeyError, TypeError, OSError):
+        finished = None
+    step = int(state["step"])
+    if finished is not None and finished >= step:
+        return
+    total = state.get("total_steps")
+    of = f" of {int(total)}" if total else ""
+    _say_once(path, f"the training of this run did not finish (this checkpoint is of step {step}{of}, and "
+                    f"{'summary.json is older' if finished is not None else 'there is no summary.json'}): "
+                    f"these are results of an interrupted run; resume it with 3d43d train --out {run_dir} --resume")

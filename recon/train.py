@@ -312,6 +312,7 @@ class Trainer:
             "model": self.model.state_dict(),
             "step": self.state.step, "config": json.dumps(to_dict(self.cfg)), "dataset_id": self.dataset_id,
             "categories": self.categories, "best_iou": self.state.best_iou, "best_step": self.state.best_step,
+            "total_steps": self.total_steps,  # a checkpoint of an unfinished run says how far it got
         }
         if optimizer:
             state["optimizer"] = self.optimizer.state_dict()
@@ -353,6 +354,8 @@ class Trainer:
         t = self.cfg.train
         if self.dist.is_main:
             runs.save_config(self.run_dir, self.cfg)
+            # summary.json says the training finished: gone while a session runs (recon.runs.note_unfinished)
+            (self.run_dir / "summary.json").unlink(missing_ok=True)
         writer = self.tensorboard()
         bar = tqdm(total=self.total_steps, initial=self.state.step, desc=f"train {self.cfg.model.name}",
                    disable=not self.progress, dynamic_ncols=True)

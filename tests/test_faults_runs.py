@@ -188,3 +188,65 @@ def test_evaluation_rows_are_not_reused_from_another_data_set_with_the_same_obje
     assert iou(other) == pytest.approx(iou(fresh)) and abs(iou(other) - iou(first)) > 0.01
     again = evaluate_runs([tmp_path / "r"], alt, out, config, load_model=loader, progress=False)
     assert again["reused_objects"] == 2 and iou(again) == pytest.approx(iou(fresh))  # the same data: reused
+
+
+# -- item 20 and 15: provenance and corrupt checkpoints --------------------------------------------
+
+
+def test_an_interrupted_run_is_evaluated_with_a_warning(data_root, trained, tmp_path, caplog):
+    cfg = smoke(data_root, **{"train.max_steps": 3, "train.checkpoint_every": 1, "train.val_every": 1})
+    trainer = Trainer(cfg, tmp_path / "run", progress=False)
+    step_once = trainer.train_step
+
+    def stop_at_third(step):
+        if step == 2:
+            raise KeyboardInterrupt
+        return step_once(step)
+
+    trainer.train_step = stop_at_third
+    with pytest.raises(KeyboardInterrupt):
+        trainer.run()
+    with caplog.at_level(logging.WARNING, logger="recon.runs"):
+        runs.load_model(tmp_path / "run", "last")
+        runs.load_model(tmp_path / "run", "last")
+    notes = [r.getMessage() for r in caplog.records if "did not finish" in r.getMessage()]
+    assert len(notes) == 1 and "step 2 of 3" in notes[0] and "--resume" in notes[0], notes
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="recon.runs"):
+        runs.load_model(trained, "last")  # a finished run: no word
+    assert not caplog.records
+
+
+def test_a_checkpoint_of_another_model_than_the_runs_config_is_refused(trained, tmp_path, capsys):
+    run_dir = tmp_path / "mixed"
+    shutil.copytree(trained, run_dir)
+    cfg = runs.read_config(run_dir)
+    runs.save_config(run_dir, apply_overrides(cfg, {"model.name": "p"}))  # config.toml of another training
+    with pytest.raises(InputError, match="checkpoint is of model '3d43d' but the run's config.toml says 'p'") as info:
+        runs.load_model(run_dir)
+    assert "\n" not in str(info.value) and str(runs.checkpoint_path(run_dir, "best")) in str(info.value)
+
+
+def test_a_checkpoint_config_missing_a_key_says_so_once(trained, tmp_path, caplog):
+    state = runs.read_checkpoint(runs.checkpoint_path(trained, "best"))
+    config = json.loads(state["config"])
+    del config["data"]["surface_fraction"]
+    state["config"] = json.dumps(config)
+    old = tmp_path / "old"
+    runs.save_checkpoint(runs.checkpoint_path(old, "best"), state)
+    shutil.copy(trained / "summary.json", old / "summary.json")
+    with caplog.at_level(logging.WARNING, logger="recon.runs"):
+        runs.load_model(old)
+        runs.load_model(old)
+    notes = [r.getMessage() for r in caplog.records]
+    assert len(notes) == 1 and "data.surface_fraction" in notes[0] and "default" in notes[0], notes
+
+
+def test_a_checkpoint_whose_config_is_not_json_is_one_line(trained, tmp_path):
+    state = runs.read_checkpoint(runs.checkpoint_path(trained, "best"))
+    state["config"] = "{model: 3d43d"
+    bad = tmp_path / "bad"
+    runs.save_checkpoint(runs.checkpoint_path(bad, "best"), state)
+    with pytest.raises(InputError, match="'config' is not a JSON table") as info:
+        runs.load_model(bad)
+    assert str(runs.checkpoint_path(bad, "best")) in str(info.value)
