@@ -205,6 +205,8 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         require(self.batch_size >= 1, f"train.batch_size must be >= 1, got {self.batch_size}")
+        require(self.epochs >= 1, f"train.epochs must be >= 1, got {self.epochs}")
+        require(self.max_steps >= 0, f"train.max_steps must be >= 1 (or 0: no limit besides epochs), got {self.max_steps}")
         require(self.lr > 0, f"train.lr must be > 0, got {self.lr}")
         require(min(self.val_every, self.checkpoint_every, self.log_every) >= 1, "train.*_every must be >= 1")
         require(0.0 < self.iou_threshold < 1.0, f"train.iou_threshold must be in (0, 1), got {self.iou_threshold}")

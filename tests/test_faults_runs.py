@@ -250,3 +250,18 @@ def test_a_checkpoint_whose_config_is_not_json_is_one_line(trained, tmp_path):
     with pytest.raises(InputError, match="'config' is not a JSON table") as info:
         runs.load_model(bad)
     assert str(runs.checkpoint_path(bad, "best")) in str(info.value)
+
+
+# -- item 10: training lengths -----------------------------------------------------------------------
+
+
+def test_a_negative_max_steps_or_no_epochs_is_refused(data_root, tmp_path, capsys):
+    with pytest.raises(InputError, match="train.max_steps must be >= 1"):
+        smoke(data_root, **{"train.max_steps": -5})
+    with pytest.raises(InputError, match="train.epochs must be >= 1"):
+        smoke(data_root, **{"train.epochs": 0})
+    rc = main(["train", "--preset", "smoke", "--data", str(data_root), "--out", str(tmp_path / "r"), "--no-progress",
+               "--train.max_steps=-5"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and err.startswith("error:") and "\n" not in err and "max_steps" in err, err
+    assert not (tmp_path / "r").exists()
