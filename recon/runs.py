@@ -17,6 +17,7 @@ Checkpoints hold only tensors and plain values and are read with ``weights_only=
 from __future__ import annotations
 
 import dataclasses
+import errno
 import json
 import logging
 from pathlib import Path
@@ -60,9 +61,32 @@ def read_config(run_dir: Path) -> ExperimentConfig:
 
 
 def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
-    """Atomically ``torch.save`` a dict of tensors / state dicts / plain values."""
-    with atomic_path(path, suffix=".pt") as tmp:
-        torch.save(state, tmp)
+    """Atomically ``torch.save`` a dict of tensors / state dicts / plain values.
+
+    A write that fails (a full disk: torch's ``PytorchStreamWriter failed writing file``, or an
+    OSError) is an InputError naming the file; the previous checkpoint at ``path`` is untouched,
+    as the new one is written under a temporary name."""
+    try:
+        with atomic_path(path, suffix=".pt") as tmp:
+            torch.save(state, tmp)
+    except OSError as exc:
+        reason = "the disk is full" if exc.errno == errno.ENOSPC else (exc.strerror or str(exc))
+        raise InputError(f"cannot write the checkpoint: {reason}; {_kept(path)}", path) from None
+    except RuntimeError as exc:
+        if "PytorchStreamWriter" not in str(exc) and "inline_container" not in str(exc):
+            raise
+        raise InputError(f"cannot write the checkpoint, most likely the disk is full (torch: "
+                         f"{_torch_reason(exc)}); {_kept(path)}", path) from None
+
+
+def _kept(path: Path) -> str:
+    return "the previous checkpoint is kept" if path.is_file() else "no earlier checkpoint was written"
+
+
+def _torch_reason(exc: RuntimeError) -> str:
+    """The readable part of a torch writer error (its first line without the enforce location)."""
+    first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    return first.split("] ", 1)[-1].strip(" .") or first
 
 
 def read_checkpoint(path: Path) -> dict[str, Any]:

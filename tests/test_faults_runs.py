@@ -265,3 +265,28 @@ def test_a_negative_max_steps_or_no_epochs_is_refused(data_root, tmp_path, capsy
     err = capsys.readouterr().err.strip()
     assert rc == 2 and err.startswith("error:") and "\n" not in err and "max_steps" in err, err
     assert not (tmp_path / "r").exists()
+
+
+# -- item 8: a full disk while a checkpoint is written -------------------------------------------------
+
+
+@pytest.mark.parametrize("failure", [
+    RuntimeError("[enforce fail at inline_container.cc:672] . PytorchStreamWriter failed writing file data/3: "
+                 "file write failed"),
+    OSError(errno.ENOSPC, "No space left on device"),
+])
+def test_a_full_disk_while_saving_a_checkpoint_is_one_line_and_keeps_the_previous_one(failure, tmp_path, monkeypatch):
+    path = runs.checkpoint_path(tmp_path / "run", "last")
+    runs.save_checkpoint(path, {"step": 1})
+    before = path.read_bytes()
+
+    def full(obj, f, *args, **kwargs):
+        Path(f).write_bytes(b"half")  # part of the file was written
+        raise failure
+
+    monkeypatch.setattr(torch, "save", full)
+    with pytest.raises(InputError, match="disk is full") as info:
+        runs.save_checkpoint(path, {"step": 2})
+    message = str(info.value)
+    assert message.startswith(str(path)) and "\n" not in message and "previous checkpoint is kept" in message
+    assert path.read_bytes() == before and [p.name for p in path.parent.iterdir()] == ["last.pt"]
