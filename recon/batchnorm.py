@@ -7,7 +7,9 @@ validation IoU of one 3D43D run went 0.473 → 0.332 between two checkpoints 250
 0.332 → 0.476 when only the statistics of the second were recomputed (docs/evaluation.md).
 :func:`recompute_batch_norm` replaces them by the plain average over many batches under the final
 weights; :func:`training_batches` draws those batches from a run's own training data as its
-trainer draws them (views, points, colour jitter), seeded apart from the training steps' choices.
+trainer draws them (views, points, colour jitter), seeded apart from the training steps' choices;
+:func:`training_data_root` finds that data set (relative to the run folder, where the trainer
+records it) and checks its id against the one the run trained on.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import torch.nn as nn
 
 from core.atomic import atomic_path
 from core.errors import InputError
-from recon.data import OccupancyDataset, list_objects, training_batch
+from recon.data import OccupancyDataset, dataset_id, list_objects, training_batch
 
 Batch = tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]
 """(images (B, V, 3, H, W), K (B, V, 3, 3), T (B, V, 3, 4), points (B, N, 3)): a model's inputs."""
@@ -33,6 +35,8 @@ logger = logging.getLogger(__name__)
 #: and [seed, step, 1], so objects, views and points are drawn apart from every training step. The
 #: colour jitter's torch seed (seed · 1000003 + 7) is training step 7's: those jitter draws coincide.
 BATCH_NORM_STREAM = 7
+
+_NEEDED = "the training data of this run are needed to recompute its batch-norm statistics"
 
 
 def batch_norms(model: nn.Module) -> list[nn.modules.batchnorm._BatchNorm]:
@@ -74,20 +78,48 @@ def recompute_batch_norm(model: nn.Module, batches: Iterable[Batch]) -> int:
     return count
 
 
-def training_batches(cfg, count: int, device: torch.device | str = "cpu") -> Iterator[Batch]:
+def training_data_root(cfg, info: dict, run_dir: Path) -> Path:
+    """The run's training data set, checked against the data-set id its checkpoint recorded:
+    first where the trainer recorded it relative to the run folder (``info["data_root"]``, see
+    :func:`recon.runs.load_model`), then ``data.root`` of its config (as typed when it was
+    trained: an absolute path, or one relative to the current folder). InputError when none of
+    them holds the data set the run trained on, naming what was found instead."""
+    d = cfg.data
+    candidates = ([Path(run_dir) / info["data_root"]] if info.get("data_root") else []) + [Path(d.root)]
+    wrong, missing, seen = [], [], set()
+    for root in candidates:
+        if root.resolve() in seen:  # the recorded path and data.root may name one folder
+            continue
+        seen.add(root.resolve())
+        try:
+            found = dataset_id(root, list_objects(root, d.categories, d.train_split))
+        except InputError as exc:
+            missing.append(exc)
+            continue
+        if found == info.get("dataset_id"):
+            return root
+        wrong.append(f"{root} holds {found}")
+    if wrong:
+        raise InputError(f"the batch-norm statistics must be recomputed on the run's training data set "
+                         f"{info.get('dataset_id')}, but {'; '.join(wrong)}", candidates[0])
+    raise InputError(f"{_NEEDED}: {missing[0].message}", missing[0].path)
+
+
+def training_batches(cfg, count: int, device: torch.device | str = "cpu", root: Path | None = None) -> Iterator[Batch]:
     """``count`` batches of ``cfg.train.batch_size`` objects of the run's training split
     (``cfg``: its :class:`recon.config.ExperimentConfig`), drawn as its trainer draws them: random
     objects, ``data.num_views`` views and ``data.num_points`` points each, colour jitter; seeded by
     ``train.seed`` (see :data:`BATCH_NORM_STREAM`; the same batches on every call).
 
+    ``root``: the data set (default ``data.root``; :func:`training_data_root` finds and checks it).
     Raises InputError when the run's training data set is gone.
     """
     d = cfg.data
+    root = Path(d.root) if root is None else root
     try:
-        records = list_objects(d.root, d.categories, d.train_split)
+        records = list_objects(root, d.categories, d.train_split)
     except InputError as exc:
-        raise InputError(f"the training data of this run are needed to recompute its batch-norm statistics: "
-                         f"{exc.message}", d.root) from None
+        raise InputError(f"{_NEEDED}: {exc.message}", root) from None
     dataset = OccupancyDataset(records, d)
     size = min(cfg.train.batch_size, len(dataset))
     rng = np.random.default_rng([cfg.train.seed, 0, BATCH_NORM_STREAM])
@@ -99,14 +131,19 @@ def training_batches(cfg, count: int, device: torch.device | str = "cpu") -> Ite
             yield batch["inputs"], batch["inputs.camera_mat"], batch["inputs.world_mat"], batch["points"]
 
 
-def recompute_and_save(model: nn.Module, cfg, count: int, path: Path, device: torch.device | str = "cpu") -> Path | None:
+def recompute_and_save(model: nn.Module, cfg, count: int, path: Path, device: torch.device | str = "cpu",
+                       run: tuple[Path, dict] | None = None) -> Path | None:
     """Recompute ``model``'s batch-norm statistics over ``count`` :func:`training_batches` of its
     run config ``cfg`` (in place) and write them to ``path`` (for worker processes, atomically).
+    ``run``: (run folder, :func:`recon.runs.load_model`'s info), to find and check the training
+    data (:func:`training_data_root`); without it ``data.root`` is used as it is.
     Returns ``path``, or None for a model without batch norms (nothing to do)."""
     if not batch_norms(model):
         return None
-    n = recompute_batch_norm(model, training_batches(cfg, count, device))
-    logger.info("%s: batch-norm statistics recomputed over %d training batches", cfg.model.name, n)
+    root = training_data_root(cfg, run[1], run[0]) if run is not None else Path(cfg.data.root)
+    n = recompute_batch_norm(model, training_batches(cfg, count, device, root))
+    logger.info("%s: batch-norm statistics recomputed over %d training batches of %s%s", cfg.model.name, n, root,
+                f" (data set {run[1].get('dataset_id')}, the run's)" if run is not None else "")
     statistics = {k: v for k, v in model.state_dict().items()
                   if k.endswith(("running_mean", "running_var", "num_batches_tracked"))}
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -490,7 +490,8 @@ def _batch_norm_files(runs: list[RunHandle], config: EvaluationConfig, out: Path
     from recon.batchnorm import recompute_and_save
 
     return tuple(recompute_and_save(run.model, run.config, config.batch_norm_batches,
-                                    out / "batch-norm" / f"{label_folder(run.label)}.pt", device) for run in runs)
+                                    out / "batch-norm" / f"{label_folder(run.label)}.pt", device,
+                                    run=(run.run_dir, run.info)) for run in runs)
 
 
 def _dispatch(evaluation: _Evaluation, todo: list[Item], run_dirs: list[Path], load_model: ModelLoader | None,

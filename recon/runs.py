@@ -201,6 +201,7 @@ def load_model(run_dir: str | Path, which: str = "best", device: str | torch.dev
         "best_step": int(state.get("best_step", -1)),
         "train_views": cfg.data.num_views,
         "checkpoint": str(path),
+        "data_root": state.get("data_root"),
     }
     return model, cfg, info
 

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import contextlib
 import json
-import math
 import logging
+import math
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -313,6 +314,8 @@ class Trainer:
             "step": self.state.step, "config": json.dumps(to_dict(self.cfg)), "dataset_id": self.dataset_id,
             "categories": self.categories, "best_iou": self.state.best_iou, "best_step": self.state.best_step,
             "total_steps": self.total_steps,  # a checkpoint of an unfinished run says how far it got
+            # the training data relative to the run folder (batch-norm recomputation finds it there)
+            "data_root": os.path.relpath(Path(self.cfg.data.root).resolve(), self.run_dir.resolve()),
         }
         if optimizer:
             state["optimizer"] = self.optimizer.state_dict()

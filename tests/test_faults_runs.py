@@ -290,3 +290,31 @@ def test_a_full_disk_while_saving_a_checkpoint_is_one_line_and_keeps_the_previou
     message = str(info.value)
     assert message.startswith(str(path)) and "\n" not in message and "previous checkpoint is kept" in message
     assert path.read_bytes() == before and [p.name for p in path.parent.iterdir()] == ["last.pt"]
+
+
+# -- item 4: batch-norm statistics recomputed on the run's own data -------------------------------------
+
+
+def test_batch_norm_recomputation_checks_and_finds_the_runs_training_data(data_root, tmp_path, monkeypatch, capsys):
+    shutil.copytree(data_root, tmp_path / "a" / "data")
+    monkeypatch.chdir(tmp_path / "a")
+    Trainer(smoke(Path("data")), Path("run"), progress=False).run()  # trained with a relative --data
+    # another data set where the run's data were (and at its data.root from here): refused, naming both
+    os.replace(tmp_path / "a" / "data", tmp_path / "kept")
+    make_eval_dataset(tmp_path / "a" / "data", per_category=3, views=4, splits=("train", "val", "test"))
+    rc = main(["evaluate", "--run", "run", "--data", str(data_root), "--views", "2", "--out", str(tmp_path / "ev"),
+               "--no-progress", "--batch_norm_batches", "2", "--workers", "1", "--extraction.resolution_0", "8",
+               "--extraction.upsampling_steps", "1", "--metrics.n_surface_points", "500", "--no-reprojection"])
+    err = capsys.readouterr().err.strip()
+    _, cfg, info = runs.load_model(tmp_path / "a" / "run")
+    assert rc == 2 and "\n" not in err and info["dataset_id"] in err and "holds tiny-spheres:" in err, err
+    # the run and its own data move together, the current folder elsewhere: found beside the run
+    from recon.batchnorm import training_data_root
+
+    shutil.rmtree(tmp_path / "a" / "data")
+    os.replace(tmp_path / "kept", tmp_path / "a" / "data")
+    os.replace(tmp_path / "a", tmp_path / "moved")
+    (tmp_path / "elsewhere").mkdir()
+    monkeypatch.chdir(tmp_path / "elsewhere")
+    _, cfg, info = runs.load_model(tmp_path / "moved" / "run")
+    assert training_data_root(cfg, info, tmp_path / "moved" / "run").resolve() == (tmp_path / "moved" / "data").resolve()
