@@ -11,7 +11,6 @@ summarizes one.  See docs/conventions.md, "Object folders and data sets".
 
 from __future__ import annotations
 
-import json
 import logging
 import time
 import zlib
@@ -23,10 +22,11 @@ from typing import Any, Callable, Literal
 import numpy as np
 import yaml
 
-from core.atomic import atomic_dir, output_lock, write_json, write_text
+from core.atomic import atomic_dir, output_lock, write_text
 from core.batch import Bar, BatchResult, Executor, ObjectRecord, Outcome, Work, as_executor, run_batch
 from core.configs import apply_overrides, config_id, require, to_dict
 from core.errors import InputError
+from core.outputs import claim_root
 from render import layout
 from render.groundtruth import GROUND_TRUTH_FILES, GroundTruthConfig, ground_truth_normalized, write_ground_truth
 from render.layout import DATASET_FILE, METADATA_FILE, SPLITS
@@ -297,14 +297,10 @@ def make_dataset(cfg: DatasetConfig, root: str | Path, workers: int = 1, progres
 
 
 def _claim_root(cfg: DatasetConfig, root: Path) -> str:
-    """Write ``dataset.json`` of ``cfg`` at ``root`` (InputError when it holds another data set); its id."""
+    """Write ``dataset.json`` of ``cfg`` at ``root``; its id. InputError, naming the settings that
+    differ, when ``root`` holds another data set."""
     ident = dataset_id(cfg)
-    meta_path = root / DATASET_FILE
-    if meta_path.is_file():
-        old = json.loads(meta_path.read_text()).get("id")
-        if old != ident:
-            raise InputError(f"folder holds another data set (id {old}, this config {ident}); choose another --out", root)
-    write_json(meta_path, {"id": ident, "generator": GENERATOR_VERSION, "config": to_dict(cfg)})
+    claim_root(root, DATASET_FILE, {"id": ident, "generator": GENERATOR_VERSION, "config": to_dict(cfg)}, "data set")
     return ident
 
 

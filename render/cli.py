@@ -1,9 +1,10 @@
 """``3d43d render INPUT... --out DIR``: posed multi-view renderings in the OccNet layout.
 
-Resumable (complete objects are skipped; each object is written atomically), robust to bad meshes
-(one-line error, listed in ``<out>/failures.json``, exit status 1) and parallel (``--workers N``
-local processes, each recycled after ``--recycle-every`` objects so memory stays bounded, or Ray
-actors). The work itself is :func:`render.objects.render_meshes`.
+Resumable (complete objects are skipped; each object is written atomically; other settings into
+the same ``--out`` are refused, naming the settings that differ: ``<out>/render.json``), robust
+to bad meshes (one-line error, listed in ``<out>/failures.json``, exit status 1) and parallel
+(``--workers N`` local processes, each recycled after ``--recycle-every`` objects so memory stays
+bounded, or Ray actors). The work itself is :func:`render.objects.render_meshes`.
 """
 
 from __future__ import annotations
