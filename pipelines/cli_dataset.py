@@ -24,6 +24,7 @@ from core import configs
 from core.atomic import write_json
 from core.batch import add_executor_arguments, executor_from_args
 from core.errors import InputError
+from core.outputs import check_outputs
 
 HELP = "build (make), verify (check) and summarize (info) data sets of renders + occupancy ground truth"
 
@@ -78,7 +79,9 @@ def run(args: argparse.Namespace) -> int:
     if args.dataset_command == "make":
         from pipelines.dataset import make_dataset
 
-        summary = make_dataset(resolve_config(args), args.out, executor=executor_from_args(args))
+        cfg, executor = resolve_config(args), executor_from_args(args)
+        check_outputs(datasets={"--out": args.out})
+        summary = make_dataset(cfg, args.out, executor=executor)
         s = summary["seconds"]
         print(f"built {summary['built']}, skipped {summary['skipped']} (already done), failed {summary['failed']}; "
               f"{summary['objects']} objects in {args.out} (id {summary['id']})")
@@ -94,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
     if args.dataset_command == "check":
         from pipelines.dataset_check import check_dataset
 
+        check_outputs(files={"--json": args.json})
         report = check_dataset(args.root)
         for name, problems in report.items():
             for problem in problems:

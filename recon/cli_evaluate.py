@@ -65,6 +65,8 @@ def run(args: argparse.Namespace) -> int:
     from recon.tables import cell_key
 
     config = config_from_args(args)
+    from core.outputs import check_outputs
+    check_outputs(folders={"--out": args.out}, inputs={"--data": args.data})
     summary = evaluate_runs(args.run, args.data, args.out, config, progress=not args.no_progress,
                             executor=executor_from_args(args))
     failed = 0

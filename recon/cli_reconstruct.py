@@ -44,6 +44,7 @@ from core.configs import apply_overrides, overrides_from_args
 from core.atomic import atomic_path, write_json
 from core.devices import resolve_device
 from core.errors import InputError
+from core.outputs import check_outputs
 from render import cameras
 from render.observations import (MASK_HINT, ObservedViews, camera_arrays, check_camera_sees_object, check_cameras,
                                  mask_from_image, parse_colour, read_camera_json, read_depth, read_image, views_json)
@@ -173,6 +174,8 @@ def run(args: argparse.Namespace) -> int:
     config = apply_overrides(ExtractionConfig(), overrides, where="extraction")
     device = resolve_device(args.device, "--device")
     refine_cfg = refine_config(args)
+    corrected_cameras = {"the corrected cameras": cameras_path(output)} if refine_cfg.poses.enabled else {}
+    check_outputs(files={"-o": output, **corrected_cameras})
     model, _, info = load_model(args.run, which=args.checkpoint, device=device)
     native: list = []
     images, K, T = load_inputs(args, int(info["image_size"]), native)
@@ -240,7 +243,12 @@ def refine_prediction(mesh, views, cfg, output: Path):
     print(f"refinement: {result.reason}; mask IoU {result.before.mask_iou:.3f} -> {after:.3f} "
           f"({result.iterations} iterations, {result.seconds:.1f} s)")
     if cfg.poses.enabled and result.accepted:
-        path = output.with_name(output.stem + ".cameras.json")
+        path = cameras_path(output)
         write_json(path, views_json(views.with_cameras(result.T)))
         print(f"wrote corrected cameras {path}")
     return trimesh.Trimesh(result.vertices, result.faces, process=False)
+
+
+def cameras_path(output: Path) -> Path:
+    """Where ``--refine-poses`` writes the corrected cameras: beside the mesh, ``<mesh>.cameras.json``."""
+    return output.with_name(output.stem + ".cameras.json")

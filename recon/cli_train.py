@@ -76,6 +76,8 @@ def run(args: argparse.Namespace) -> int:
     from recon.train import Trainer
 
     cfg = resolve(args)
+    from core.outputs import check_outputs
+    check_outputs(folders={"--out": args.out}, inputs={"--data": cfg.data.root})
     trainer = Trainer(cfg, args.out, resume=args.resume, progress=not args.no_progress)
     print(f"training {cfg.model.name} on {len(trainer.train_set)} objects "
           f"({', '.join(trainer.categories)}), {trainer.total_steps} steps on {trainer.device}; run folder {args.out}")

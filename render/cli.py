@@ -16,6 +16,7 @@ from core import configs
 from core.atomic import output_lock
 from core.batch import add_executor_arguments, executor_from_args
 from core.errors import InputError
+from core.outputs import check_outputs
 from render import layout, variant
 from render.meshes import find_meshes
 from render.objects import render_meshes
@@ -47,8 +48,7 @@ def run(args: argparse.Namespace) -> int:
     variant.configure(cfg.variant or None)
     executor = executor_from_args(args)
     out: Path = args.out
-    if out.exists() and not out.is_dir():
-        raise InputError("--out must be a folder (the data set root), this is a file", out)
+    check_outputs(datasets={"--out": out})
     sources = find_meshes(args.inputs)
     if not sources:
         raise InputError("no mesh files found (" + ", ".join(str(i) for i in args.inputs) + ")")

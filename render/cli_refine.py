@@ -22,6 +22,7 @@ from pathlib import Path
 from core import configs
 from core.atomic import atomic_path, write_json
 from core.errors import InputError
+from core.outputs import check_outputs
 from render.cli_views import add_view_arguments, load_views
 from render.observations import ObservedViews, read_camera_json, views_json
 from render.refine import RefineConfig, RefineResult, read_mesh, refine_with_progress
@@ -60,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
     if args.output.suffix.lower() not in MESH_SUFFIXES:
         raise InputError(f"output must end in {', '.join(MESH_SUFFIXES)}", args.output)
     cfg = refine_config(args)
+    check_outputs(files={"-o": args.output, "--json": args.json, **camera_outputs(args, cfg)})
     vertices, faces = read_mesh(args.mesh)
     views = load_views(args)
     result = refine_with_progress(vertices, faces, views, cfg, progress=not args.no_progress)
@@ -72,6 +74,17 @@ def run(args: argparse.Namespace) -> int:
           f"{result.seconds:.1f} s")
     print(f"wrote {args.output}" + (f", {args.json}" if args.json else ""))
     return 1 if result.reason.startswith("NaN") else 0
+
+
+def camera_outputs(args: argparse.Namespace, cfg: RefineConfig) -> dict[str, Path]:
+    """The corrected camera files pose refinement writes (none without it), by what names them:
+    ``--cameras-out`` (default: REFINED's name + ``.cameras.json``) and nerfstudio's transforms beside it."""
+    if not cfg.poses.enabled:
+        return {}
+    cameras = args.cameras_out or args.output.with_name(args.output.stem + ".cameras.json")
+    transforms = cameras.with_name(cameras.name.replace("cameras.json", "transforms.json")
+                                   if "cameras.json" in cameras.name else cameras.stem + ".transforms.json")
+    return {"--cameras-out": cameras, "the transforms.json beside --cameras-out": transforms}
 
 
 def write_refined(result: RefineResult, args: argparse.Namespace, views: ObservedViews, cfg: RefineConfig) -> None:
@@ -87,10 +100,8 @@ def write_refined(result: RefineResult, args: argparse.Namespace, views: Observe
         corrected = views.with_cameras(result.T)
         source = args.views / "cameras.json" if args.views.is_dir() else args.views
         doc = views_json(corrected, read_camera_json(source)[0])
-        cameras_out = args.cameras_out or args.output.with_name(args.output.stem + ".cameras.json")
+        cameras_out, transforms_out = camera_outputs(args, cfg).values()
         write_json(cameras_out, doc)
         files = [str(v.get("file", f"img/{k:03d}.png")) for k, v in enumerate(doc["views"])]
-        write_json(cameras_out.with_name(cameras_out.name.replace("cameras.json", "transforms.json")
-                                         if "cameras.json" in cameras_out.name else cameras_out.stem + ".transforms.json"),
-                   transforms_doc(corrected.K, corrected.T, corrected.size, files))
+        write_json(transforms_out, transforms_doc(corrected.K, corrected.T, corrected.size, files))
         print(f"wrote corrected cameras {cameras_out}")

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 
 from core.atomic import write_json
+from core.outputs import check_outputs
 from render.cli_views import add_view_arguments, load_views
 from render.diffrender import DiffRenderer
 from render.refine import read_mesh
@@ -26,6 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_outputs(files={"--json": args.json})
     vertices, faces = read_mesh(args.mesh)
     views = load_views(args)
     score = score_mesh(DiffRenderer(args.variant), vertices, faces, views)

@@ -57,3 +57,100 @@ def test_render_refuses_other_settings_into_the_same_out_naming_them(tmp_path, c
     assert main(argv(threads="1")) == 0  # where it runs is no setting of the renders
     assert "skipped 1 (already done)" in capsys.readouterr().out
     assert json.loads((out / "render.json").read_text())["config"]["views"]["count"] == 2
+
+
+# --- items 5 and 7: outputs of one command colliding, or of the wrong kind ---------------------
+
+
+def test_two_outputs_naming_one_file_are_refused_before_any_work(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    mesh = write_meshes(tmp_path / "in")["box"]
+    views = tmp_path / "views"
+    views.mkdir()
+    refine = ["refine", str(mesh), "--views", str(views)]
+    err = _error(capsys, refine + ["-o", "X.ply", "--json", "sub/../X.ply"])
+    assert "-o and --json name the same file" in err
+    err = _error(capsys, refine + ["-o", str(tmp_path / "P.ply"), "--json", "P.cameras.json", "--refine-poses"])
+    assert "--json and --cameras-out name the same file" in err
+    err = _error(capsys, refine + ["-o", "P.ply", "--cameras-out", "P.ply", "--refine-poses"])
+    assert "-o and --cameras-out name the same file" in err
+    assert not list(tmp_path.glob("*.ply")) and not list(tmp_path.glob("*.json"))
+
+
+def test_outputs_of_the_wrong_kind_are_one_line_errors_in_every_command(tmp_path, capsys):
+    mesh = write_meshes(tmp_path / "in")["box"]
+    a_file, a_folder = tmp_path / "taken", tmp_path / "folder.ply"
+    a_file.write_text("x")
+    a_folder.mkdir()
+    views = tmp_path / "views"
+    views.mkdir()
+    cases = [
+        (["render", str(mesh), "--out", str(a_file / "sub")], f"--out cannot be written: {a_file} is a file"),
+        (["dataset", "make", "--out", str(a_file), "--per-category", "1", "--categories", "car"],
+         "--out must be a folder, this is a file"),
+        (["dataset", "check", str(tmp_path / "ds"), "--json", str(a_folder)], "--json must name a file, this is a folder"),
+        (["train", "--preset", "smoke", "--data", str(tmp_path / "ds"), "--out", str(a_file)],
+         "--out must be a folder, this is a file"),
+        (["evaluate", "--run", str(tmp_path / "run"), "--data", str(tmp_path / "ds"), "--out", str(a_file)],
+         "--out must be a folder, this is a file"),
+        (["reconstruct", "--run", str(tmp_path / "run"), str(tmp_path / "a.png"), "--cameras", str(tmp_path / "c.json"),
+          "-o", str(a_folder)], "-o must name a file, this is a folder"),
+        (["refine", str(mesh), "--views", str(views), "-o", str(a_folder)], "-o must name a file, this is a folder"),
+        (["score", str(mesh), "--views", str(views), "--json", str(a_folder)], "--json must name a file, this is a folder"),
+    ]
+    for argv, message in cases:
+        assert message in _error(capsys, argv), argv
+
+
+def test_an_output_on_a_read_only_file_system_is_one_line_before_the_work(tmp_path, capsys, monkeypatch):
+    read_only = tmp_path / "ro"
+    read_only.mkdir()
+    real = tempfile.mkstemp
+
+    def mkstemp(*args, dir=None, **kwargs):  # the file system of ``ro`` refuses every new file
+        if dir is not None and Path(dir).resolve().is_relative_to(read_only):
+            raise OSError(errno.EROFS, "Read-only file system")
+        return real(*args, dir=dir, **kwargs)
+
+    monkeypatch.setattr(tempfile, "mkstemp", mkstemp)
+    mesh = write_meshes(tmp_path / "in")["box"]
+    views = tmp_path / "views"
+    views.mkdir()
+    err = _error(capsys, ["score", str(mesh), "--views", str(views), "--json", str(read_only / "s.json")])
+    assert f"{read_only / 's.json'}: --json cannot be written: Read-only file system" in err
+    err = _error(capsys, ["render", str(mesh), "--out", str(read_only / "new" / "r"), *SMALL_ARGS])
+    assert "--out cannot be written: Read-only file system" in err and not (read_only / "new").exists()
+
+
+def test_check_outputs_passes_writable_outputs_and_leaves_nothing(tmp_path):
+    from core.outputs import ROOT_FILES, check_outputs
+
+    check_outputs(files={"-o": tmp_path / "a" / "b.ply", "--json": None}, folders={"--out": tmp_path / "run"},
+                  datasets={"--data-out": tmp_path / "ds"}, inputs={"--data": tmp_path / "other"})
+    assert list(tmp_path.iterdir()) == []  # checked, not created
+    assert layout.DATASET_FILE in ROOT_FILES
+
+
+# --- item 16: outputs written into a data set ---------------------------------------------------
+
+
+def test_outputs_inside_a_data_set_are_refused(tmp_path, capsys):
+    ds = tmp_path / "ds"
+    (ds / "car" / "car-00000").mkdir(parents=True)
+    (ds / "dataset.json").write_text('{"id": "x", "config": {}}')
+    run = tmp_path / "run"
+    for out in (ds, ds / "ev"):
+        err = _error(capsys, ["evaluate", "--run", str(run), "--data", str(ds), "--out", str(out)])
+        assert "--out is inside the data set --data" in err
+    err = _error(capsys, ["train", "--preset", "smoke", "--data", str(ds), "--out", str(ds / "car" / "run")])
+    assert "--out is inside the data set --data" in err
+    other = tmp_path / "other"  # a plain folder as --data: an output inside it is refused all the same
+    other.mkdir()
+    err = _error(capsys, ["evaluate", "--run", str(run), "--data", str(other), "--out", str(other)])
+    assert "--out is inside the data set --data" in err
+    mesh = write_meshes(tmp_path / "in")["box"]
+    err = _error(capsys, ["render", str(mesh), "--out", str(ds / "car" / "car-00000" / "r"), *SMALL_ARGS])
+    assert f"--out is inside the data set {ds}" in err
+    err = _error(capsys, ["dataset", "make", "--out", str(ds / "car" / "more"), "--per-category", "1"])
+    assert f"--out is inside the data set {ds}" in err
+    assert sorted(p.name for p in ds.rglob("*")) == ["car", "car-00000", "dataset.json"]
