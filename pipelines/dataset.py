@@ -39,6 +39,10 @@ from render.writer import write_render_outputs
 log = logging.getLogger(__name__)
 
 
+#: Most objects per category (ShapeNet's largest category holds fewer than 10,000 models).
+MAX_PER_CATEGORY = 100_000
+
+
 @dataclass(frozen=True)
 class DatasetConfig:
     """Which objects a data set holds and how each is rendered and sampled."""
@@ -67,7 +71,9 @@ class DatasetConfig:
     def __post_init__(self) -> None:
         """InputError naming the setting when no data set can be built with these values (the
         render settings check their own; :func:`require_source` checks the source itself)."""
-        require(self.per_category >= 0, f"per_category must be >= 0, got {self.per_category}")
+        require(0 <= self.per_category <= MAX_PER_CATEGORY,
+                f"per_category must be in 0..{MAX_PER_CATEGORY} (0: every model found; no ShapeNet category holds "
+                f"10,000), got {self.per_category}: the objects are listed before the first is built")
         r = self.render
         require(r.views.count >= 1 and min(r.width, r.height) >= 8,
                 f"need render.views.count >= 1 and render.width, render.height >= 8; "

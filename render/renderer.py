@@ -34,6 +34,14 @@ log = logging.getLogger(__name__)
 
 #: Near and far clip planes of every sensor (normalized units).
 NEAR_CLIP, FAR_CLIP = 1e-2, 1e3
+#: Largest image width or height: more is a typo, which would otherwise fail on every object.
+MAX_SIDE = 16_384
+#: Bytes of one object's render arrays per pixel of a view: RGB(A) uint8, mask, float32 z-depth and normal.
+BYTES_PER_PIXEL = 4 + 1 + 4 + 12
+#: Most memory the render arrays of one object may take (views x width x height x BYTES_PER_PIXEL).
+MAX_OBJECT_BYTES = 4 * 2**30
+#: Mitsuba traces a view's width x height x spp samples as one wavefront, which must hold fewer than 2^32.
+MAX_WAVEFRONT = 2**32
 
 
 @dataclass
@@ -74,6 +82,19 @@ class RenderSettings:
         """InputError for settings no render can use (sizes, spp, fov, colours); ``views`` checks its own."""
         require(self.width >= 1 and self.height >= 1, f"width and height must be >= 1, got {self.width}x{self.height}")
         require(self.spp >= 1, f"spp must be >= 1, got {self.spp}")
+        require(max(self.width, self.height) <= MAX_SIDE,
+                f"width and height must be <= {MAX_SIDE}, got {self.width}x{self.height}: wider than any camera's "
+                "image (a typo such as 100000 would otherwise fail on every object)")
+        pixels = self.width * self.height
+        require(pixels * self.spp < MAX_WAVEFRONT,
+                f"spp {self.spp} at {self.width}x{self.height} is {pixels * self.spp:,d} samples per view; Mitsuba "
+                f"traces a view's samples in one pass of fewer than 2^32 ({MAX_WAVEFRONT:,d}): use fewer samples per pixel")
+        if self.views.kind != "poses":  # a poses file's views are counted where it is read
+            need = self.views.count * pixels * BYTES_PER_PIXEL
+            require(need <= MAX_OBJECT_BYTES,
+                    f"{self.views.count} views of {self.width}x{self.height} would hold {need / 2**30:.1f} GiB of images, "
+                    f"masks, depth and normals per object in memory (at most {MAX_OBJECT_BYTES // 2**30} GiB): "
+                    "render fewer views or smaller images")
         require(0.0 < self.fov_deg < 180.0, f"fov_deg must be in (0, 180), got {self.fov_deg}")
         for name in ("background", "default_color"):
             value = getattr(self, name)

@@ -38,6 +38,9 @@ from render import cameras
 R2N2_ELEVATION_DEG = (25.0, 30.0)
 R2N2_DISTANCE_RATIO = (0.65, 0.95)
 R2N2_DISTANCE_SCALE = 1.75
+#: Most views of one object: a sampler draws all of an object's poses at once (a million take
+#: 0.1 GiB); what rendering them takes is bounded by render.renderer.RenderSettings.
+MAX_VIEWS = 1_000_000
 
 
 @dataclass
@@ -72,6 +75,9 @@ class ViewpointConfig:
     def __post_init__(self) -> None:
         """InputError, before any object, for sampler settings no object can use."""
         require(self.kind == "poses" or self.count >= 1, f"views.count must be >= 1, got {self.count}")
+        require(self.kind == "poses" or self.count <= MAX_VIEWS,
+                f"views.count must be <= {MAX_VIEWS:,d}, got {self.count:,d}: the sampler draws every pose of an "
+                "object at once")
         lo, hi = self.elevation_range
         require(self.kind != "band" or -90.0 <= lo <= hi <= 90.0,
                 f"views.elevation_range must satisfy -90 <= lo <= hi <= 90, got {(lo, hi)}")

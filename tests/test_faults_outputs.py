@@ -154,3 +154,28 @@ def test_outputs_inside_a_data_set_are_refused(tmp_path, capsys):
     err = _error(capsys, ["dataset", "make", "--out", str(ds / "car" / "more"), "--per-category", "1"])
     assert f"--out is inside the data set {ds}" in err
     assert sorted(p.name for p in ds.rglob("*")) == ["car", "car-00000", "dataset.json"]
+
+
+# --- item 9: huge numbers bounded up front ----------------------------------------------------
+
+
+def test_huge_numbers_are_refused_with_the_reason(tmp_path, capsys):
+    from pipelines.dataset import DatasetConfig
+    from render.renderer import RenderSettings
+    from render.viewpoints import ViewpointConfig
+
+    with pytest.raises(InputError, match="per_category must be in 0..100000.*listed before the first is built"):
+        DatasetConfig(per_category=99999999999999999999)
+    with pytest.raises(InputError, match="views.count must be <= 1,000,000.*draws every pose of an object at once"):
+        ViewpointConfig(count=10**9)
+    with pytest.raises(InputError, match="100000 views of 64x64 would hold 8.0 GiB"):  # sampled fine, too many to render
+        RenderSettings(views=ViewpointConfig(count=100_000))
+    with pytest.raises(InputError, match="width and height must be <= 16384"):
+        RenderSettings(width=100000)
+    with pytest.raises(InputError, match="samples per view; Mitsuba traces"):
+        RenderSettings(spp=10**8)
+    with pytest.raises(InputError, match="would hold 7.8 GiB of images.*per object"):
+        RenderSettings(width=2000, height=2000, views=ViewpointConfig(count=100))
+    RenderSettings(width=1024, height=1024, spp=256, views=ViewpointConfig(count=100))  # large, still fine
+    err = _error(capsys, ["dataset", "make", "--out", str(tmp_path / "ds"), "--per_category", "99999999999999999999"])
+    assert "per_category must be in 0..100000" in err and not (tmp_path / "ds").exists()
