@@ -210,6 +210,8 @@ def list_tasks(cfg: DatasetConfig) -> list[ObjectTask]:
             if p.stem in seen:
                 raise InputError(f"two meshes share the model id {p.stem!r}: {seen[p.stem]}", p)
             seen[p.stem] = p
+        if not files:
+            raise InputError(f"no mesh files ({', '.join(MESH_SUFFIXES)}) in this folder or below", root)
         tasks = [ObjectTask(category, p.stem, category, path=str(p)) for p in files]
         return tasks[:n] if n else tasks
     tasks = []

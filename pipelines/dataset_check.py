@@ -2,8 +2,10 @@
 
 :func:`check_dataset` reports problems per object (missing files, wrong keys/dtypes/shapes, NaN,
 implausible occupancy, invalid cameras: rotation not orthonormal, object behind a camera or
-projecting outside the image) and per data-set file; :func:`dataset_info` counts objects per
-category and split and reports image size, views and disk size.
+projecting outside the image; objects ``failures.json`` lists as failed) and per data-set file
+(missing files, split lists naming absent objects, categories without objects);
+:func:`dataset_info` counts objects per category and split and reports image size, views and
+disk size.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import numpy as np
 from core.errors import InputError
 from render import layout
 from render.groundtruth import GROUND_TRUTH_FILES
-from render.layout import DATASET_FILE, METADATA_FILE, SPLITS
+from render.layout import DATASET_FILE, FAILURES_FILE, METADATA_FILE, SPLITS
 
 #: Plausible fraction of inside points among the uniform points of points.npz.
 OCCUPANCY_RANGE = (1e-4, 0.8)
@@ -180,6 +182,13 @@ def check_dataset(root: str | Path, progress: bool = True) -> dict[str, list[str
     report: dict[str, list[str]] = {}
     top = [f"missing {name}" for name in (DATASET_FILE, METADATA_FILE) if not (root / name).is_file()]
     objects = layout.list_objects(root)
+    listed = {p.parent.name for p in root.glob("*/*.lst")}
+    try:
+        listed |= set(layout.read_metadata(root))
+    except InputError as exc:
+        top.append(f"{METADATA_FILE}: {exc.message}")
+    for category in sorted(listed - {c for c, _, _ in objects}):
+        top.append(f"category {category} has no objects")
     for category in sorted({c for c, _, _ in objects}):
         for split in SPLITS:
             lst = root / category / f"{split}.lst"
@@ -189,13 +198,30 @@ def check_dataset(root: str | Path, progress: bool = True) -> dict[str, list[str
             for model_id in layout.read_split(lst):
                 if not (root / category / model_id).is_dir():
                     top.append(f"{category}/{split}.lst lists {model_id}, which has no folder")
+    failed, unreadable = _recorded_failures(root)
+    top += unreadable
     if top:
         report["ROOT"] = top
     for category, model_id, folder in tqdm(objects, unit="object", desc="check", disable=not progress):
         problems = check_object(folder, views, size)
         if problems:
             report[f"{category}/{model_id}"] = problems
+    for key, error in failed:
+        report.setdefault(key, []).append(f"failed to build ({FAILURES_FILE}): {error}")
     return report
+
+
+def _recorded_failures(root: Path) -> tuple[list[tuple[str, str]], list[str]]:
+    """(``category/model_id``, error) of every object ``failures.json`` lists as failed, and the
+    data-set problem of a ``failures.json`` that cannot be read (none when it is absent)."""
+    path = root / FAILURES_FILE
+    if not path.is_file():
+        return [], []
+    try:
+        entries = json.loads(path.read_text(encoding="utf-8"))
+        return [(f"{e['category']}/{e['model_id']}", str(e.get("error", "no error recorded"))) for e in entries], []
+    except (ValueError, UnicodeDecodeError, TypeError, KeyError):
+        return [], [f"{FAILURES_FILE}: unreadable"]
 
 
 def dataset_info(root: str | Path) -> dict[str, Any]:

@@ -179,3 +179,33 @@ def test_huge_numbers_are_refused_with_the_reason(tmp_path, capsys):
     RenderSettings(width=1024, height=1024, spp=256, views=ViewpointConfig(count=100))  # large, still fine
     err = _error(capsys, ["dataset", "make", "--out", str(tmp_path / "ds"), "--per_category", "99999999999999999999"])
     assert "per_category must be in 0..100000" in err and not (tmp_path / "ds").exists()
+
+
+# --- item 17: an empty mesh folder; dataset check of failed objects and empty categories -------
+
+
+def test_empty_mesh_folder_and_dataset_check_of_failures_and_empty_categories(tmp_path, capsys):
+    import trimesh
+
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    err = _error(capsys, ["dataset", "make", "--out", str(tmp_path / "none"), "--meshes", str(empty), *TINY_SET])
+    assert "no mesh files" in err and str(empty) in err and not (tmp_path / "none" / "dataset.json").exists()
+
+    meshes = tmp_path / "things"
+    meshes.mkdir()
+    trimesh.creation.icosphere(subdivisions=2).export(meshes / "ball.ply")
+    (meshes / "broken.obj").write_text("v 0 0 0\nv 1 0 0\nv nan 1 0\nf 1 2 3\n")
+    root = tmp_path / "data"
+    assert main(["dataset", "make", "--out", str(root), "--meshes", str(meshes), *TINY_SET]) == 1
+    capsys.readouterr()
+    (root / "gone").mkdir()  # a category whose every object failed: split lists, no objects
+    for split in layout.SPLITS:
+        (root / "gone" / f"{split}.lst").write_text("")
+    assert main(["dataset", "check", str(root), "--json", str(tmp_path / "problems.json")]) == 1
+    out = capsys.readouterr().out
+    assert "things/broken: failed to build (failures.json):" in out and "NaN" in out
+    assert "ROOT: category gone has no objects" in out and out.strip().endswith(
+        "FAILED: 1 objects with problems, data-set files with problems")
+    report = json.loads((tmp_path / "problems.json").read_text())
+    assert set(report) == {"ROOT", "things/broken"}
