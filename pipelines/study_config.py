@@ -23,6 +23,7 @@ that must share data sets and trained runs say so this way instead of copying th
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -34,6 +35,18 @@ from pipelines.dataset import DatasetConfig
 from pipelines.paper import resolve_paper_tables
 from recon.config import MODEL_NAMES, PRESETS
 from recon.evaluate import EvaluationConfig
+
+
+#: A study's or sweep's name is its folder under ``--out``: one plain path component.
+NAME_PATTERN = re.compile(r"[A-Za-z0-9._-]+")
+
+
+def check_name(name: str, what: str = "name") -> None:
+    """InputError unless ``name`` is one plain folder name ([A-Za-z0-9._-], not "." or ".."): it
+    names a folder under ``--out``, so a path ("../escape", "/tmp/x", "") would write outside it."""
+    require(NAME_PATTERN.fullmatch(name) is not None and name not in (".", ".."),
+            f"{what} {name!r} must be one plain folder name (letters, digits, '.', '_', '-'; not '.' or '..'): "
+            "it names the folder written under --out")
 
 
 @dataclass(frozen=True)
@@ -103,6 +116,7 @@ class StudyConfig:
 
     def __post_init__(self) -> None:
         """Checks that need more than types; InputError names the key."""
+        check_name(self.name)
         require(bool(self.models), "models must name at least one model")
         for model in self.models:
             require(model in MODEL_NAMES, f"unknown model {model!r} in models (choose from {', '.join(MODEL_NAMES)})")

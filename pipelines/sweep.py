@@ -44,7 +44,7 @@ from pipelines.paper import paper_mean, resolve_paper_tables
 from pipelines.provenance import machine_line
 from pipelines.records import category_means, cell_values, cells, load_results, model_label, ordered_models
 from pipelines.study import STALE, plan_study, results_match_plan, run_study
-from pipelines.study_config import StudyConfig, load_study
+from pipelines.study_config import StudyConfig, check_name, load_study
 from recon.records import ALL_VIEWS, Cell
 
 log = logging.getLogger(__name__)
@@ -72,6 +72,9 @@ class SweepVariant:
     seeds (each measured against it), the yardstick of their differences as the sweep's own
     ``noise_variants`` are the baseline's."""
 
+    def __post_init__(self) -> None:
+        check_name(self.name, "variant name")  # a part of its study's folder name
+
 
 @dataclass(frozen=True)
 class SweepConfig:
@@ -93,6 +96,9 @@ class SweepConfig:
     difference from the baseline no larger than the largest of them (same model and column). A
     variant that others are measured ``against`` names its own repeats in its own
     ``noise_variants``."""
+
+    def __post_init__(self) -> None:
+        check_name(self.name)  # its report's folder under --out, and the prefix of its studies' names
 
     def reference(self, variant: SweepVariant) -> str:
         """The name of the variant ``variant`` is compared with ("" for the baseline itself)."""

@@ -209,3 +209,31 @@ def test_empty_mesh_folder_and_dataset_check_of_failures_and_empty_categories(tm
         "FAILED: 1 objects with problems, data-set files with problems")
     report = json.loads((tmp_path / "problems.json").read_text())
     assert set(report) == {"ROOT", "things/broken"}
+
+
+# --- item 11: study and sweep names are one folder -----------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["../escape", "", "..", ".", "/tmp/abs", "a/b"])
+def test_study_names_that_are_paths_are_refused(tmp_path, capsys, name):
+    from test_study import TINY
+
+    path = tmp_path / "s.toml"
+    path.write_text(TINY.replace('name = "tiny"', f"name = {json.dumps(name)}"))
+    err = _error(capsys, ["study", str(path), "--dry-run", "--out", str(tmp_path / "out"), "--cache", str(tmp_path / "c")])
+    assert f"name {name!r} must be one plain folder name" in err and str(path) in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_sweep_names_that_are_paths_are_refused(tmp_path):
+    from pipelines.sweep import load_sweep
+    from test_study import TINY
+
+    (tmp_path / "tiny.toml").write_text(TINY)
+    variants = '[[variants]]\nname = "baseline"\n\n[[variants]]\nname = "{}"\n'
+    for sweep_name, variant, message in (("gap", "../../x", "variant name '../../x' must be one plain folder name"),
+                                         ("../up", "ok", "name '../up' must be one plain folder name")):
+        path = tmp_path / "sweep.toml"
+        path.write_text(f'name = "{sweep_name}"\nstudy = "tiny.toml"\n\n' + variants.format(variant))
+        with pytest.raises(InputError, match=message.replace(".", r"\.")):
+            load_sweep(path)
