@@ -303,20 +303,52 @@ def _number(value: Any) -> float:
         return float("nan")
 
 
-#: Where a study's previous report waits while it runs again: a run that fails leaves no report
-#: that looks current, only ``stale/`` (removed when the new report is written).
+#: Where a study's previous report waits while it runs again: a run that fails before writing its
+#: own results puts it back (:func:`_restore_old_report`); a new report removes it.
 STALE = "stale"
 REPORT_FILES = ("results.json", "report.md", "report.html")
+#: Folders of a report: moved aside and restored with its files, so no old plot or figure stays
+#: beside a new report, nor a new one beside a restored old report.
+REPORT_FOLDERS = ("plots", "figures")
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir():
+        shutil.rmtree(path)
+    elif path.exists():
+        path.unlink()
 
 
 def _set_aside_old_report(folder: Path) -> None:
-    present = [name for name in REPORT_FILES if (folder / name).is_file()]
+    """Move the report in ``folder`` (its files and folders) into ``folder/stale/``. When ``stale/``
+    is there already and no new results.json is (a run stopped before writing one), ``stale/``
+    holds the last report and what lies beside it is that run's partial output: removed."""
+    stale = folder / STALE
+    present = [name for name in REPORT_FILES + REPORT_FOLDERS if (folder / name).exists()]
+    if stale.exists() and not (folder / "results.json").is_file():
+        for name in present:
+            _remove(folder / name)
+        return
     if not present:
         return
-    (folder / STALE).mkdir(parents=True, exist_ok=True)
+    _remove(stale)
+    stale.mkdir(parents=True)
     for name in present:
-        os.replace(folder / name, folder / STALE / name)
-    log.info("the previous report of %s is in %s until this run finishes", folder.name, folder / STALE)
+        os.replace(folder / name, stale / name)
+    log.info("the previous report of %s is in %s until this run finishes", folder.name, stale)
+
+
+def _restore_old_report(folder: Path) -> None:
+    """Put the report of ``stale/`` back (a run failed before writing its own results.json)."""
+    stale = folder / STALE
+    if not stale.is_dir() or (folder / "results.json").is_file():
+        return
+    for name in REPORT_FILES + REPORT_FOLDERS:
+        _remove(folder / name)  # this run's figures, written before it failed
+        if (stale / name).exists():
+            os.replace(stale / name, folder / name)
+    shutil.rmtree(stale, ignore_errors=True)
+    log.warning("this run of %s failed before writing a report; the previous report is back in place", folder.name)
 
 
 #: Stage kinds ``run_study(until=...)`` can stop after.
@@ -332,8 +364,18 @@ def run_study(plan: StudyPlan, workers: int = 2, progress: bool = True, until: s
     """
     if until not in UNTIL_CHOICES:
         raise InputError(f"until must be one of {', '.join(UNTIL_CHOICES)}, got {until!r}")
-    if until == "all":
-        _set_aside_old_report(plan.folder)
+    if until != "all":
+        return _run_stages(plan, workers, progress, until, command)
+    _set_aside_old_report(plan.folder)
+    try:
+        return _run_stages(plan, workers, progress, until, command)
+    except BaseException:
+        _restore_old_report(plan.folder)
+        raise
+
+
+def _run_stages(plan: StudyPlan, workers: int, progress: bool, until: str, command: str) -> dict[str, Any]:
+    """:func:`run_study`'s work, the previous report already set aside when ``until`` is all."""
     cfg = plan.cfg
     data_root = _build_dataset(plan.dataset, cfg.dataset, plan.cache, workers, progress, cfg.executor)
     eval_root = data_root

@@ -237,3 +237,38 @@ def test_sweep_names_that_are_paths_are_refused(tmp_path):
         path.write_text(f'name = "{sweep_name}"\nstudy = "tiny.toml"\n\n' + variants.format(variant))
         with pytest.raises(InputError, match=message.replace(".", r"\.")):
             load_sweep(path)
+
+
+# --- item 12: a failed re-run of a study keeps the previous report ------------------------------
+
+
+def test_a_failed_re_run_restores_the_previous_report(tmp_path, monkeypatch):
+    from pipelines import study as study_mod
+    from pipelines.study import plan_study, run_study
+    from pipelines.study_config import load_study
+    from test_study import TINY
+
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY)
+    plan = plan_study(load_study(path), tmp_path / "out", tmp_path / "cache")
+    folder = plan.folder
+    (folder / "plots").mkdir(parents=True)
+    (folder / "figures").mkdir()
+    old = {"results.json": '{"records": [], "runs": {}}', "report.md": "# old", "report.html": "<p>old",
+           "plots/iou.png": "old plot", "figures/a.png": "old figure"}
+    for name, text in old.items():
+        (folder / name).write_text(text)
+
+    def fails(*args, **kwargs):
+        (folder / "figures").mkdir(exist_ok=True)
+        (folder / "figures" / "new.png").write_text("half a new run")  # written before the failure
+        raise RuntimeError("the data set cannot be built")
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    for broken, error in ((fails, RuntimeError), (interrupted, KeyboardInterrupt)):
+        monkeypatch.setattr(study_mod, "_build_dataset", broken)
+        with pytest.raises(error):
+            run_study(plan, workers=1, progress=False)
+        assert _tree(folder) == {name: text.encode() for name, text in old.items()}  # as it was, no stale/

@@ -274,12 +274,13 @@ def test_refinement_adds_columns_scores_and_a_report_section(finished, tmp_path)
     assert "## Time per object" in report
 
 
-def test_a_failed_run_leaves_no_report_that_looks_current(finished, tmp_path, monkeypatch):
+def test_a_failed_run_puts_the_previous_report_back(finished, tmp_path, monkeypatch):
     import shutil
 
     tmp, plan, _ = finished
     folder = tmp_path / "out" / "tiny"
     shutil.copytree(plan.folder, folder)  # a finished study with its report
+    before = (folder / "results.json").read_bytes()
     again = plan_study(load_study(_write(tmp)), tmp_path / "out", plan.cache)
 
     def broken(*args, **kwargs):
@@ -288,8 +289,8 @@ def test_a_failed_run_leaves_no_report_that_looks_current(finished, tmp_path, mo
     monkeypatch.setattr(study_mod, "collect_records", broken)
     with pytest.raises(RuntimeError):
         run_study(again, workers=1, progress=False)
-    assert not (folder / "report.md").exists() and not (folder / "results.json").exists()
-    assert (folder / "stale" / "report.md").is_file()
+    assert (folder / "results.json").read_bytes() == before and (folder / "report.md").is_file()
+    assert not (folder / "stale").exists()
     monkeypatch.undo()
     run_study(again, workers=1, progress=False)
     assert (folder / "report.md").is_file() and not (folder / "stale").exists()
