@@ -32,7 +32,7 @@ from typing import Any, Callable, Generic, Iterable, Literal, Sequence, TypeVar,
 
 from core.atomic import remove_stale_temporaries, write_json
 from core.errors import InputError
-from core.ray_executor import run_on_ray
+from core.ray_executor import parse_address, probe_address, run_on_ray
 from core.workers import Progress, run_in_workers
 
 S = TypeVar("S")
@@ -82,6 +82,14 @@ class Executor:
         if self.recycle_every < 0:
             raise InputError(f"--recycle-every must be >= 0, got {self.recycle_every}")
         object.__setattr__(self, "address", self.address or None)
+        if self.kind == "ray" and self.address not in (None, "auto"):
+            parse_address(self.address)  # a malformed address fails here, before any output is written
+
+    def check_address(self) -> None:
+        """InputError now, before a command writes anything, when the Ray cluster it is to join
+        answers nothing (a local Ray instance, ``auto`` and local processes: nothing to check)."""
+        if self.kind == "ray" and self.address not in (None, "auto"):
+            probe_address(self.address)
 
     def for_items(self, count: int) -> "Executor":
         """This executor with at most ``count`` workers (``count`` >= 1)."""

@@ -41,17 +41,24 @@ class _Actor:
 
 
 
-def _probe(address: str, timeout_s: float = 5.0) -> None:
+def parse_address(address: str) -> tuple[str, int]:
+    """(host, port) of a Ray cluster address ``HOST:PORT`` or ``ray://HOST:PORT`` (no host: this
+    machine); InputError for anything else (``auto`` is not parsed: Ray finds that cluster)."""
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not port.isdigit() or not 0 < int(port) < 65536 or any(c.isspace() or c == "/" for c in host):
+        raise InputError(f"--ray-address must be auto or HOST:PORT (a port in 1..65535), got {address!r}")
+    return host.strip("[]") or "127.0.0.1", int(port)
+
+
+def probe_address(address: str, timeout_s: float = 5.0) -> None:
     """InputError unless something answers on the host:port of ``address`` (Ray itself would wait
     minutes for an address where nothing listens)."""
     import socket
 
-    host, _, port = address.removeprefix("ray://").rpartition(":")
+    host, port = parse_address(address)
     try:
-        with socket.create_connection((host or "127.0.0.1", int(port)), timeout=timeout_s):
+        with socket.create_connection((host, port), timeout=timeout_s):
             pass
-    except ValueError:
-        raise InputError(f"--ray-address must be auto or HOST:PORT, got {address!r}") from None
     except OSError as exc:
         raise InputError(f"cannot reach the Ray cluster at {address}: nothing answers there ({exc.strerror or exc})") from None
 
@@ -63,7 +70,7 @@ def start_ray(address: str | None, workers: int) -> bool:
     if ray.is_initialized():
         return False
     if address and address != "auto":
-        _probe(address)
+        probe_address(address)
     try:
         if address:
             ray.init(address=address, log_to_driver=False, include_dashboard=False)

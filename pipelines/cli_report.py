@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from core.errors import InputError
@@ -43,7 +44,13 @@ def run(args: argparse.Namespace) -> int:
     if args.summary:
         from pipelines.paper import summary_lines
 
-        print("\n".join(summary_lines([(d.name, load_results(d)) for d in args.study_dirs], paper_tables=tables)))
+        studies = [(d, load_results(d)) for d in args.study_dirs]
+        if tables is None:
+            for d, results in studies:
+                if not results.get("config", {}).get("paper_tables"):
+                    print(f"warning: {d}: the study names no paper tables (paper_tables), so the summary leaves it "
+                          "out; --paper TABLE,... sets tables for every study", file=sys.stderr)
+        print("\n".join(summary_lines([(d.name, results) for d, results in studies], paper_tables=tables)))
         return 0
     if args.differences:
         print("\n".join(differences_lines(args.study_dirs, args.without, args.metric)))

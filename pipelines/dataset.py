@@ -297,6 +297,7 @@ def make_dataset(cfg: DatasetConfig, root: str | Path, workers: int = 1, progres
     root = Path(root)
     executor = as_executor(executor, workers, ray_address)
     tasks = list_tasks(cfg)
+    executor.check_address()  # an unreachable Ray cluster fails before dataset.json is written
     with output_lock(root, "dataset make"):
         ident = _claim_root(cfg, root)
         batch = build_objects(cfg, root, tasks, executor, progress)

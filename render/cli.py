@@ -49,6 +49,7 @@ def run(args: argparse.Namespace) -> int:
     executor = executor_from_args(args)
     out: Path = args.out
     check_outputs(datasets={"--out": out})
+    executor.check_address()  # an unreachable Ray cluster fails before anything is written
     sources = find_meshes(args.inputs)
     if not sources:
         raise InputError("no mesh files found (" + ", ".join(str(i) for i in args.inputs) + ")")

@@ -272,3 +272,33 @@ def test_a_failed_re_run_restores_the_previous_report(tmp_path, monkeypatch):
         with pytest.raises(error):
             run_study(plan, workers=1, progress=False)
         assert _tree(folder) == {name: text.encode() for name, text in old.items()}  # as it was, no stale/
+
+
+# --- item 21: a bad Ray address writes nothing; report --summary names what it leaves out -------
+
+
+def test_a_bad_ray_address_fails_before_anything_is_written(tmp_path, capsys):
+    with socket.socket() as s:  # a port where nothing listens
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    base = ["dataset", "make", "--per-category", "1", "--categories", "car", "--executor", "ray"]
+    for address, message in (("nonsense", "--ray-address must be auto or HOST:PORT"),
+                             ("host:99999", "--ray-address must be auto or HOST:PORT"),
+                             (f"127.0.0.1:{port}", "nothing answers there")):
+        out = tmp_path / f"ds-{len(address)}"
+        assert message in _error(capsys, base + ["--out", str(out), "--ray-address", address])
+        assert not (out / "dataset.json").exists(), address
+    mesh = write_meshes(tmp_path / "in")["box"]
+    out = tmp_path / "r"
+    err = _error(capsys, ["render", str(mesh), "--out", str(out), "--executor", "ray", "--ray-address",
+                          f"127.0.0.1:{port}", *SMALL_ARGS])
+    assert "nothing answers there" in err and not (out / "render.json").exists()
+
+
+def test_report_summary_says_which_study_it_leaves_out(tmp_path, capsys):
+    study = tmp_path / "no-tables"
+    study.mkdir()
+    (study / "results.json").write_text(json.dumps({"records": [], "runs": {}, "config": {"paper_tables": []}}))
+    assert main(["report", str(study), "--summary"]) == 0
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"warning: {study}: the study names no paper tables" in err
