@@ -11,7 +11,6 @@ summarizes one.  See docs/conventions.md, "Object folders and data sets".
 
 from __future__ import annotations
 
-import json
 import logging
 import time
 import zlib
@@ -23,10 +22,11 @@ from typing import Any, Callable, Literal
 import numpy as np
 import yaml
 
-from core.atomic import atomic_dir, output_lock, write_json, write_text
+from core.atomic import atomic_dir, output_lock, write_text
 from core.batch import Bar, BatchResult, Executor, ObjectRecord, Outcome, Work, as_executor, run_batch
 from core.configs import apply_overrides, config_id, require, to_dict
 from core.errors import InputError
+from core.outputs import claim_root
 from render import layout
 from render.groundtruth import GROUND_TRUTH_FILES, GroundTruthConfig, ground_truth_normalized, write_ground_truth
 from render.layout import DATASET_FILE, METADATA_FILE, SPLITS
@@ -37,6 +37,10 @@ from render.viewpoints import ViewpointConfig
 from render.writer import write_render_outputs
 
 log = logging.getLogger(__name__)
+
+
+#: Most objects per category (ShapeNet's largest category holds fewer than 10,000 models).
+MAX_PER_CATEGORY = 100_000
 
 
 @dataclass(frozen=True)
@@ -67,7 +71,9 @@ class DatasetConfig:
     def __post_init__(self) -> None:
         """InputError naming the setting when no data set can be built with these values (the
         render settings check their own; :func:`require_source` checks the source itself)."""
-        require(self.per_category >= 0, f"per_category must be >= 0, got {self.per_category}")
+        require(0 <= self.per_category <= MAX_PER_CATEGORY,
+                f"per_category must be in 0..{MAX_PER_CATEGORY} (0: every model found; no ShapeNet category holds "
+                f"10,000), got {self.per_category}: the objects are listed before the first is built")
         r = self.render
         require(r.views.count >= 1 and min(r.width, r.height) >= 8,
                 f"need render.views.count >= 1 and render.width, render.height >= 8; "
@@ -204,6 +210,8 @@ def list_tasks(cfg: DatasetConfig) -> list[ObjectTask]:
             if p.stem in seen:
                 raise InputError(f"two meshes share the model id {p.stem!r}: {seen[p.stem]}", p)
             seen[p.stem] = p
+        if not files:
+            raise InputError(f"no mesh files ({', '.join(MESH_SUFFIXES)}) in this folder or below", root)
         tasks = [ObjectTask(category, p.stem, category, path=str(p)) for p in files]
         return tasks[:n] if n else tasks
     tasks = []
@@ -289,6 +297,7 @@ def make_dataset(cfg: DatasetConfig, root: str | Path, workers: int = 1, progres
     root = Path(root)
     executor = as_executor(executor, workers, ray_address)
     tasks = list_tasks(cfg)
+    executor.check_address()  # an unreachable Ray cluster fails before dataset.json is written
     with output_lock(root, "dataset make"):
         ident = _claim_root(cfg, root)
         batch = build_objects(cfg, root, tasks, executor, progress)
@@ -297,14 +306,10 @@ def make_dataset(cfg: DatasetConfig, root: str | Path, workers: int = 1, progres
 
 
 def _claim_root(cfg: DatasetConfig, root: Path) -> str:
-    """Write ``dataset.json`` of ``cfg`` at ``root`` (InputError when it holds another data set); its id."""
+    """Write ``dataset.json`` of ``cfg`` at ``root``; its id. InputError, naming the settings that
+    differ, when ``root`` holds another data set."""
     ident = dataset_id(cfg)
-    meta_path = root / DATASET_FILE
-    if meta_path.is_file():
-        old = json.loads(meta_path.read_text()).get("id")
-        if old != ident:
-            raise InputError(f"folder holds another data set (id {old}, this config {ident}); choose another --out", root)
-    write_json(meta_path, {"id": ident, "generator": GENERATOR_VERSION, "config": to_dict(cfg)})
+    claim_root(root, DATASET_FILE, {"id": ident, "generator": GENERATOR_VERSION, "config": to_dict(cfg)}, "data set")
     return ident
 
 

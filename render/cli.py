@@ -1,9 +1,10 @@
 """``3d43d render INPUT... --out DIR``: posed multi-view renderings in the OccNet layout.
 
-Resumable (complete objects are skipped; each object is written atomically), robust to bad meshes
-(one-line error, listed in ``<out>/failures.json``, exit status 1) and parallel (``--workers N``
-local processes, each recycled after ``--recycle-every`` objects so memory stays bounded, or Ray
-actors). The work itself is :func:`render.objects.render_meshes`.
+Resumable (complete objects are skipped; each object is written atomically; other settings into
+the same ``--out`` are refused, naming the settings that differ: ``<out>/render.json``), robust
+to bad meshes (one-line error, listed in ``<out>/failures.json``, exit status 1) and parallel
+(``--workers N`` local processes, each recycled after ``--recycle-every`` objects so memory stays
+bounded, or Ray actors). The work itself is :func:`render.objects.render_meshes`.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from core import configs
 from core.atomic import output_lock
 from core.batch import add_executor_arguments, executor_from_args
 from core.errors import InputError
+from core.outputs import check_outputs
 from render import layout, variant
 from render.meshes import find_meshes
 from render.objects import render_meshes
@@ -46,8 +48,8 @@ def run(args: argparse.Namespace) -> int:
     variant.configure(cfg.variant or None)
     executor = executor_from_args(args)
     out: Path = args.out
-    if out.exists() and not out.is_dir():
-        raise InputError("--out must be a folder (the data set root), this is a file", out)
+    check_outputs(datasets={"--out": out})
+    executor.check_address()  # an unreachable Ray cluster fails before anything is written
     sources = find_meshes(args.inputs)
     if not sources:
         raise InputError("no mesh files found (" + ", ".join(str(i) for i in args.inputs) + ")")
