@@ -19,14 +19,16 @@ with ``--depths D1.npz ...``, key ``depth``, z-depth) with Mitsuba's differentia
 (render/refine.py; ``--refine.iterations``, ``--refine.lr``, ...), and ``--refine-poses`` also
 corrects the cameras (written beside the mesh as ``<mesh>.cameras.json``). Masks for refinement
 come from ``--masks``, the images' alpha channel, or ``--mask-background R,G,B`` (the colour behind
-the object in the photos).
+the object in the photos; ``--mask-background-tolerance`` how far a background pixel may be from it).
 
 ``T`` maps the *normalized object frame* (the object centred at the origin, its largest
 bounding-box edge 1, up = +y) to the camera. Views are matched to the images by file name when
 every image's name appears among the views' ``file`` entries, otherwise by order. Images of any
-size are resized to the run's input size with ``K`` scaled accordingly. Background: with
-``--masks`` (255 = object) or an alpha channel, the background is replaced by ``--background``
-(the renderer's white by default); otherwise the images are used as they are.
+size are resized to the run's input size with ``K`` scaled accordingly; they are read upright
+(their EXIF orientation applied) by render/images.py, so ``K`` and ``image_size`` are of the
+upright images. Background: with ``--masks`` (object bright: 0/255, 0/1, 16-bit) or an alpha
+channel, the background is replaced by ``--background`` (the renderer's white by default);
+otherwise the images are used as they are.
 """
 
 from __future__ import annotations
@@ -45,8 +47,10 @@ from core.atomic import atomic_path, write_json
 from core.devices import resolve_device
 from core.errors import InputError
 from render import cameras
+from render.images import (TURNED_HINT, add_keying_arguments, keying_from_args, parse_colour, read_mask, read_rgb,
+                           warn_if_empty)
 from render.observations import (MASK_HINT, ObservedViews, camera_arrays, check_camera_sees_object, check_cameras,
-                                 mask_from_image, parse_colour, read_camera_json, read_depth, read_image, views_json)
+                                 image_mask, read_camera_json, read_depth, views_json)
 from render.refine import RefineConfig, refine_with_progress
 
 if TYPE_CHECKING:  # torch (and the modules that import it) only inside the functions: --help and errors stay fast
@@ -62,7 +66,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("images", nargs="+", metavar="IMAGE", help="input images (PNG/JPEG, RGB or RGBA)")
     parser.add_argument("--cameras", required=True, metavar="JSON", help="camera file (format: see the module doc)")
     parser.add_argument("-o", "--output", required=True, metavar="MESH", help="output mesh (.ply, .obj, .off, .stl)")
-    parser.add_argument("--masks", nargs="+", metavar="MASK", help="object masks, one per image (255 = object)")
+    parser.add_argument("--masks", nargs="+", metavar="MASK",
+                        help="object masks, one per image (object bright: 0/255 or 0/1)")
     parser.add_argument("--background", default="1,1,1", metavar="R,G,B",
                         help="colour in [0, 1] put behind the masked object (default: white, as rendered)")
     parser.add_argument("--checkpoint", choices=("best", "last"), default="best", help="checkpoint (default: best)")
@@ -70,8 +75,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--refine", action="store_true",
                         help="refine the mesh against the images' silhouettes with Mitsuba's differentiable renderer")
     parser.add_argument("--refine-poses", action="store_true", help="with --refine: also correct the cameras (view 0 is the reference)")
-    parser.add_argument("--mask-background", metavar="R,G,B",
-                        help="for --refine without masks or alpha: the photos' background colour in [0, 1]")
+    add_keying_arguments(parser, "for --refine without masks or alpha: the photos' background colour in [0, 1]")
     parser.add_argument("--depths", nargs="+", metavar="DEPTH",
                         help="for --refine: z-depth per image (.npz, key 'depth', 0 = none), e.g. from an RGB-D camera")
     add_config_arguments(parser, ExtractionConfig, prefix="extraction.")
@@ -98,39 +102,33 @@ def read_camera_file(path: Path, images: list[Path]) -> tuple[np.ndarray, np.nda
     return camera_arrays(meta, views, path)
 
 
-def read_input_image(path: Path, mask_path: Path | None, background: np.ndarray, size: int) -> tuple[torch.Tensor, tuple[int, int]]:
-    """(3, size, size) float in [0, 1] and the original (W, H); the background replaced when masked."""
+def read_input_image(path: Path, mask_path: Path | None, background: np.ndarray,
+                     size: int) -> tuple[torch.Tensor, tuple[int, int], np.ndarray | None]:
+    """(3, size, size) float in [0, 1], the original (W, H), and the object mask (H, W) it was masked
+    by (the mask file, else the image's alpha; None: neither), the background replaced when masked."""
     from PIL import Image
 
-    def load(p: Path, mode: str) -> Image.Image:
-        try:
-            with Image.open(p) as im:
-                im.load()
-                return im.convert(mode)
-        except FileNotFoundError:
-            raise InputError("no such image", p) from None
-        except Exception as exc:  # noqa: BLE001 - PIL raises many kinds
-            raise InputError(f"unreadable image: {exc}", p) from None
-
-    rgba = load(path, "RGBA")
-    rgb = np.asarray(rgba, np.float32)[..., :3] / 255.0
-    alpha = np.asarray(rgba, np.float32)[..., 3:] / 255.0
+    rgb, mask = read_rgb(path)
+    height, width = rgb.shape[:2]
     if mask_path is not None:
-        mask = load(mask_path, "L")
-        if mask.size != rgba.size:
-            raise InputError(f"mask is {mask.size[0]}x{mask.size[1]}, its image {rgba.size[0]}x{rgba.size[1]}", mask_path)
-        alpha = np.asarray(mask, np.float32)[..., None] / 255.0
-    rgb = alpha * rgb + (1.0 - alpha) * background
+        mask = read_mask(mask_path, path.name)
+        if mask.shape != rgb.shape[:2]:
+            raise InputError(f"mask is {mask.shape[1]}x{mask.shape[0]}, its image {width}x{height}", mask_path)
+    elif mask is not None:
+        warn_if_empty(mask, path.name, path)
+    if mask is not None:
+        rgb = mask[..., None] * rgb + (1.0 - mask[..., None]) * background
     resized = Image.fromarray((255 * rgb + 0.5).astype(np.uint8)).resize((size, size), Image.Resampling.BILINEAR)
     import torch
 
-    return torch.from_numpy(np.asarray(resized, np.float32) / 255.0).permute(2, 0, 1), rgba.size
+    return torch.from_numpy(np.asarray(resized, np.float32) / 255.0).permute(2, 0, 1), (width, height), mask
 
 
 def load_inputs(args: argparse.Namespace, size: int, native: list | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """images (V, 3, size, size), K (V, 3, 3) at ``size``, T (V, 3, 4) from the command line.
 
-    ``native``: when a list, receives (K at the image's own size, T, (W, H)) per image (refinement).
+    ``native``: when a list, receives (K at the image's own size, T, (W, H), the mask or None) per
+    image (refinement).
     """
     images = [Path(p) for p in args.images]
     masks = [Path(p) for p in args.masks] if args.masks else [None] * len(images)
@@ -141,13 +139,16 @@ def load_inputs(args: argparse.Namespace, size: int, native: list | None = None)
     K, T, camera_size = read_camera_file(camera_file, images)
     tensors, Ks = [], []
     for image, mask, K_i, T_i in zip(images, masks, K, T):
-        tensor, original = read_input_image(image, mask, background, size)
+        tensor, original, used_mask = read_input_image(image, mask, background, size)
         K_i = K_i.copy()
+        if camera_size is not None and camera_size == original[::-1] != original:
+            raise InputError(f"{image.name} is {original[0]}x{original[1]}, the cameras' image_size "
+                             f"{camera_size[0]}x{camera_size[1]}: {TURNED_HINT}", camera_file)
         if camera_size is not None and camera_size != original:  # K given for another resolution
             K_i = cameras.resize_intrinsics(K_i, camera_size, original)
         check_camera_sees_object(K_i, T_i, original, image.name, camera_file)
         if native is not None:
-            native.append((K_i, T_i, original))
+            native.append((K_i, T_i, original, used_mask if args.refine else None))  # masks kept only to refine
         tensors.append(tensor)
         Ks.append(cameras.resize_intrinsics(K_i, original, (size, size)))
     import torch
@@ -209,15 +210,17 @@ def refine_config(args: argparse.Namespace):
 
 def observed_views(args: argparse.Namespace, native: list):
     """The evidence refinement compares against: each image's mask (and depth) with its camera."""
-    background = parse_colour(args.mask_background, "--mask-background")
+    keying = keying_from_args(args)
     if args.depths and len(args.depths) != len(args.images):
         raise InputError(f"{len(args.images)} images but {len(args.depths)} depth files")
     masks, depths = [], []
     for k, image in enumerate(args.images):
-        mask = (read_image(Path(args.masks[k]), "mask") if args.masks
-                else mask_from_image(read_image(Path(image), "image"), background))
+        mask = native[k][3]  # the mask file or the alpha the input was masked by
         if mask is None:
-            raise InputError(f"--refine needs masks: the image has no alpha channel ({MASK_HINT})", image)
+            mask = image_mask(Path(image), Path(image).name, keying)
+        if mask is None:
+            raise InputError(f"--refine needs masks: the image has no alpha channel (or an opaque one) ({MASK_HINT})",
+                             image)
         masks.append(mask)
         if args.depths:
             depths.append(read_depth(Path(args.depths[k]), mask.shape))

@@ -11,6 +11,8 @@
   image's alpha channel, or pixels that differ from a given background colour.  A view may give
   its depth as ``depth_path`` (``.npz`` with key ``depth``, z-depth, 0 = none).
 
+Images and masks are read by :mod:`render.images` (EXIF orientation, bit depths, 0/1 masks, keying).
+
 Bad input raises :class:`InputError` naming the file: missing masks (with how to give them), a
 camera/image count mismatch, non-finite or wrongly shaped cameras, a camera that does not see the
 object region.
@@ -27,6 +29,7 @@ import numpy as np
 from core.checks import check_shape
 from core.errors import InputError
 from render import cameras, layout
+from render.images import TURNED_HINT, MaskKeying, read_mask, read_rgb, warn_if_empty
 
 #: How to give masks, said by every error about missing masks.
 MASK_HINT = ("give masks with --masks M1.png ..., a 'mask_path' per view in the camera file, images with an "
@@ -128,23 +131,6 @@ def check_camera_sees_object(K: np.ndarray, T: np.ndarray, size: tuple[int, int]
 # ---------------------------------------------------------------------------------------------
 
 
-def read_image(path: Path, mode: str) -> np.ndarray:
-    from PIL import Image
-
-    try:
-        with Image.open(path) as im:
-            im.load()
-            if mode == "mask":
-                return np.asarray(im.convert("L"), np.float32) / 255.0
-            has_alpha = im.mode in ("RGBA", "LA") or (im.mode == "P" and "transparency" in im.info)
-            rgba = np.asarray(im.convert("RGBA"), np.float32) / 255.0
-            return rgba if has_alpha else rgba[..., :3]
-    except FileNotFoundError:
-        raise InputError("no such image", path) from None
-    except Exception as exc:  # noqa: BLE001 - PIL raises many kinds
-        raise InputError(f"unreadable image: {exc}", path) from None
-
-
 def read_depth(path: Path, shape: tuple[int, int]) -> np.ndarray:
     try:
         with np.load(path) as f:
@@ -160,27 +146,14 @@ def read_depth(path: Path, shape: tuple[int, int]) -> np.ndarray:
     return depth
 
 
-def parse_colour(text: str | None, flag: str) -> np.ndarray | None:
-    """The colour ``"R,G,B"`` (each in [0, 1]) given with ``flag``, as (3,) float64; None for None."""
-    if text is None:
-        return None
-    try:
-        colour = np.array([float(c) for c in text.split(",")], np.float64)
-    except ValueError:
-        colour = np.zeros(0)
-    if colour.shape != (3,) or not ((0 <= colour) & (colour <= 1)).all():
-        raise InputError(f"{flag} must be R,G,B in [0, 1], got {text!r}")
-    return colour
-
-
-def mask_from_image(image: np.ndarray, background: np.ndarray | None, tolerance: float = 0.02) -> np.ndarray | None:
-    """Object mask (H, W) float32 of an image (H, W, 3|4) in [0, 1]: its alpha, else pixels farther
-    than ``tolerance`` from the ``background`` colour (3,), else None."""
-    if image.shape[-1] == 4:
-        return np.ascontiguousarray(image[..., 3])
-    if background is not None:
-        return (np.abs(image[..., :3] - background).max(axis=-1) > tolerance).astype(np.float32)
-    return None
+def image_mask(path: Path, view: str, keying: MaskKeying | None) -> np.ndarray | None:
+    """The object mask (H, W) of the image at ``path``: its alpha, else the pixels ``keying`` keys
+    (:class:`render.images.MaskKeying`), else None; warns when it is empty, naming ``view``."""
+    rgb, alpha = read_rgb(path)
+    mask = alpha if alpha is not None else None if keying is None else keying.mask(rgb)
+    if mask is not None:
+        warn_if_empty(mask, view, path)
+    return mask
 
 
 def read_object_views(folder: str | Path, view_ids: list[int] | None = None, depth: bool = True) -> ObservedViews:
@@ -198,7 +171,7 @@ def read_object_views(folder: str | Path, view_ids: list[int] | None = None, dep
         paths = layout.view_paths(folder, v)
         if not paths["mask"].is_file():
             raise InputError(f"no mask file for view {v} ({MASK_HINT})", paths["mask"])
-        masks.append(read_image(paths["mask"], "mask"))
+        masks.append(read_mask(paths["mask"], f"view {v}"))
         if depth and paths["depth"].is_file():
             depths.append(read_depth(paths["depth"], masks[-1].shape))
     sizes = {m.shape for m in masks}
@@ -253,7 +226,7 @@ def camera_arrays(meta: dict, views: list[dict], path: Path) -> tuple[np.ndarray
 
 
 def read_camera_views(path: str | Path, masks: list[str | Path] | None = None,
-                      background: np.ndarray | None = None, depth: bool = True) -> ObservedViews:
+                      keying: MaskKeying | None = None, depth: bool = True) -> ObservedViews:
     """Views of a camera file whose views name their images (``file``), masks as the module says."""
     path = Path(path)
     K, T, size = _cameras_from_json(path)
@@ -264,18 +237,20 @@ def read_camera_views(path: str | Path, masks: list[str | Path] | None = None,
     for k, entry in enumerate(entries):
         image_path = path.parent / str(entry.get("file", ""))
         if masks is not None:
-            mask = read_image(Path(masks[k]), "mask")
+            mask = read_mask(Path(masks[k]), f"view {k}")
         elif entry.get("mask_path"):
-            mask = read_image(path.parent / str(entry["mask_path"]), "mask")
+            mask = read_mask(path.parent / str(entry["mask_path"]), f"view {k}")
         else:
             if not entry.get("file"):
                 raise InputError(f"view {k} has neither 'file' nor 'mask_path' ({MASK_HINT})", path)
-            mask = mask_from_image(read_image(image_path, "image"), background)
+            mask = image_mask(image_path, f"view {k}", keying)
             if mask is None:
-                raise InputError(f"no mask for view {k}: the image has no alpha channel ({MASK_HINT})", image_path)
+                raise InputError(f"no mask for view {k}: the image has no alpha channel (or an opaque one) "
+                                 f"({MASK_HINT})", image_path)
         if size is not None and (mask.shape[1], mask.shape[0]) != size:
+            turned = f" ({TURNED_HINT})" if mask.shape == size else ""
             raise InputError(f"view {k}: mask/image is {mask.shape[1]}x{mask.shape[0]}, image_size says "
-                             f"{size[0]}x{size[1]}", path)
+                             f"{size[0]}x{size[1]}{turned}", path)
         mask_list.append(mask)
         names.append(Path(str(entry.get("file") or entry.get("mask_path"))).name)
         if depth and entry.get("depth_path"):
@@ -289,7 +264,7 @@ def read_camera_views(path: str | Path, masks: list[str | Path] | None = None,
     return views
 
 
-def read_views(source: str | Path, masks: list[str | Path] | None = None, background: np.ndarray | None = None,
+def read_views(source: str | Path, masks: list[str | Path] | None = None, keying: MaskKeying | None = None,
                depth: bool = True) -> ObservedViews:
     """An object folder or a camera file (``*.json``), see :func:`read_object_views` / :func:`read_camera_views`."""
     source = Path(source)
@@ -298,7 +273,7 @@ def read_views(source: str | Path, masks: list[str | Path] | None = None, backgr
             raise InputError("--masks goes with a camera file, not an object folder (which has mask/)", source)
         return read_object_views(source, depth=depth)
     if source.suffix.lower() == ".json":
-        return read_camera_views(source, masks, background, depth)
+        return read_camera_views(source, masks, keying, depth)
     if not source.exists():
         raise InputError("no such object folder or camera file", source)
     raise InputError("--views must be an object folder or a cameras.json file", source)

@@ -1,0 +1,201 @@
+"""Issue 40, items 6, 13, 14, 15 (results/TOML), 18: users' images read right, and bad input as one line.
+
+Users' images (render/images.py): EXIF orientation, 16-bit greyscale, 0/1 masks, empty masks,
+CMYK and paletted files, and the background keying of JPEG photos.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+
+import numpy as np
+import pytest
+import trimesh
+from PIL import Image
+
+from core.errors import InputError
+from helpers_refine import procedural
+from pipelines.cli import main
+from render.images import MaskKeying, read_mask, read_rgb
+from render.observations import read_views
+
+SIZE = 64
+WHITE = (1.0, 1.0, 1.0)
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    """A procedural chair rendered by ``3d43d render`` (RGB over white, 3 views at 64 px): its folder
+    (img/, exact pixel-centre mask/, cameras.json) and its mesh."""
+    tmp = tmp_path_factory.mktemp("faults_images")
+    procedural("chair", 0).export(tmp / "chair.ply")
+    assert main(["render", str(tmp / "chair.ply"), "--out", str(tmp / "out"), "--width", str(SIZE), "--height",
+                 str(SIZE), "--spp", "4", "--views.kind", "sphere", "--views.count", "3", "--views.distance", "1.8"]) == 0
+    return tmp / "out" / "meshes" / "chair", tmp / "chair.ply"
+
+
+def exact_masks(folder) -> np.ndarray:
+    return np.stack([np.asarray(Image.open(p)) > 127 for p in sorted((folder / "mask").glob("*.png"))])
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    a, b = a > 0.5, b > 0.5
+    return float((a & b).sum() / max((a | b).sum(), 1))
+
+
+def camera_file(folder, out, entries: list[dict]) -> str:
+    """A copy of ``folder``'s cameras.json at ``out/cameras.json`` naming its images by absolute path,
+    whose views get ``entries`` merged in."""
+    meta = json.loads((folder / "cameras.json").read_text())
+    meta["views"] = [{**view, "file": str(folder / view["file"]), **entry} for view, entry in zip(meta["views"], entries)]
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "cameras.json").write_text(json.dumps(meta))
+    return str(out / "cameras.json")
+
+
+def save_jpeg(image: Image.Image, path, orientation: int = 1, mode: str = "RGB") -> None:
+    """``image`` as a quality-90 JPEG; orientation 6: stored turned 90° anticlockwise, shown upright."""
+    stored = image.transpose(Image.Transpose.ROTATE_90) if orientation == 6 else image
+    exif = Image.Exif()
+    exif[0x0112] = orientation
+    stored.convert(mode).save(path, quality=90, exif=exif)
+
+
+def one_line_error(argv, capsys) -> str:
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
+    return err
+
+
+# ---------------------------------------------------------------------------------------------
+# Item 6: users' images
+# ---------------------------------------------------------------------------------------------
+
+
+def test_orientation_6_jpegs_are_read_upright(scene, tmp_path, capsys):
+    folder, mesh = scene
+    entries = []
+    for k, image in enumerate(sorted((folder / "img").glob("*.png"))):
+        save_jpeg(Image.open(image), tmp_path / f"{k}.jpg", orientation=6)
+        entries.append({"file": str(tmp_path / f"{k}.jpg")})
+    cams = camera_file(folder, tmp_path, entries)
+    assert main(["score", str(mesh), "--views", cams, "--mask-background", "1,1,1", "--json", str(tmp_path / "s.json")]) == 0
+    assert json.loads((tmp_path / "s.json").read_text())["mask_iou"] > 0.8  # sideways: about 0.3
+    # a mask file with an EXIF orientation is turned upright too
+    exact = exact_masks(folder)[0]
+    sideways = Image.fromarray((255 * exact).astype(np.uint8)).transpose(Image.Transpose.ROTATE_90)
+    exif = Image.Exif()
+    exif[0x0112] = 6
+    sideways.save(tmp_path / "mask.png", exif=exif)
+    assert np.array_equal(read_mask(tmp_path / "mask.png", "view 0") > 0.5, exact)
+
+
+def test_16_bit_greyscale_reads_to_its_values(scene, tmp_path):
+    folder, mesh = scene
+    entries = []
+    for k, image in enumerate(sorted((folder / "img").glob("*.png"))):
+        grey = np.asarray(Image.open(image).convert("L")).astype(np.uint16) * 257  # 8 -> 16 bits: 255 -> 65535
+        Image.fromarray(grey).save(tmp_path / f"{k}.png")  # I;16
+        entries.append({"file": str(tmp_path / f"{k}.png")})
+    cams = camera_file(folder, tmp_path / "cams", entries)
+    # read through 8 bits, every pixel above 255 of 65535 turned white: the keyed masks were empty
+    assert main(["score", str(mesh), "--views", cams, "--mask-background", "1,1,1", "--json", str(tmp_path / "s.json")]) == 0
+    assert json.loads((tmp_path / "s.json").read_text())["mask_iou"] > 0.9
+    ramp = np.array([[0, 1000, 32768, 65535]], np.uint16)
+    Image.fromarray(ramp).save(tmp_path / "ramp.png")
+    rgb, alpha = read_rgb(tmp_path / "ramp.png")
+    assert alpha is None and rgb.shape == (1, 4, 3)
+    assert np.allclose(rgb[..., 0], ramp / 65535.0) and np.allclose(rgb[..., 2], ramp / 65535.0)
+    assert np.allclose(read_mask(tmp_path / "ramp.png", "view 0"), ramp / 65535.0)
+
+
+def test_masks_stored_as_0_1_read_as_0_255(scene, tmp_path):
+    folder, _ = scene
+    exact = exact_masks(folder)
+    for k, mask in enumerate(exact):
+        Image.fromarray(mask.astype(np.uint8)).save(tmp_path / f"{k}.01.png")
+        Image.fromarray(255 * mask.astype(np.uint8)).save(tmp_path / f"{k}.255.png")
+    ones = read_views(folder / "cameras.json", masks=[tmp_path / f"{k}.01.png" for k in range(len(exact))])
+    full = read_views(folder / "cameras.json", masks=[tmp_path / f"{k}.255.png" for k in range(len(exact))])
+    assert np.array_equal(ones.masks, full.masks) and np.array_equal(full.masks > 0.5, exact)
+
+
+def test_an_all_black_mask_warns_naming_the_view(scene, tmp_path, caplog):
+    folder, _ = scene
+    exact = exact_masks(folder)
+    paths = []
+    for k, mask in enumerate(exact):
+        Image.fromarray(255 * mask.astype(np.uint8) * (k != 1)).save(tmp_path / f"{k}.png")
+        paths.append(tmp_path / f"{k}.png")
+    with caplog.at_level(logging.WARNING):
+        views = read_views(folder / "cameras.json", masks=paths)
+    assert not views.masks[1].any()  # read: a view may miss the object, but said
+    warned = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warned) == 1 and "view 1" in warned[0] and "1.png" in warned[0] and "empty" in warned[0]
+
+
+def test_cmyk_and_paletted_images_read_to_the_same_rgb(tmp_path):
+    rng = np.random.default_rng(0)
+    colours = rng.integers(0, 256, (6, 3), dtype=np.uint8)
+    rgb = colours[rng.integers(0, 6, (12, 20))]  # few colours: the palette holds them exactly
+    Image.fromarray(rgb).save(tmp_path / "rgb.png")
+    Image.fromarray(rgb).quantize(colors=6, method=Image.Quantize.MAXCOVERAGE).save(tmp_path / "p.png")
+    Image.fromarray(rgb).convert("CMYK").save(tmp_path / "cmyk.tiff")
+    want, _ = read_rgb(tmp_path / "rgb.png")
+    for name in ("p.png", "cmyk.tiff"):
+        got, alpha = read_rgb(tmp_path / name)
+        assert alpha is None and got.shape == want.shape and np.abs(got - want).max() <= 1 / 255 + 1e-6, name
+    # transparency: a paletted image's transparent index and an RGBA file's alpha alike
+    rgba = np.concatenate([rgb, np.where(rgb[..., :1] > 128, 255, 0).astype(np.uint8)], axis=-1)
+    Image.fromarray(rgba).save(tmp_path / "rgba.png")
+    paletted = Image.fromarray(rgb).quantize(colors=6, method=Image.Quantize.MAXCOVERAGE)
+    paletted.info["transparency"] = int(np.asarray(paletted)[0, 0])
+    paletted.save(tmp_path / "pt.png", transparency=paletted.info["transparency"])
+    _, alpha = read_rgb(tmp_path / "pt.png")
+    assert alpha is not None and set(np.unique(alpha)) <= {0.0, 1.0} and alpha[0, 0] == 0.0
+    _, alpha = read_rgb(tmp_path / "rgba.png")
+    assert np.array_equal(alpha, rgba[..., 3] / 255.0)
+    Image.fromarray(np.dstack([rgb, np.full(rgb.shape[:2], 255, np.uint8)])).save(tmp_path / "opaque.png")
+    assert read_rgb(tmp_path / "opaque.png")[1] is None  # opaque everywhere: says nothing about the object
+
+
+def test_jpeg_keying_with_the_default_tolerance_beats_0_02(scene, tmp_path, capsys):
+    folder, mesh = scene
+    exact = exact_masks(folder)
+    for mode in ("RGB", "CMYK"):
+        entries = []
+        for k, image in enumerate(sorted((folder / "img").glob("*.png"))):
+            save_jpeg(Image.open(image), tmp_path / f"{mode}{k}.jpg", mode=mode)
+            entries.append({"file": str(tmp_path / f"{mode}{k}.jpg")})
+        cams = camera_file(folder, tmp_path / mode, entries)
+        keyed = {t: read_views(cams, keying=MaskKeying(WHITE, t)).masks for t in (0.02, MaskKeying.tolerance)}
+        old, new = (np.mean([iou(m, e) for m, e in zip(keyed[t], exact)]) for t in (0.02, MaskKeying.tolerance))
+        assert new > old + 0.05 and new > 0.9, (mode, old, new)
+    # the flag sets it
+    argv = ["score", str(mesh), "--views", cams, "--mask-background", "1,1,1", "--json", str(tmp_path / "s.json")]
+    assert main(argv + ["--mask-background-tolerance", "0.02"]) == 0
+    low = json.loads((tmp_path / "s.json").read_text())["mask_iou"]
+    assert main(argv) == 0
+    assert json.loads((tmp_path / "s.json").read_text())["mask_iou"] > low + 0.05
+    assert "--mask-background-tolerance must be in [0, 1)" in one_line_error(argv + ["--mask-background-tolerance",
+                                                                                    "1.5"], capsys)
+
+
+# ---------------------------------------------------------------------------------------------
+# Items 13, 14: zero-area meshes, focal lengths
+# ---------------------------------------------------------------------------------------------
+
+
+# ---------------------------------------------------------------------------------------------
+# Item 15: corrupt internal files
+# ---------------------------------------------------------------------------------------------
+
+
+# ---------------------------------------------------------------------------------------------
+# Item 18: messages
+# ---------------------------------------------------------------------------------------------
+
+
