@@ -171,7 +171,7 @@ def load_mesh(path: str | Path, strict_materials: bool = False) -> tuple[list, l
     try:
         loaded = trimesh.load(path, process=False, resolver=forgiving_resolver(path))
     except Exception as exc:  # trimesh raises many types for unreadable files
-        raise InputError(f"cannot read mesh: {type(exc).__name__}: {exc}".splitlines()[0], path) from None
+        raise InputError(unreadable(path, exc), path) from None
     if isinstance(loaded, trimesh.Scene):
         parts = [g for g in loaded.dump(concatenate=False) if isinstance(g, trimesh.Trimesh)]
     elif isinstance(loaded, trimesh.Trimesh):
@@ -184,6 +184,55 @@ def load_mesh(path: str | Path, strict_materials: bool = False) -> tuple[list, l
         for part in parts:
             part.visual = trimesh.visual.ColorVisuals(part)
     return parts, warnings
+
+
+def unreadable(path: Path, exc: Exception) -> str:
+    """What is wrong with a mesh file trimesh failed to read with ``exc``: for an OBJ, the first line
+    that is not valid (:func:`obj_problem`), else trimesh's error."""
+    found = obj_problem(path) if path.suffix.lower() == ".obj" else None
+    return found or f"cannot read mesh: {type(exc).__name__}: {exc}".splitlines()[0]
+
+
+def obj_problem(path: Path) -> str | None:
+    """The first invalid line of an OBJ file, said in words (a vertex coordinate that is no finite
+    number, a face index that names no vertex read so far), or None."""
+    import math
+
+    vertices = 0
+    with open(path, encoding="utf-8", errors="replace") as f:
+        for number, line in enumerate(f, start=1):
+            tokens = line.split()
+            if not tokens:
+                continue
+            if tokens[0] == "v":
+                for token in tokens[1:4]:
+                    try:
+                        ok = math.isfinite(float(token))
+                    except ValueError:
+                        ok = False
+                    if not ok:
+                        return f"line {number}: vertex coordinate {token!r} is not a finite number"
+                vertices += 1
+            elif tokens[0] == "f":
+                for token in tokens[1:]:
+                    index = token.split("/", 1)[0]
+                    try:
+                        k = int(index)
+                    except ValueError:
+                        return f"line {number}: face index {index!r} is not an integer"
+                    if not (1 <= k <= vertices or -vertices <= k <= -1):
+                        return (f"line {number}: face index {k} names no vertex (the file has {vertices} vertices "
+                                "up to this line; OBJ indices start at 1)")
+    return None
+
+
+def has_area(vertices: np.ndarray, faces: np.ndarray) -> bool:
+    """Whether the triangles ``faces`` (F, 3) of ``vertices`` (V, 3) have a surface area above
+    rounding (relative to the mesh's size)."""
+    tri = vertices[faces]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()
+    _, scale = occnet_normalization(vertices)
+    return bool(scale > 0 and area > 1e-12 * scale ** 2)
 
 
 def _texture_of(part) -> tuple[np.ndarray, np.ndarray] | None:
@@ -283,14 +332,14 @@ def prepare_mesh(
         raise InputError("mesh has no vertices", source)
     bad = ~np.isfinite(vertices).all(axis=1)
     if bad.any():
-        raise InputError(f"mesh has {int(bad.sum())} vertices with NaN/inf coordinates", source)
+        line = obj_problem(Path(source)) if source.lower().endswith(".obj") and Path(source).is_file() else None
+        raise InputError(f"mesh has {int(bad.sum())} vertices with NaN/inf coordinates" + (f" ({line})" if line else ""),
+                         source)
     if faces.min() < 0 or faces.max() >= len(vertices):
         raise InputError("mesh faces index missing vertices", source)
-    tri = vertices[faces]
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()
-    loc, scale = occnet_normalization(vertices)
-    if not area > 1e-12 * max(scale, 1e-300) ** 2 or scale <= 0:
+    if not has_area(vertices, faces):
         raise InputError("mesh has zero surface area", source)
+    loc, scale = occnet_normalization(vertices)
     if face_budget and len(faces) > face_budget:
         warnings.append(f"{len(faces):,d} faces, above the face budget of {face_budget:,d}: rendered as it is, "
                         "but ground truth and memory grow with it (simplify it first if that matters)")

@@ -38,6 +38,7 @@ from tqdm import tqdm
 from core.configs import require
 from core.errors import InputError
 from render.diffrender import DiffRenderer
+from render.meshes import has_area, unreadable
 from render.observations import ObservedViews
 from render.poses import correct, move_vertices
 from render.score import Score, score_mesh
@@ -175,13 +176,15 @@ class RefineState:
 
 
 def check_mesh(vertices: np.ndarray, faces: np.ndarray, where: str | None = None) -> None:
-    """InputError for an empty or non-finite mesh."""
+    """InputError for an empty, non-finite or zero-area mesh (Mitsuba cannot sample one)."""
     if len(faces) == 0 or len(vertices) == 0:
         raise InputError("the mesh is empty (no faces): nothing to refine or score", where)
     if not np.isfinite(vertices).all():
         raise InputError("the mesh has non-finite vertex coordinates", where)
     if faces.min() < 0 or faces.max() >= len(vertices):
         raise InputError("the mesh has faces that index missing vertices", where)
+    if not has_area(vertices, faces):
+        raise InputError("the mesh has zero area (every triangle is degenerate): nothing to refine or score", where)
 
 
 def read_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -194,7 +197,7 @@ def read_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
     try:
         mesh = trimesh.load(path, force="mesh", process=False)
     except Exception as exc:  # noqa: BLE001 - trimesh raises many kinds
-        raise InputError(f"unreadable mesh: {exc}".splitlines()[0], path) from None
+        raise InputError(unreadable(path, exc), path) from None
     vertices, faces = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64).reshape(-1, 3)
     check_mesh(vertices, faces, str(path))
     return vertices, faces

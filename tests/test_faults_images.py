@@ -189,6 +189,18 @@ def test_jpeg_keying_with_the_default_tolerance_beats_0_02(scene, tmp_path, caps
 # ---------------------------------------------------------------------------------------------
 
 
+def test_a_zero_area_mesh_is_one_line_before_mitsuba(scene, tmp_path, capsys):
+    folder, _ = scene
+    flat = tmp_path / "flat.ply"
+    trimesh.Trimesh(np.array([[0, 0, 0], [0.1, 0.1, 0.1], [0.2, 0.2, 0.2], [0.3, 0.3, 0.3]], float),
+                    np.array([[0, 1, 2], [1, 2, 3]]), process=False).export(flat)
+    for argv in (["score", str(flat), "--views", str(folder)],
+                 ["refine", str(flat), "--views", str(folder), "-o", str(tmp_path / "r.ply"), "--no-progress"]):
+        err = one_line_error(argv, capsys)
+        assert "zero area" in err and "flat.ply" in err
+    assert not (tmp_path / "r.ply").exists()
+
+
 # ---------------------------------------------------------------------------------------------
 # Item 15: corrupt internal files
 # ---------------------------------------------------------------------------------------------
@@ -197,5 +209,20 @@ def test_jpeg_keying_with_the_default_tolerance_beats_0_02(scene, tmp_path, caps
 # ---------------------------------------------------------------------------------------------
 # Item 18: messages
 # ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("text, want", [
+    ("v 0 0 0\nv 1 0 0\nv 0 1.#INF 0\nf 1 2 3\n", "line 3: vertex coordinate '1.#INF' is not a finite number"),
+    ("v 0 0 0\nv 1 0 0\nv 0 inf 0\nf 1 2 3\n", "NaN/inf coordinates (line 3: vertex coordinate 'inf'"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 1 2 99999999999999999999\n", "line 5: face index"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 7\n", "line 4: face index 7 names no vertex"),
+])
+def test_a_bad_obj_says_what_is_wrong(tmp_path, capsys, text, want):
+    from render.meshes import prepare_mesh
+
+    (tmp_path / "bad.obj").write_text(text)
+    with pytest.raises(InputError) as raised:
+        prepare_mesh(tmp_path / "bad.obj")
+    assert want in str(raised.value) and "bad.obj" in str(raised.value)
 
 
