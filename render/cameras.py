@@ -129,21 +129,32 @@ def rotation_problem(T: np.ndarray) -> str | None:
     return None
 
 
+def intrinsics_problem(K: np.ndarray) -> str | None:
+    """What is wrong with pixel intrinsics ``K`` (3, 3), or None (finite, fx and fy > 0, last row [0, 0, 1])."""
+    if not np.isfinite(K).all():
+        return "non-finite K"
+    if not (K[0, 0] > 0 and K[1, 1] > 0):
+        return f"the focal lengths must be > 0 pixels, got fx = {K[0, 0]:g}, fy = {K[1, 1]:g}"
+    if not np.allclose(K[2], [0.0, 0.0, 1.0]) or abs(K[1, 0]) > 1e-9 * K[1, 1]:
+        return f"K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]], got {np.asarray(K).tolist()}"
+    return None
+
+
 def pose_problem(K: np.ndarray, T: np.ndarray, size: tuple[int, int], radius: float = 0.5 * 3 ** 0.5) -> str | None:
     """What is wrong with a camera ``K`` (3, 3), ``T`` (3, 4) of an image ``size`` (W, H) looking at an
     object inside the sphere of ``radius`` at the origin, or None when it can see it.
 
-    Checked: finite values; R orthonormal and right-handed (det +1); the camera centre outside the
-    object's bounding sphere; the origin in front of the camera; some point of the bounding sphere
-    (its centre, or one of 512 points on it and on the sphere of half its radius) projecting into
-    the image.
+    Checked: finite values; the intrinsics (:func:`intrinsics_problem`: positive focal lengths);
+    R orthonormal and right-handed (det +1); the camera centre outside the object's bounding
+    sphere; the origin in front of the camera; some point of the bounding sphere (its centre, or
+    one of 512 points on it and on the sphere of half its radius) projecting into the image.
     """
     K, T = np.asarray(K, np.float64), np.asarray(T, np.float64)
     if K.shape != (3, 3) or T.shape != (3, 4):
         return f"K must be 3x3 and T 3x4, got {K.shape} and {T.shape}"
     if not (np.isfinite(K).all() and np.isfinite(T).all()):
         return "non-finite K or T"
-    problem = rotation_problem(T)
+    problem = intrinsics_problem(K) or rotation_problem(T)
     if problem:
         return problem
     R = T[:, :3]

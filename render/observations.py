@@ -110,12 +110,14 @@ class ObservedViews:
 
 def check_cameras(K: np.ndarray, T: np.ndarray, size: tuple[int, int], where: str | Path | None) -> None:
     """InputError unless every camera is valid and sees the object region (:func:`render.cameras.pose_problem`)
-    and has square pixels (Mitsuba's perspective sensor)."""
+    and has square pixels and no skew (Mitsuba's perspective sensor)."""
     for k, (K_k, T_k) in enumerate(zip(K, T)):
         check_camera_sees_object(K_k, T_k, size, f"view {k}", where)
         if abs(K_k[0, 0] - K_k[1, 1]) > 1e-6 * abs(K_k[0, 0]):
             raise InputError(f"view {k}: fx = {K_k[0, 0]:g} != fy = {K_k[1, 1]:g}; Mitsuba's perspective sensor "
                              "has square pixels (resample the image so that fx = fy)", where)
+        if abs(K_k[0, 1]) > 1e-9 * abs(K_k[0, 0]):
+            raise InputError(f"view {k}: K has skew {K_k[0, 1]:g}; Mitsuba's perspective sensor has none", where)
 
 
 def check_camera_sees_object(K: np.ndarray, T: np.ndarray, size: tuple[int, int], name: str,

@@ -201,6 +201,16 @@ def test_a_zero_area_mesh_is_one_line_before_mitsuba(scene, tmp_path, capsys):
     assert not (tmp_path / "r.ply").exists()
 
 
+@pytest.mark.parametrize("focal", [0.0, -60.0])
+def test_a_bad_focal_length_names_the_cameras_file_and_view(scene, tmp_path, capsys, focal):
+    folder, mesh = scene
+    K = json.loads((folder / "cameras.json").read_text())["views"][1]["K"]
+    K[0][0] = K[1][1] = focal
+    cams = camera_file(folder, tmp_path / "focal", [{}, {"K": K}, {}])
+    err = one_line_error(["score", str(mesh), "--views", cams, "--mask-background", "1,1,1"], capsys)
+    assert "focal/cameras.json" in err and "view 1" in err and "focal lengths must be > 0" in err
+
+
 # ---------------------------------------------------------------------------------------------
 # Item 15: corrupt internal files
 # ---------------------------------------------------------------------------------------------
