@@ -265,9 +265,14 @@ def load_toml(path: str | Path) -> dict[str, Any]:
     if not path.is_file():
         raise InputError("no such config file", path)
     try:
-        return tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"not valid TOML: {exc}", path) from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"not UTF-8 text (TOML files are UTF-8): byte {exc.start} is {exc.object[exc.start]:#04x}",
+                         path) from None
+    except OSError as exc:
+        raise InputError(f"cannot read: {exc.strerror or exc}", path) from None
 
 
 def merge_tables(base: dict[str, Any], own: dict[str, Any]) -> dict[str, Any]:

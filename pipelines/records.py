@@ -34,19 +34,54 @@ METRIC_LABELS: dict[str, str] = {"iou": "IoU", "fscore": "F-score@1%"}
 MODEL_ORDER = tuple(MODEL_DISPLAY_NAMES)
 
 
+#: The keys of a record that say which object, model and cell it is (the others are its numbers).
+RECORD_KEYS = ("model", "category", "object", "seen", "views", "viewpoints", "failed", "status", "refine_accepted")
+#: The keys every record needs (a report groups records by them).
+REQUIRED_RECORD_KEYS = ("model", "category", "views")
+
+
 def load_results(study_dir: str | Path) -> dict[str, Any]:
-    """Read ``STUDY_DIR/results.json``; InputError if missing or malformed."""
+    """Read ``STUDY_DIR/results.json``; InputError if missing or malformed.
+
+    A number given as ``null`` (the study writes NaN; a hand-edited or converted file may hold null)
+    is read as NaN, a missing value, as every report part treats them."""
     path = Path(study_dir) / "results.json"
     if not path.is_file():
         raise InputError("no results.json here: run the study first (3d43d study FILE)", path.parent)
     try:
-        results = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
+        results = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise InputError(f"not valid JSON: {exc}", path) from None
+    if not isinstance(results, dict):
+        raise InputError("expected a JSON object with 'records' and 'runs'", path)
     for key in ("records", "runs"):
         if key not in results:
             raise InputError(f"missing key {key!r}", path)
+    if not isinstance(results["records"], list):
+        raise InputError("'records' must be a list", path)
+    results["records"] = [_checked_record(r, k, path) for k, r in enumerate(results["records"])]
     return results
+
+
+def _checked_record(record: Any, index: int, path: Path) -> dict[str, Any]:
+    """``record`` with its null numbers as NaN; InputError naming ``path`` and the record when it
+    lacks a key the report groups by or holds a number that is not one."""
+    if not isinstance(record, dict):
+        raise InputError(f"record {index} is not an object", path)
+    for key in REQUIRED_RECORD_KEYS:
+        if record.get(key) is None:
+            raise InputError(f"record {index} has no {key!r}", path)
+    if isinstance(record["views"], bool) or not isinstance(record["views"], int):
+        raise InputError(f"record {index}: 'views' must be a whole number, got {record['views']!r}", path)
+    out = dict(record)
+    for key, value in record.items():
+        if key in RECORD_KEYS:
+            continue
+        if value is None:
+            out[key] = float("nan")
+        elif isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise InputError(f"record {index}: {key!r} must be a number or null, got {value!r}", path)
+    return out
 
 
 def ordered_models(models: Iterable[str]) -> list[str]:

@@ -216,6 +216,26 @@ def test_a_bad_focal_length_names_the_cameras_file_and_view(scene, tmp_path, cap
 # ---------------------------------------------------------------------------------------------
 
 
+def test_results_with_null_numbers_report_them_as_missing(tmp_path, capsys):
+    records = [{"model": model, "category": "chair", "object": f"o{k}", "seen": False, "views": 1,
+                "viewpoints": "all", "iou": None if k == 0 else 0.5, "chamfer_l1": 0.1, "normal_consistency": 0.8,
+                "fscore": 0.4, "reproj_iou": 0.7, "failed": False} for model in ("occnet", "3d43d") for k in range(2)]
+    results = {"study": "t", "runs": {"occnet": {}, "3d43d": {}}, "dataset": {"id": "abc"}, "records": records}
+    (tmp_path / "results.json").write_text(json.dumps(results))
+    assert main(["report", str(tmp_path)]) == 0
+    assert "0.500" in (tmp_path / "report.md").read_text()
+    records[1]["iou"] = "high"
+    (tmp_path / "results.json").write_text(json.dumps(results))
+    err = one_line_error(["report", str(tmp_path)], capsys)
+    assert "results.json" in err and "record 1" in err and "'iou'" in err
+
+
+def test_a_study_file_that_is_not_utf8_is_one_line(tmp_path, capsys):
+    (tmp_path / "latin.toml").write_bytes('name = "caf\xe9"\n'.encode("latin-1"))
+    err = one_line_error(["study", str(tmp_path / "latin.toml"), "--dry-run"], capsys)
+    assert "latin.toml" in err and "UTF-8" in err
+
+
 # ---------------------------------------------------------------------------------------------
 # Item 18: messages
 # ---------------------------------------------------------------------------------------------
