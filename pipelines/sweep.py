@@ -139,6 +139,8 @@ def load_sweep(path: str | Path) -> tuple[SweepConfig, dict[str, StudyConfig]]:
         raise InputError(exc.message, path) from None
     if not cfg.study:
         raise InputError("a sweep needs study = \"<base study file>\"", path)
+    if (path.parent / cfg.study).resolve() == path.resolve():
+        raise InputError(f"study = {cfg.study!r} names this sweep file itself: it must name the base study's file", path)
     if not cfg.variants:
         raise InputError("a sweep needs at least one [[variants]] table", path)
     names = [v.name for v in cfg.variants]

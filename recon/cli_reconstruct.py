@@ -205,7 +205,10 @@ def refine_config(args: argparse.Namespace):
         overrides["poses.enabled"] = True
     if (args.refine_poses or args.depths or overrides) and not args.refine:
         raise InputError("--refine-poses, --depths and --refine.* settings go with --refine")
-    return apply_overrides(RefineConfig(), overrides, where="refine")
+    cfg = apply_overrides(RefineConfig(), overrides, where="refine")
+    if args.refine:
+        cfg.check_views(len(args.images))  # before the model runs
+    return cfg
 
 
 def observed_views(args: argparse.Namespace, native: list):
@@ -240,7 +243,7 @@ def refine_prediction(mesh, views, cfg, output: Path):
 
     result = refine_with_progress(mesh.vertices, mesh.faces, views, cfg)
     after = result.after.mask_iou if result.after else float("nan")
-    print(f"refinement: {result.reason}; mask IoU {result.before.mask_iou:.3f} -> {after:.3f} "
+    print(f"refinement: {result.outcome}; mask IoU {result.before.mask_iou:.3f} -> {after:.3f} "
           f"({result.iterations} iterations, {result.seconds:.1f} s)")
     if cfg.poses.enabled and result.accepted:
         path = output.with_name(output.stem + ".cameras.json")

@@ -65,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     result = refine_with_progress(vertices, faces, views, cfg, progress=not args.no_progress)
     write_refined(result, args, views, cfg)
     before, after = result.before, result.after
-    print(f"{'kept the refined mesh' if result.accepted else 'kept the input mesh'}: {result.reason}")
+    print(result.outcome)
     print(f"mask IoU {before.mask_iou:.4f} -> {format_value(after.mask_iou if after else float('nan'))}, "
           f"depth MAE {format_value(before.depth_mae)} -> {format_value(after.depth_mae if after else float('nan'))}; "
           f"{result.iterations} iterations, {result.rollbacks} rollbacks, {result.prepared_vertices:,d} vertices, "

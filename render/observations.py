@@ -141,6 +141,8 @@ def read_depth(path: Path, shape: tuple[int, int]) -> np.ndarray:
         raise InputError("no such depth file", path) from None
     except Exception as exc:  # noqa: BLE001 - corrupt archive, missing key
         raise InputError(f"unreadable depth file (want .npz with key 'depth'): {exc}", path) from None
+    if depth.ndim != 2:
+        raise InputError(f"depth has shape {depth.shape}: want one z-depth per pixel, shape (H, W) = {shape}", path)
     if depth.shape != shape:
         raise InputError(f"depth is {depth.shape[1]}x{depth.shape[0]}, its image {shape[1]}x{shape[0]}", path)
     if not np.isfinite(depth).all() or (depth < 0).any():

@@ -115,6 +115,11 @@ class RefineConfig:
         require(self.lr > 0 and self.smoothness > 0 and self.bound > 0 and self.depth_truncation > 0,
                 "refine lr, smoothness, bound and depth_truncation must be > 0")
 
+    def check_views(self, count: int) -> None:
+        """InputError when ``count`` views are too few for this refinement (pose refinement needs 2)."""
+        if self.poses.enabled and count < 2:
+            raise InputError(f"pose refinement needs at least 2 views (view 0 is the reference frame), got {count}")
+
 
 @dataclass
 class RefineResult:
@@ -129,7 +134,8 @@ class RefineResult:
     accepted: bool
     """Whether the refined mesh was kept."""
     reason: str
-    """Why (improved / score did not improve / left the cube / NaN at iteration k / ...)."""
+    """Why (improved / score did not improve / left the cube / NaN at iteration k / ...); which mesh was
+    kept is ``accepted`` (:attr:`outcome` says both)."""
     before: Score
     """Score of the input mesh with the input cameras."""
     after: Score | None
@@ -144,6 +150,11 @@ class RefineResult:
     """Wall time."""
     prepared_vertices: int = 0
     """Vertices after preparation (drop, simplify)."""
+
+    @property
+    def outcome(self) -> str:
+        """Which mesh was kept and why, once: "kept the input mesh: the reprojection score did not improve"."""
+        return f"kept the {'refined' if self.accepted else 'input'} mesh: {self.reason}"
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -441,9 +452,9 @@ def _optimize(problem: _Problem, config: RefineConfig, use_depth: bool, remesh_e
 def _rejection(state: RefineState, after: Score, before: Score, config: RefineConfig) -> str | None:
     """Step 5: why the refined ``state`` (scoring ``after``) is not kept, or None when it is."""
     if not np.all(np.abs(state.vertices) <= config.bound):
-        return f"left the padded cube |x| <= {config.bound:g}: kept the input mesh"
+        return f"left the padded cube |x| <= {config.bound:g}"
     if not after.better_than(before, config.depth_weight):
-        return "the reprojection score did not improve: kept the input mesh"
+        return "the reprojection score did not improve"
     return None
 
 
@@ -459,8 +470,7 @@ def refine_mesh(
     config = config or RefineConfig()
     vertices, faces = np.asarray(vertices, np.float32), np.asarray(faces, np.int64)
     check_mesh(vertices, faces)
-    if config.poses.enabled and len(views) < 2:
-        raise InputError("pose refinement needs at least 2 views (view 0 is the reference frame)")
+    config.check_views(len(views))
     start = time.perf_counter()
     renderer = renderer or DiffRenderer(config.variant)
     before = score_mesh(renderer, vertices, faces, views)
@@ -475,7 +485,7 @@ def refine_mesh(
         iterations=run.iterations, rollbacks=run.rollbacks, losses=run.losses, seconds=0.0,
         prepared_vertices=len(prepared[0]))
     if run.diverged:
-        return replace(kept_input, reason=f"NaN at iteration {run.iterations}: kept the input mesh",
+        return replace(kept_input, reason=f"NaN at iteration {run.iterations}",
                        seconds=time.perf_counter() - start)
     best, T = run.best, problem.cameras(run.best)
     after = score_mesh(renderer, best.vertices, best.faces, views.with_cameras(T))

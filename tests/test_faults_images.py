@@ -241,6 +241,14 @@ def test_a_study_file_that_is_not_utf8_is_one_line(tmp_path, capsys):
 # ---------------------------------------------------------------------------------------------
 
 
+def test_depth_of_the_wrong_shape_says_its_shape(scene, tmp_path):
+    folder, _ = scene
+    np.savez(tmp_path / "d.npz", depth=np.ones((SIZE, SIZE, 3), np.float32))
+    cams = camera_file(folder, tmp_path, [{"depth_path": "d.npz"}] * 3)
+    with pytest.raises(InputError, match=r"shape \(64, 64, 3\)"):
+        read_views(cams, masks=sorted((folder / "mask").glob("*.png")))
+
+
 @pytest.mark.parametrize("text, want", [
     ("v 0 0 0\nv 1 0 0\nv 0 1.#INF 0\nf 1 2 3\n", "line 3: vertex coordinate '1.#INF' is not a finite number"),
     ("v 0 0 0\nv 1 0 0\nv 0 inf 0\nf 1 2 3\n", "NaN/inf coordinates (line 3: vertex coordinate 'inf'"),
@@ -256,3 +264,33 @@ def test_a_bad_obj_says_what_is_wrong(tmp_path, capsys, text, want):
     assert want in str(raised.value) and "bad.obj" in str(raised.value)
 
 
+def test_a_sweep_whose_base_is_itself(tmp_path):
+    from pipelines.sweep import load_sweep
+
+    (tmp_path / "self.toml").write_text('name = "s"\nstudy = "self.toml"\n[[variants]]\nname = "baseline"\n')
+    with pytest.raises(InputError, match="names this sweep file itself"):
+        load_sweep(tmp_path / "self.toml")
+
+
+def test_refine_says_kept_the_input_mesh_once(scene, tmp_path, capsys):
+    folder, mesh = scene
+    assert main(["refine", str(mesh), "--views", str(folder), "-o", str(tmp_path / "r.ply"), "--iterations", "0",
+                 "--bound", "0.01", "--no-progress"]) == 0  # the mesh is outside so small a cube: kept the input
+    assert capsys.readouterr().out.count("kept the input mesh") == 1
+
+
+def test_reconstruct_pose_refinement_of_one_view_fails_before_inference(scene, tmp_path, monkeypatch, capsys):
+    import recon.runs
+
+    folder, _ = scene
+
+    def no_model(*args, **kwargs):
+        raise AssertionError("the model was loaded before the views were checked")
+
+    monkeypatch.setattr(recon.runs, "load_model", no_model)
+    (tmp_path / "run").mkdir()
+    one = shutil.copy(folder / "img" / "000.png", tmp_path / "000.png")
+    err = one_line_error(["reconstruct", "--run", str(tmp_path / "run"), str(one), "--cameras",
+                          str(folder / "cameras.json"), "-o", str(tmp_path / "m.ply"), "--refine", "--refine-poses",
+                          "--mask-background", "1,1,1"], capsys)
+    assert "at least 2 views" in err

@@ -128,7 +128,7 @@ def test_reconstruct_with_refine(rendered, monkeypatch, tmp_path, capsys):
     assert main(base + ["-o", str(tmp_path / "plain.ply")]) == 0
     assert main(base + ["-o", str(tmp_path / "refined.ply"), "--refine", "--refine.iterations", "30"]) == 0
     out = capsys.readouterr().out
-    assert "refinement: improved" in out
+    assert "refinement: kept the refined mesh: improved" in out
     plain, refined = trimesh.load(tmp_path / "plain.ply"), trimesh.load(tmp_path / "refined.ply")
     assert not np.allclose(plain.bounds, refined.bounds)
     assert main(base + ["-o", str(tmp_path / "x.ply"), "--refine-poses"]) == 2
