@@ -38,6 +38,7 @@ from tqdm import tqdm
 from core.configs import require
 from core.errors import InputError
 from render.diffrender import DiffRenderer
+from render.meshes import has_area, unreadable
 from render.observations import ObservedViews
 from render.poses import correct, move_vertices
 from render.score import Score, score_mesh
@@ -114,6 +115,11 @@ class RefineConfig:
         require(self.lr > 0 and self.smoothness > 0 and self.bound > 0 and self.depth_truncation > 0,
                 "refine lr, smoothness, bound and depth_truncation must be > 0")
 
+    def check_views(self, count: int) -> None:
+        """InputError when ``count`` views are too few for this refinement (pose refinement needs 2)."""
+        if self.poses.enabled and count < 2:
+            raise InputError(f"pose refinement needs at least 2 views (view 0 is the reference frame), got {count}")
+
 
 @dataclass
 class RefineResult:
@@ -128,7 +134,8 @@ class RefineResult:
     accepted: bool
     """Whether the refined mesh was kept."""
     reason: str
-    """Why (improved / score did not improve / left the cube / NaN at iteration k / ...)."""
+    """Why (improved / score did not improve / left the cube / NaN at iteration k / ...); which mesh was
+    kept is ``accepted`` (:attr:`outcome` says both)."""
     before: Score
     """Score of the input mesh with the input cameras."""
     after: Score | None
@@ -143,6 +150,11 @@ class RefineResult:
     """Wall time."""
     prepared_vertices: int = 0
     """Vertices after preparation (drop, simplify)."""
+
+    @property
+    def outcome(self) -> str:
+        """Which mesh was kept and why, once: "kept the input mesh: the reprojection score did not improve"."""
+        return f"kept the {'refined' if self.accepted else 'input'} mesh: {self.reason}"
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -175,13 +187,15 @@ class RefineState:
 
 
 def check_mesh(vertices: np.ndarray, faces: np.ndarray, where: str | None = None) -> None:
-    """InputError for an empty or non-finite mesh."""
+    """InputError for an empty, non-finite or zero-area mesh (Mitsuba cannot sample one)."""
     if len(faces) == 0 or len(vertices) == 0:
         raise InputError("the mesh is empty (no faces): nothing to refine or score", where)
     if not np.isfinite(vertices).all():
         raise InputError("the mesh has non-finite vertex coordinates", where)
     if faces.min() < 0 or faces.max() >= len(vertices):
         raise InputError("the mesh has faces that index missing vertices", where)
+    if not has_area(vertices, faces):
+        raise InputError("the mesh has zero area (every triangle is degenerate): nothing to refine or score", where)
 
 
 def read_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -194,7 +208,7 @@ def read_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
     try:
         mesh = trimesh.load(path, force="mesh", process=False)
     except Exception as exc:  # noqa: BLE001 - trimesh raises many kinds
-        raise InputError(f"unreadable mesh: {exc}".splitlines()[0], path) from None
+        raise InputError(unreadable(path, exc), path) from None
     vertices, faces = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64).reshape(-1, 3)
     check_mesh(vertices, faces, str(path))
     return vertices, faces
@@ -438,9 +452,9 @@ def _optimize(problem: _Problem, config: RefineConfig, use_depth: bool, remesh_e
 def _rejection(state: RefineState, after: Score, before: Score, config: RefineConfig) -> str | None:
     """Step 5: why the refined ``state`` (scoring ``after``) is not kept, or None when it is."""
     if not np.all(np.abs(state.vertices) <= config.bound):
-        return f"left the padded cube |x| <= {config.bound:g}: kept the input mesh"
+        return f"left the padded cube |x| <= {config.bound:g}"
     if not after.better_than(before, config.depth_weight):
-        return "the reprojection score did not improve: kept the input mesh"
+        return "the reprojection score did not improve"
     return None
 
 
@@ -456,8 +470,7 @@ def refine_mesh(
     config = config or RefineConfig()
     vertices, faces = np.asarray(vertices, np.float32), np.asarray(faces, np.int64)
     check_mesh(vertices, faces)
-    if config.poses.enabled and len(views) < 2:
-        raise InputError("pose refinement needs at least 2 views (view 0 is the reference frame)")
+    config.check_views(len(views))
     start = time.perf_counter()
     renderer = renderer or DiffRenderer(config.variant)
     before = score_mesh(renderer, vertices, faces, views)
@@ -472,7 +485,7 @@ def refine_mesh(
         iterations=run.iterations, rollbacks=run.rollbacks, losses=run.losses, seconds=0.0,
         prepared_vertices=len(prepared[0]))
     if run.diverged:
-        return replace(kept_input, reason=f"NaN at iteration {run.iterations}: kept the input mesh",
+        return replace(kept_input, reason=f"NaN at iteration {run.iterations}",
                        seconds=time.perf_counter() - start)
     best, T = run.best, problem.cameras(run.best)
     after = score_mesh(renderer, best.vertices, best.faces, views.with_cameras(T))
