@@ -62,7 +62,7 @@ def config_from_args(args: argparse.Namespace):
 def run(args: argparse.Namespace) -> int:
     from recon.evaluate import evaluate_runs
     from recon.metrics import CHAMFER_L1_TABLE_SCALE
-    from recon.tables import cell_key
+    from recon.records import Cell
 
     config = config_from_args(args)
     from core.outputs import check_outputs
@@ -73,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
     for label, cells in summary["results"].items():
         for count in config.views:
             for regime in config.viewpoints:
-                cell = cells[cell_key(count, regime)]
+                cell = cells[Cell(count, regime).summary_key]
                 failed += cell["failed"]
                 mean = cell["mean"]
                 print(f"{label}  {count} views  {regime:>12}:  IoU {mean['iou']:.3f}  "

@@ -90,11 +90,6 @@ def paper_table(
     return "\n".join(lines) + "\n"
 
 
-def cell_key(views: int, regime: str) -> str:
-    """The ``summary.json`` key of a cell (:attr:`recon.records.Cell.summary_key`)."""
-    return Cell(views, regime).summary_key
-
-
 def rows_to_csv(rows: Iterable[EvaluationRow]) -> str:
     """The per-object rows as ``objects.csv`` text: columns in the order they first appear (a
     row's optional columns, refinement's and pose errors', come after those of the rows before)."""

@@ -20,6 +20,7 @@ from core.atomic import output_lock
 from core.configs import apply_overrides
 from core.errors import InputError
 from helpers_eval import SphereModel, make_eval_dataset, stand_in_loader
+from helpers_recon import stop_before_step
 from pipelines.cli import main
 from recon import runs
 from recon.config import resolve_config
@@ -196,14 +197,7 @@ def test_evaluation_rows_are_not_reused_from_another_data_set_with_the_same_obje
 def test_an_interrupted_run_is_evaluated_with_a_warning(data_root, trained, tmp_path, caplog):
     cfg = smoke(data_root, **{"train.max_steps": 3, "train.checkpoint_every": 1, "train.val_every": 1})
     trainer = Trainer(cfg, tmp_path / "run", progress=False)
-    step_once = trainer.train_step
-
-    def stop_at_third(step):
-        if step == 2:
-            raise KeyboardInterrupt
-        return step_once(step)
-
-    trainer.train_step = stop_at_third
+    stop_before_step(trainer, 2)
     with pytest.raises(KeyboardInterrupt):
         trainer.run()
     with caplog.at_level(logging.WARNING, logger="recon.runs"):

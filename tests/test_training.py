@@ -6,7 +6,7 @@ import shutil
 import pytest
 import torch
 
-from helpers_recon import make_recon_dataset
+from helpers_recon import make_recon_dataset, stop_before_step
 from pipelines.cli import main
 from recon import runs
 from recon.config import MODEL_NAMES, PRESETS, ExperimentConfig, resolve_config
@@ -179,14 +179,7 @@ def test_cosine_schedule_known_values_exact_resume_and_fixed_length(data_root, t
     assert logged == pytest.approx(expected)
     # interrupted after two steps (last.pt written at each), then resumed: the same weights
     interrupted = Trainer(cfg, tmp_path / "resumed", progress=False)
-    step_once = interrupted.train_step
-
-    def stop_at_third(step):
-        if step == 2:
-            raise KeyboardInterrupt
-        return step_once(step)
-
-    interrupted.train_step = stop_at_third
+    stop_before_step(interrupted, 2)
     with pytest.raises(KeyboardInterrupt):
         interrupted.run()
     Trainer(cfg, tmp_path / "resumed", resume=True, progress=False).run()
