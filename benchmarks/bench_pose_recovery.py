@@ -43,10 +43,10 @@ def main() -> None:
 
     import render.shapes as shapes
     from recon.metrics import pose_errors
-    from render.diffrender import DiffRenderer
+    from render.inverse.diffrender import DiffRenderer
     from render.groundtruth import normalize_mesh, sample_surface
-    from render.poses import perturb
-    from render.refine import PoseConfig, RefineConfig, refine_mesh
+    from render.inverse.poses import perturb
+    from render.inverse.refine import PoseConfig, RefineConfig, refine_mesh
 
     counts = [int(n) for n in args.iterations.split(",")]
     renderer = DiffRenderer("")

@@ -65,9 +65,10 @@ def main() -> None:
 
     import drjit as dr
 
-    from render.diffrender import DiffRenderer
-    from render.refine import RefineConfig, _Problem, prepare_mesh, refine_mesh
-    from render.score import score_mesh
+    from render.inverse.diffrender import DiffRenderer
+    from render.inverse.preparation import prepare_start_mesh
+    from render.inverse.refine import RefineConfig, _Problem, refine_mesh
+    from render.inverse.score import score_mesh
 
     renderer = DiffRenderer()
     mi = renderer.mi
@@ -79,7 +80,7 @@ def main() -> None:
     for size in (64, 128):
         K, T = _cameras(size, args.views)
         views = renderer.observe(target.vertices, target.faces, K, T, (size, size))
-        prepared = prepare_mesh(start_mesh.vertices, start_mesh.faces, RefineConfig())
+        prepared = prepare_start_mesh(start_mesh.vertices, start_mesh.faces, RefineConfig())
         renderer.set_views(K, T, (size, size))
         renderer.set_mesh(*prepared)
         base = mi.Float(np.ascontiguousarray(prepared[0], np.float32).ravel())

@@ -16,7 +16,7 @@ The camera file is our ``cameras.json`` (docs/conventions.md), of which only thi
 
 With ``--refine`` the predicted mesh is then refined against the images' silhouettes (and depth
 with ``--depths D1.npz ...``, key ``depth``, z-depth) with Mitsuba's differentiable renderer
-(render/refine.py; ``--refine.iterations``, ``--refine.lr``, ...), and ``--refine-poses`` also
+(render/inverse/refine.py; ``--refine.iterations``, ``--refine.lr``, ...), and ``--refine-poses`` also
 corrects the cameras (written beside the mesh as ``<mesh>.cameras.json``). Masks for refinement
 come from ``--masks``, the images' alpha channel, or ``--mask-background R,G,B`` (the colour behind
 the object in the photos; ``--mask-background-tolerance`` how far a background pixel may be from it).
@@ -50,9 +50,9 @@ from core.outputs import check_outputs
 from render import cameras
 from render.images import (TURNED_HINT, add_keying_arguments, keying_from_args, parse_colour, read_mask, read_rgb,
                            warn_if_empty)
-from render.observations import (MASK_HINT, ObservedViews, camera_arrays, check_camera_sees_object, check_cameras,
+from render.inverse.observations import (MASK_HINT, ObservedViews, camera_arrays, check_camera_sees_object, check_cameras,
                                  image_mask, read_camera_json, read_depth, views_json)
-from render.refine import RefineConfig, refine_with_progress
+from render.inverse.refine import RefineConfig, refine_with_progress
 
 if TYPE_CHECKING:  # torch (and the modules that import it) only inside the functions: --help and errors stay fast
     import torch

@@ -34,7 +34,7 @@ from core.errors import InputError
 from render.cameras import camera_center, project
 from render.groundtruth import occupancy, read_points
 from render.groundtruth import sample_surface as sample_mesh_surface
-from render.poses import centre_error, rotation_error_deg
+from render.inverse.poses import centre_error, rotation_error_deg
 
 #: Chamfer-L1 in OccNet's table unit (1/10 of the max bounding-box edge = 0.1 normalized units)
 CHAMFER_L1_TABLE_SCALE = 10.0

@@ -4,8 +4,8 @@ For every prediction :func:`recon.evaluate.evaluate_object` makes, this module
 
 * **scores** the predicted mesh against the input views it was predicted from (the chosen views'
   ``mask/`` and ``depth/`` files, with the cameras the model was given): the columns
-  ``reproj_iou`` and ``reproj_depth`` (:mod:`render.score`), no ground truth involved;
-* **refines** it (:mod:`render.refine`) on exactly those views for each configured variant and
+  ``reproj_iou`` and ``reproj_depth`` (:mod:`render.inverse.score`), no ground truth involved;
+* **refines** it (:mod:`render.inverse.refine`) on exactly those views for each configured variant and
   adds a row per variant, labelled ``<run>+refine-<variant>`` (:func:`recon.records.refined_label`),
   with OccNet's metrics of the refined mesh, its reprojection score, and what the guard decided
   (:class:`recon.records.RefineOutcome`).
@@ -34,7 +34,7 @@ import numpy as np
 from core.errors import InputError
 from recon.metrics import REPROJECTION_COLUMNS, MeshMetrics, PoseErrors, pose_errors
 from recon.records import EvaluationRow, RefineOutcome, Status, refined_label
-from render.refine import RefineConfig
+from render.inverse.refine import RefineConfig
 
 logger = logging.getLogger(__name__)
 
@@ -79,7 +79,7 @@ class Scorer:
     @property
     def renderer(self):
         if self._renderer is None and self.unavailable is None:
-            from render.diffrender import DiffRenderer
+            from render.inverse.diffrender import DiffRenderer
 
             try:
                 self._renderer = DiffRenderer(self._variant)
@@ -91,14 +91,14 @@ class Scorer:
 
 def observed_views(object_dir: Path, view_ids: list[int], T: np.ndarray):
     """The chosen views' masks and depth (``mask/``, ``depth/``) with the cameras ``T`` the model was given."""
-    from render.observations import read_object_views
+    from render.inverse.observations import read_object_views
 
     return read_object_views(object_dir, view_ids).with_cameras(T)
 
 
 def reprojection_columns(scorer: Scorer, mesh, views) -> dict[str, float]:
     """``reproj_iou`` / ``reproj_depth`` of a predicted trimesh (None: failed) on ``views``."""
-    from render.score import score_mesh
+    from render.inverse.score import score_mesh
 
     renderer = scorer.renderer
     if renderer is None or views is None:
@@ -127,7 +127,7 @@ def refine_row(scorer: Scorer, base: EvaluationRow, mesh, views, T_true: np.ndar
     the ground-truth ``surface_points`` (N, 3) projected through ``views.K``."""
     import trimesh
 
-    from render.refine import refine_mesh
+    from render.inverse.refine import refine_mesh
 
     label = refined_label(base.run, variant)
     status, reason = base.status, base.reason

@@ -10,7 +10,7 @@ Viewpoint regimes (``viewpoints``), chosen among an object's stored views:
   within DEG of the first are sought among the band's only);
 * any of these followed by ``+noise:DEG:FRACTION`` (e.g. ``all+noise:3:0.01``): the cameras given
   to the model (and to refinement) are perturbed, views 1.. by a rotation of DEG degrees about a
-  random axis and a move of FRACTION × their distance (:func:`render.poses.perturb`); view 0 stays
+  random axis and a move of FRACTION × their distance (:func:`render.inverse.poses.perturb`); view 0 stays
   exact, as the reference frame of the user's cameras.
 
 A noise regime is paired with its base regime: both the view choice and the noise's random axes
@@ -31,7 +31,7 @@ import numpy as np
 from core.errors import InputError
 from render import cameras
 from render.cameras import position_to_spherical
-from render.poses import perturb
+from render.inverse.poses import perturb
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ import numpy as np
 import trimesh
 
 from render import cameras
-from render.observations import ObservedViews
+from render.inverse.observations import ObservedViews
 
 SIZE = 64
 
@@ -47,7 +47,7 @@ def five_cameras(size: int = SIZE, distance: float = 1.6) -> tuple[np.ndarray, n
 @functools.cache
 def renderer():
     """One DiffRenderer for the whole test session (scenes are reused, as the evaluation does)."""
-    from render.diffrender import DiffRenderer
+    from render.inverse.diffrender import DiffRenderer
 
     return DiffRenderer()
 

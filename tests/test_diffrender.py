@@ -9,11 +9,11 @@ import trimesh
 from helpers_refine import SIZE, blob, five_cameras, observe, procedural, renderer
 from render import cameras
 from core.errors import InputError
-from render.score import score_mesh
+from render.inverse.score import score_mesh
 
 
 def test_scalar_and_unknown_variants_are_refused_in_one_line():
-    from render.diffrender import ad_module
+    from render.inverse.diffrender import ad_module
 
     with pytest.raises(InputError, match="autodiff variant") as info:
         ad_module("scalar_rgb")
@@ -45,7 +45,7 @@ def test_silhouette_shape_range_and_agreement_with_the_pixel_centre_mask():
 
 
 def test_ground_truth_mesh_scores_one_on_its_own_renders():
-    from render.observations import ObservedViews
+    from render.inverse.observations import ObservedViews
     from render.renderer import RenderConfig, Renderer
     from render.viewpoints import ViewpointConfig, sample_viewpoints
 

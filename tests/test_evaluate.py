@@ -49,7 +49,7 @@ def test_choose_views_is_seeded_distinct_and_respects_regimes():
 def test_a_noise_regime_gives_its_base_regimes_views_and_every_level_the_same_axes():
     from recon.metrics import pose_errors
     from recon.views import camera_noise
-    from render.poses import rotation_error_deg
+    from render.inverse.poses import rotation_error_deg
 
     T = _T(12)
     for base in ("all", "elevation:30:60", "within:40"):

@@ -19,7 +19,7 @@ from core.errors import InputError
 from helpers_refine import procedural
 from pipelines.cli import main
 from render.images import MaskKeying, read_mask, read_rgb
-from render.observations import read_views
+from render.inverse.observations import read_views
 
 SIZE = 64
 WHITE = (1.0, 1.0, 1.0)

@@ -177,7 +177,7 @@ def test_metric_columns_are_listed_once():
 def test_pose_errors_known_answers():
     from recon.metrics import POSE_COLUMNS, pose_errors
     from render.cameras import look_at
-    from render.poses import correct
+    from render.inverse.poses import correct
 
     d, f = 2.0, 100.0
     K = np.array([[f, 0, 32], [0, f, 32], [0, 0, 1.0]])

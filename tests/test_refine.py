@@ -9,10 +9,11 @@ import pytest
 import trimesh
 
 from helpers_refine import blob, chair, chamfer_l1, five_cameras, observe, renderer, voxel_iou
-from render import poses
+from render.inverse import poses
 from core.errors import InputError
-from render.observations import ObservedViews
-from render.refine import PoseConfig, RefineConfig, prepare_mesh, refine_mesh
+from render.inverse.observations import ObservedViews
+from render.inverse.preparation import prepare_start_mesh
+from render.inverse.refine import PoseConfig, RefineConfig, refine_mesh
 
 
 @pytest.fixture(scope="module")
@@ -82,7 +83,7 @@ def test_a_diverging_pose_refinement_is_rolled_back():
 
 
 def test_the_guard_keeps_the_input_outside_the_cube_and_on_nan(blob_views, monkeypatch):
-    from render import refine as refine_module
+    from render.inverse import refine as refine_module
 
     start = trimesh.creation.icosphere(2, radius=0.25)
     # The vertices are projected into the cube after every step ...
@@ -106,7 +107,7 @@ def test_preparation_drops_fragments_simplifies_and_orients_outwards():
     fragment.apply_translation((0.45, 0.0, 0.0))
     mesh = trimesh.util.concatenate([big, fragment])
     mesh.invert()  # inward-facing: the emitter would render it black
-    vertices, faces = prepare_mesh(mesh.vertices, mesh.faces, RefineConfig(vertex_budget=800))
+    vertices, faces = prepare_start_mesh(mesh.vertices, mesh.faces, RefineConfig(vertex_budget=800))
     prepared = trimesh.Trimesh(vertices, faces)
     assert len(vertices) <= 850 and np.abs(vertices).max() < 0.31  # the fragment is gone
     assert prepared.volume > 0  # outward normals
@@ -127,7 +128,7 @@ def test_bad_input_is_one_clear_line(blob_views):
         refine_mesh(start.vertices, start.faces, blob_views, RefineConfig(iterations=-1), renderer())
     away = blob_views.T.copy()
     away[1] = np.diag([-1.0, 1.0, -1.0]) @ away[1]  # half a turn: looks away from the object
-    from render.observations import check_cameras
+    from render.inverse.observations import check_cameras
 
     with pytest.raises(InputError, match="behind"):
         check_cameras(blob_views.K, away, blob_views.size, "cams.json")

@@ -6,19 +6,19 @@ Built on Mitsuba 3.9's projective integrators (the only differentiable ones left
   an area emitter of radiance 1 with a black BSDF and there is no other light, so the image is the
   fraction of each pixel (box filter) the mesh covers, and only the visibility (boundary) term has
   a derivative.  One view per ``mi.render`` call: the batch sensor does not carry that term.
-  Area emitters are one-sided, so the mesh must be oriented outwards (:func:`render.refine`
+  Area emitters are one-sided, so the mesh must be oriented outwards (:func:`render.inverse.refine`
   orients it); a back face seen through a hole of an open mesh renders as background.
 * **Depth** is the z of the first hit of one ray per pixel centre (``scene.ray_intersect``),
   differentiable inside the silhouette; never taken from the ``aov`` integrator, whose backward
   pass is broken in 3.9.1.
 * **Casting** (:meth:`DiffRenderer.cast`): the same rays without derivatives give the binary
   pixel-centre mask and depth of the data sets' ``mask/`` and ``depth/`` files (the reprojection
-  score, :mod:`render.score`).
+  score, :mod:`render.inverse.score`).
 
 Cameras are our OpenCV ``K``/``T`` (docs/conventions.md), converted once by
 :func:`render.cameras.opencv_to_mitsuba`; the rays by :func:`render.cameras.pixel_rays`.  Mitsuba
 sensors' ``to_world`` is not differentiable, so a camera correction is applied by moving the
-vertices (:mod:`render.poses`).  Needs a JIT autodiff variant (``llvm_ad_rgb``, ``cuda_ad_rgb``).
+vertices (:mod:`render.inverse.poses`).  Needs a JIT autodiff variant (``llvm_ad_rgb``, ``cuda_ad_rgb``).
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ from core.checks import check_shape
 from core.errors import InputError
 from render import cameras
 from render import variant as variant_lib
-from render.observations import ObservedViews
+from render.inverse.observations import ObservedViews
 from render.renderer import placeholder_mesh
 
 #: Name of the mesh inside the scene (its parameters are ``object.vertex_positions`` / ``object.faces``).
@@ -218,7 +218,7 @@ class DiffRenderer:
 
     def observe(self, vertices: np.ndarray, faces: np.ndarray, K: np.ndarray, T: np.ndarray, size: tuple[int, int]):
         """What a data set would store of a mesh (V, 3), (F, 3) in the views K (N, 3, 3), T (N, 3, 4)
-        at ``size`` (W, H): :class:`render.observations.ObservedViews` with pixel-centre masks and
+        at ``size`` (W, H): :class:`render.inverse.observations.ObservedViews` with pixel-centre masks and
         z-depth (views named ``000``, ``001``, ...). Leaves that mesh and those views set."""
         self.set_mesh(vertices, faces)
         self.set_views(K, T, size)

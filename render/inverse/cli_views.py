@@ -1,7 +1,7 @@
 """The flags of the commands that check a mesh against posed views (``3d43d score``, ``3d43d refine``).
 
 Not a command itself: the arguments both commands take, and the views they read from them
-(render/observations.py reads them).
+(render/inverse/observations.py reads them).
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import argparse
 from pathlib import Path
 
 from render.images import add_keying_arguments, keying_from_args
-from render.observations import ObservedViews, read_views
+from render.inverse.observations import ObservedViews, read_views
 
 
 def add_view_arguments(parser: argparse.ArgumentParser) -> None:

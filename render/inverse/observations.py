@@ -1,7 +1,7 @@
 """Posed views as evidence: cameras, object masks and (optional) depth, read from the user's files.
 
 :class:`ObservedViews` is what the differentiable renderer compares a mesh against
-(:mod:`render.score`, :mod:`render.refine`).  Two sources, both in our conventions
+(:mod:`render.inverse.score`, :mod:`render.inverse.refine`).  Two sources, both in our conventions
 (docs/conventions.md):
 
 * an **object folder** (``3d43d render`` / ``dataset make`` output): ``cameras.json``,
@@ -50,6 +50,17 @@ class ObservedViews:
     """(N, H, W) float32 z-depth at pixel centres, 0 where unknown; None without depth."""
     names: tuple[str, ...]
     """A name per view (its image or mask file), for reports."""
+    rgb: np.ndarray | None = None
+    """(N, H, W, 3) float32 linear RGB in [0, 1] of the images (over their background; straight colour
+    where the image has alpha); None when the images were not read."""
+    background: np.ndarray | None = None
+    """(3,) float32 linear RGB of the colour behind the object in ``rgb``; None: unknown or transparent."""
+    lighting: str | None = None
+    """The scene template the views were rendered with (a name in scenes/ or a JSON path, as
+    ``render.scene.load_template`` takes); None: unknown (photos)."""
+    mask_source: str = "files"
+    """Where ``masks`` came from: "files" (mask files), "alpha", "background" (keyed from the known
+    background colour) or "border" (keyed from a background estimated on the image border)."""
 
     def __post_init__(self) -> None:
         sizes: dict[str, int] = {}
@@ -58,6 +69,10 @@ class ObservedViews:
         check_shape("masks", self.masks, "N H W", sizes)
         if self.depth is not None:
             check_shape("depth", self.depth, "N H W", sizes)
+        if self.rgb is not None:
+            check_shape("rgb", self.rgb, "N H W 3", sizes)
+        if self.background is not None:
+            check_shape("background", self.background, "3")
         if len(self.names) != sizes["N"]:
             raise ValueError(f"{len(self.names)} names for {sizes['N']} views")
 
@@ -72,8 +87,9 @@ class ObservedViews:
     def subset(self, ids: list[int] | tuple[int, ...]) -> "ObservedViews":
         """The views ``ids`` (in that order)."""
         ids = list(ids)
-        return ObservedViews(self.K[ids], self.T[ids], self.masks[ids],
-                             None if self.depth is None else self.depth[ids], tuple(self.names[i] for i in ids))
+        return replace(self, K=self.K[ids], T=self.T[ids], masks=self.masks[ids],
+                       depth=None if self.depth is None else self.depth[ids], names=tuple(self.names[i] for i in ids),
+                       rgb=None if self.rgb is None else self.rgb[ids])
 
     def with_cameras(self, T: np.ndarray) -> "ObservedViews":
         """The same evidence seen from other extrinsics ``T`` (N, 3, 4) (noisy or corrected poses)."""
@@ -82,25 +98,35 @@ class ObservedViews:
     def without_depth(self) -> "ObservedViews":
         return replace(self, depth=None)
 
+    def with_depth(self, depth: np.ndarray | None) -> "ObservedViews":
+        """The same views with other depth maps ``depth`` (N, H, W) (noisy depth), or none."""
+        return replace(self, depth=None if depth is None else np.asarray(depth, np.float32))
+
     def downsampled(self, max_side: int) -> "ObservedViews":
         """Views whose larger side is at most ``max_side``, by an integer factor ``f``.
 
-        Masks are averaged over f×f blocks (soft coverage), depth is taken at the pixel nearest each
-        block's centre, and ``K`` is scaled by 1/f (the last W % f columns and H % f rows are
-        cropped, which leaves K's origin in place).
+        Masks and images (linear RGB) are averaged over f×f blocks (soft coverage; the box filter of
+        our renders), depth is taken at the pixel nearest each block's centre, and ``K`` is scaled by
+        1/f (the last W % f columns and H % f rows are cropped, which leaves K's origin in place).
         """
         width, height = self.size
         factor = int(np.ceil(max(width, height) / max_side)) if max_side > 0 else 1
         if factor <= 1:
             return self
         w, h = width // factor, height // factor
-        blocks = self.masks[:, : h * factor, : w * factor].reshape(len(self), h, factor, w, factor)
+
+        def block_mean(images: np.ndarray) -> np.ndarray:
+            cropped = images[:, : h * factor, : w * factor]
+            blocks = cropped.reshape(len(self), h, factor, w, factor, *images.shape[3:])
+            return blocks.mean(axis=(2, 4)).astype(np.float32)
+
         depth = None
         if self.depth is not None:
             centre = factor // 2
             depth = np.ascontiguousarray(self.depth[:, centre: h * factor: factor, centre: w * factor: factor])
         K = np.einsum("ij,njk->nik", np.diag([1.0 / factor, 1.0 / factor, 1.0]), self.K)
-        return ObservedViews(K, self.T, blocks.mean(axis=(2, 4)).astype(np.float32), depth, self.names)
+        return replace(self, K=K, masks=block_mean(self.masks), depth=depth,
+                       rgb=None if self.rgb is None else block_mean(self.rgb))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -14,7 +14,7 @@ the evidence.  :func:`refine_mesh`:
    (residuals above ``depth_truncation`` are ignored, or a thin wall can turn inside out), with
    the poses too when ``poses.joint``; optional Botsch–Kobbelt remeshing (gpytoolbox) between
    rounds;
-4. every ``check_every`` iterations scores the state (:mod:`render.score`) and **rolls back** to
+4. every ``check_every`` iterations scores the state (:mod:`render.inverse.score`) and **rolls back** to
    the best one with halved step sizes when it got worse;
 5. **guards** the result: the refined mesh (and cameras) are kept only when the reprojection
    score on the given views improved and the mesh stayed inside the padded cube; a NaN stops the
@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import math
 import time
-from pathlib import Path
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
@@ -37,11 +36,11 @@ from tqdm import tqdm
 
 from core.configs import require
 from core.errors import InputError
-from render.diffrender import DiffRenderer
-from render.meshes import has_area, unreadable
-from render.observations import ObservedViews
-from render.poses import correct, move_vertices
-from render.score import Score, score_mesh
+from render.inverse.diffrender import DiffRenderer
+from render.inverse.observations import ObservedViews
+from render.inverse.poses import correct, move_vertices
+from render.inverse.preparation import check_mesh, mean_edge, prepare_start_mesh, remesh
+from render.inverse.score import Score, score_mesh
 
 
 @dataclass(frozen=True)
@@ -179,77 +178,6 @@ class RefineState:
     """Rotation vector (3,) of each corrected view (views 1..N-1 with pose refinement, else none)."""
     tau: dict[int, np.ndarray]
     """Translation (3,) of each corrected view."""
-
-
-# ---------------------------------------------------------------------------------------------
-# Preparation
-# ---------------------------------------------------------------------------------------------
-
-
-def check_mesh(vertices: np.ndarray, faces: np.ndarray, where: str | None = None) -> None:
-    """InputError for an empty, non-finite or zero-area mesh (Mitsuba cannot sample one)."""
-    if len(faces) == 0 or len(vertices) == 0:
-        raise InputError("the mesh is empty (no faces): nothing to refine or score", where)
-    if not np.isfinite(vertices).all():
-        raise InputError("the mesh has non-finite vertex coordinates", where)
-    if faces.min() < 0 or faces.max() >= len(vertices):
-        raise InputError("the mesh has faces that index missing vertices", where)
-    if not has_area(vertices, faces):
-        raise InputError("the mesh has zero area (every triangle is degenerate): nothing to refine or score", where)
-
-
-def read_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """(vertices (V, 3), faces (F, 3)) of a mesh file to score or refine; InputError for a missing,
-    unreadable, empty or non-finite one."""
-    import trimesh  # here, not at the top: the refine and score commands' --help stay fast
-
-    if not path.is_file():
-        raise InputError("no such mesh file", path)
-    try:
-        mesh = trimesh.load(path, force="mesh", process=False)
-    except Exception as exc:  # noqa: BLE001 - trimesh raises many kinds
-        raise InputError(unreadable(path, exc), path) from None
-    vertices, faces = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64).reshape(-1, 3)
-    check_mesh(vertices, faces, str(path))
-    return vertices, faces
-
-
-def prepare_mesh(vertices: np.ndarray, faces: np.ndarray, config: RefineConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Drop small components, simplify to the vertex budget, orient outwards: (V', 3), (F', 3)."""
-    import trimesh
-
-    mesh = trimesh.Trimesh(np.asarray(vertices, np.float64), np.asarray(faces, np.int64), process=True)
-    parts = mesh.split(only_watertight=False)
-    if len(parts) > 1:
-        kept = [p for p in parts if len(p.faces) >= config.min_component_faces]
-        mesh = trimesh.util.concatenate(kept or [max(parts, key=lambda p: len(p.faces))])
-    if len(mesh.vertices) > config.vertex_budget:
-        import fast_simplification
-
-        reduction = 1.0 - config.vertex_budget / len(mesh.vertices)
-        points, tris = fast_simplification.simplify(mesh.vertices.astype(np.float32), mesh.faces.astype(np.int32),
-                                                    target_reduction=reduction)
-        mesh = trimesh.Trimesh(points, tris, process=True)
-    mesh.update_faces(mesh.nondegenerate_faces())
-    mesh.remove_unreferenced_vertices()
-    trimesh.repair.fix_normals(mesh, multibody=True)
-    return np.asarray(mesh.vertices, np.float32), np.asarray(mesh.faces, np.uint32)
-
-
-def remesh(vertices: np.ndarray, faces: np.ndarray, edge: float) -> tuple[np.ndarray, np.ndarray]:
-    """Botsch–Kobbelt isotropic remeshing (gpytoolbox) to edge length ``edge``, oriented outwards."""
-    import gpytoolbox
-    import trimesh
-
-    V, F = gpytoolbox.remesh_botsch(vertices.astype(np.float64), faces.astype(np.int32), i=5, h=float(edge))
-    mesh = trimesh.Trimesh(V, F, process=True)
-    trimesh.repair.fix_normals(mesh, multibody=True)
-    return np.asarray(mesh.vertices, np.float32), np.asarray(mesh.faces, np.uint32)
-
-
-def mean_edge(vertices: np.ndarray, faces: np.ndarray) -> float:
-    edges = vertices[faces[:, [1, 2, 0]]] - vertices[faces]
-    return float(np.linalg.norm(edges, axis=-1).mean())
 
 
 # ---------------------------------------------------------------------------------------------
@@ -464,7 +392,7 @@ def refine_mesh(
 ) -> RefineResult:
     """Refine a mesh (normalized frame) against ``views``; see the module docstring.
 
-    ``renderer``: a :class:`render.diffrender.DiffRenderer` to reuse (one is made otherwise);
+    ``renderer``: a :class:`render.inverse.diffrender.DiffRenderer` to reuse (one is made otherwise);
     ``on_iteration(i, loss)`` is called after each iteration (progress bars).
     """
     config = config or RefineConfig()
@@ -475,7 +403,7 @@ def refine_mesh(
     renderer = renderer or DiffRenderer(config.variant)
     before = score_mesh(renderer, vertices, faces, views)
     small = views.downsampled(config.resolution)
-    prepared = prepare_mesh(vertices, faces, config)
+    prepared = prepare_start_mesh(vertices, faces, config)
     renderer.set_views(small.K, small.T, small.size)
     problem = _Problem(renderer, small, *prepared, config)
     run = _optimize(problem, config, config.use_depth and small.depth is not None,

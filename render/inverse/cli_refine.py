@@ -7,7 +7,7 @@
 every mesh ``3d43d reconstruct`` / ``evaluate --save-meshes`` writes.  ``--views`` is an object
 folder (``cameras.json``, ``mask/``, ``depth/`` when present) or a camera file whose views name
 their images; masks then come from ``--masks``, a view's ``mask_path``, the images' alpha, or
-``--mask-background R,G,B`` (render/observations.py).  No ground truth is needed.
+``--mask-background R,G,B`` (render/inverse/observations.py).  No ground truth is needed.
 
 ``refine`` writes the mesh the guard kept (the refined one when the reprojection score improved
 and it stayed in the padded cube, else the input) and a JSON report; with ``--refine-poses`` also
@@ -23,10 +23,11 @@ from core import configs
 from core.atomic import atomic_path, write_json
 from core.errors import InputError
 from core.outputs import check_outputs
-from render.cli_views import add_view_arguments, load_views
-from render.observations import ObservedViews, read_camera_json, views_json
-from render.refine import RefineConfig, RefineResult, read_mesh, refine_with_progress
-from render.score import format_value
+from render.inverse.cli_views import add_view_arguments, load_views
+from render.inverse.observations import ObservedViews, read_camera_json, views_json
+from render.inverse.preparation import read_mesh
+from render.inverse.refine import RefineConfig, RefineResult, refine_with_progress
+from render.inverse.score import format_value
 from render.writer import transforms_doc
 
 HELP = "refine a mesh (and camera poses) against posed views with Mitsuba's differentiable renderer"

@@ -1,6 +1,6 @@
 """The reprojection score: how well a mesh explains posed views, without any ground truth.
 
-Per view, the mesh is cast at the pixel centres (:meth:`render.diffrender.DiffRenderer.cast`, the
+Per view, the mesh is cast at the pixel centres (:meth:`render.inverse.diffrender.DiffRenderer.cast`, the
 same sampling as the data sets' masks and depth) and compared with the evidence:
 
 * ``mask_iou``: |rendered ∩ observed| / |rendered ∪ observed| of the binary masks (observed
@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from render.observations import ObservedViews
+from render.inverse.observations import ObservedViews
 
 
 @dataclass(frozen=True)
@@ -101,7 +101,7 @@ def compare_view(mask: np.ndarray, depth: np.ndarray, observed_mask: np.ndarray,
 def score_mesh(renderer, vertices: np.ndarray, faces: np.ndarray, views: ObservedViews) -> Score:
     """The reprojection score of the mesh (vertices (V, 3), faces (F, 3)) on ``views``.
 
-    ``renderer``: a :class:`render.diffrender.DiffRenderer` (reused across objects).
+    ``renderer``: a :class:`render.inverse.diffrender.DiffRenderer` (reused across objects).
     """
     if len(faces) == 0:
         empty = np.zeros(views.masks.shape[1:], bool)

@@ -3,8 +3,8 @@
     3d43d score MESH --views OBJECT_FOLDER_OR_CAMERAS_JSON [--json OUT]
 
 ``MESH`` is in the frame of the cameras (the normalized object frame of docs/conventions.md);
-``--views`` as for ``3d43d refine`` (render/cli_refine.py). No ground truth is needed: the score
-is the mask IoU and depth error of the mesh cast into every view (render/score.py).
+``--views`` as for ``3d43d refine`` (render/inverse/cli_refine.py). No ground truth is needed: the score
+is the mask IoU and depth error of the mesh cast into every view (render/inverse/score.py).
 """
 
 from __future__ import annotations
@@ -13,10 +13,10 @@ import argparse
 
 from core.atomic import write_json
 from core.outputs import check_outputs
-from render.cli_views import add_view_arguments, load_views
-from render.diffrender import DiffRenderer
-from render.refine import read_mesh
-from render.score import score_mesh, score_table
+from render.inverse.cli_views import add_view_arguments, load_views
+from render.inverse.diffrender import DiffRenderer
+from render.inverse.preparation import read_mesh
+from render.inverse.score import score_mesh, score_table
 
 HELP = "score a mesh against posed views (mask IoU, depth error) with no ground truth"
 
