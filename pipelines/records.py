@@ -99,6 +99,15 @@ def model_label(model: str) -> str:
     return f"{name} + refine ({variant})" if variant else name
 
 
+def model_sees(model: str) -> str:
+    """What a column's reconstruction used of the input views: "RGB only" for a model (as the paper's),
+    its evidence's description for a refinement ("RGB + exact masks + noisy depth")."""
+    from render.inverse.evidence import MODEL_SEES, Evidence
+
+    _, variant = split_label(model)
+    return Evidence.parse(variant).sees if variant else MODEL_SEES
+
+
 def mean(values: list[float]) -> float:
     """The plain mean (NaN of nothing)."""
     return sum(values) / len(values) if values else float("nan")

@@ -34,6 +34,7 @@ from pipelines.records import (
     load_results,
     mean,
     model_label,
+    model_sees,
     ordered_models,
 )
 from recon.metrics import TIMING_COLUMNS
@@ -235,8 +236,12 @@ def reprojection_section(records: list[dict]) -> list[str]:
              "distance from the true one as a percentage of its distance to the object, and the reprojection error: "
              "how far (pixels of the input views) ground-truth surface points land from where the true camera puts "
              "them; a pose-refined row gives them after refinement, the others as given.",
-             "", "| cell | model | objects | 3D IoU | F-score | reproj IoU | ρ(reproj IoU, 3D IoU) | kept | rotation error ° "
-             "| centre error % | reprojection error px |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+              " `sees`: what the row's reconstruction used of the input views (the paper's models see RGB only; "
+             "exact masks and depth are rendered with the data set, noisy depth has the sensor noise model of "
+             "render/inverse/depth_noise.py).",
+             "", "| cell | model | sees | objects | 3D IoU | F-score | reproj IoU | ρ(reproj IoU, 3D IoU) | kept "
+             "| rotation error ° | centre error % | reprojection error px |",
+             "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for cell in cells(scored):
         cell_records = list(in_cell(scored, cell))
         for model in ordered_models({r["model"] for r in cell_records}):
@@ -247,7 +252,8 @@ def reprojection_section(records: list[dict]) -> list[str]:
                                                               ("centre_error", "centre_error_after"),
                                                               ("pose_error_px", "pose_error_px_after")))
             lines.append(
-                f"| {cell.label} | {model_label(model)} | {len(rs)} | {mean([float(r['iou']) for r in rs]):.3f} | "
+                f"| {cell.label} | {model_label(model)} | {model_sees(model)} | {len(rs)} | "
+                f"{mean([float(r['iou']) for r in rs]):.3f} | "
                 f"{mean([float(r['fscore']) for r in rs]):.3f} | {mean([float(r['reproj_iou']) for r in rs]):.3f} | "
                 f"{_rho([float(r['reproj_iou']) for r in rs], [float(r['iou']) for r in rs])} | "
                 + (f"{sum(bool(r['refine_accepted']) for r in kept)}/{len(kept)}" if kept else "—") + " | "

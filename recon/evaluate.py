@@ -67,7 +67,7 @@ from recon.metrics import (
 from recon.records import Cell, EvaluationRow, Status, refines
 from recon.refinement import RefineEvaluation, Scorer, observed_views, refine_rows, reprojection_columns
 from recon.tables import markdown_tables, rows_to_csv
-from recon.views import camera_noise, choose_views, parse_regime
+from recon.views import camera_noise, choose_views, noise_seed, parse_regime
 from render import layout
 
 if TYPE_CHECKING:
@@ -213,11 +213,12 @@ def evaluate_object(run: RunHandle, record, config: EvaluationConfig, out: Path,
     for cell in evaluation_cells(config):
         prediction = _predict(run, record, stored, truth, cell, config, device)
         row = _scored_row(run.label, record, cell, prediction, truth, config.metrics)
-        observed = _observed_views(record, prediction, config)
         if _scoring(config):
+            observed = _observed_views(record, prediction, config)
             row = dataclasses.replace(row, **reprojection_columns(scorer, prediction.mesh, observed))
         cell_rows = [(row, prediction.mesh)] + refine_rows(
-            scorer, row, prediction.mesh, observed, prediction.T_true, config.refine,
+            scorer, row, prediction.mesh, partial(_observed_views, record, prediction, config), prediction.T_true,
+            config.refine,
             partial(evaluate_mesh, truth=truth, config=config.metrics), truth.surface_points)
         for cell_row, mesh in cell_rows:
             _save_mesh(out, cell_row, mesh, config)
@@ -270,14 +271,20 @@ def _scored_row(label: str, record, cell: Cell, prediction: _Prediction, truth, 
     )
 
 
-def _observed_views(record, prediction: _Prediction, config: EvaluationConfig):
-    """The chosen views' masks and depth with the given cameras, for scores and refinement (None:
-    not scoring, no views chosen, or a data set without masks)."""
-    if not _scoring(config) or prediction.T_true is None or prediction.T_given is None:
+def _observed_views(record, prediction: _Prediction, config: EvaluationConfig, variant: str | None = None):
+    """The chosen views with the given cameras: their exact masks and depth for the reprojection
+    score (``variant`` None), or as a refinement ``variant`` reads them, its depth noise seeded by
+    the object like the view choice (None: no views chosen, or a data set without masks: then no
+    score; a refinement's reading errors are its row's reason)."""
+    if prediction.T_true is None or prediction.T_given is None:
         return None
+    key = f"{record.category}/{record.model_id}"
+    seed = noise_seed(config.seed, key, len(prediction.view_ids))
+    if variant is not None:
+        return observed_views(record.path, list(prediction.view_ids), prediction.T_given, variant, seed)
     try:
         return observed_views(record.path, list(prediction.view_ids), prediction.T_given)
-    except InputError as exc:  # e.g. a data set without masks: no score, no refinement
+    except InputError as exc:  # e.g. a data set without masks: no score
         logger.warning("%s/%s: no reprojection score: %s", record.category, record.model_id, exc)
         return None
 

@@ -10,13 +10,17 @@ For every prediction :func:`recon.evaluate.evaluate_object` makes, this module
   with OccNet's metrics of the refined mesh, its reprojection score, and what the guard decided
   (:class:`recon.records.RefineOutcome`).
 
-Variants (``[evaluation.refine] variants``):
+Variants (``[evaluation.refine] variants``) are the evidence names of
+:mod:`render.inverse.evidence`, each read of exactly the model's input views:
 
-* ``sil``: silhouettes of the input views only;
-* ``sil+depth``: silhouettes and the views' depth (RGB-D inputs);
-* ``sil+poses`` / ``sil+depth+poses``: the same, correcting the input cameras too (view 0 is the
-  reference frame); with ``camera noise`` regimes (``all+noise:DEG:FRACTION``) the rows report the
-  cameras' rotation error before and after.
+* ``rgb``: the images only (masks derived from them, the photometric term);
+* ``sil``: the exact silhouettes (``mask/``);
+* ``sil+depth``: silhouettes and the exact depth (RGB-D inputs);
+* ``sil+depth-noisy``: silhouettes and the depth with the sensor noise model, seeded by the
+  object like the view choice;
+* any of them with ``+poses``: correcting the input cameras too (view 0 is the reference frame);
+  with ``camera noise`` regimes (``all+noise:DEG:FRACTION``) the rows report the cameras' rotation
+  error before and after.
 """
 
 from __future__ import annotations
@@ -34,38 +38,34 @@ import numpy as np
 from core.errors import InputError
 from recon.metrics import REPROJECTION_COLUMNS, MeshMetrics, PoseErrors, pose_errors
 from recon.records import EvaluationRow, RefineOutcome, Status, refined_label
+from render.inverse.evidence import Evidence, configure
 from render.inverse.refine import RefineConfig
 
 logger = logging.getLogger(__name__)
-
-#: The refinement variants: name -> (use depth, refine poses).
-VARIANTS: dict[str, tuple[bool, bool]] = {
-    "sil": (False, False), "sil+depth": (True, False), "sil+poses": (False, True), "sil+depth+poses": (True, True),
-}
-
 
 @dataclass(frozen=True)
 class RefineEvaluation:
     """Refinement of every prediction during evaluation (``[evaluation.refine]``)."""
 
     variants: tuple[str, ...] = ()
-    """Refinement variants, each a column "<model>+refine-<variant>": sil, sil+depth, sil+poses,
-    sil+depth+poses (see recon/refinement.py); empty: no refinement."""
+    """Refinement variants, each a column "<model>+refine-<variant>": rgb, sil, sil+depth,
+    sil+depth-noisy, each optionally +poses (render/inverse/evidence.py); empty: no refinement."""
     settings: RefineConfig = field(default_factory=RefineConfig)
-    """The refinement's settings (its use_depth and poses.enabled are set by each variant)."""
+    """The refinement's settings (its use_depth, poses.enabled and photometric.enabled are set by each variant)."""
 
     def __post_init__(self) -> None:
         for name in self.variants:
-            if name not in VARIANTS:
-                raise InputError(f"unknown refinement variant {name!r} (choose from {', '.join(VARIANTS)})")
+            try:
+                Evidence.parse(name)
+            except InputError as exc:
+                raise InputError(f"refinement variant: {exc.message}") from None
         if len(set(self.variants)) != len(self.variants):
             raise InputError("refine.variants lists a variant twice")
 
 
 def variant_config(settings: RefineConfig, variant: str) -> RefineConfig:
-    """``settings`` with the depth and pose switches of ``variant``."""
-    depth, poses = VARIANTS[variant]
-    return dataclasses.replace(settings, use_depth=depth, poses=dataclasses.replace(settings.poses, enabled=poses))
+    """``settings`` with the depth, pose and photometric switches of ``variant``."""
+    return configure(settings, Evidence.parse(variant))
 
 
 class Scorer:
@@ -89,11 +89,13 @@ class Scorer:
         return self._renderer
 
 
-def observed_views(object_dir: Path, view_ids: list[int], T: np.ndarray):
-    """The chosen views' masks and depth (``mask/``, ``depth/``) with the cameras ``T`` the model was given."""
+def observed_views(object_dir: Path, view_ids: list[int], T: np.ndarray, variant: str | None = None, seed: int = 0):
+    """The chosen views with the cameras ``T`` the model was given, read as ``variant`` says (None:
+    the exact masks and depth, what reprojection scores compare with); ``seed``: of the depth noise."""
     from render.inverse.observations import read_object_views
 
-    return read_object_views(object_dir, view_ids).with_cameras(T)
+    evidence = None if variant is None else Evidence.parse(variant)
+    return read_object_views(object_dir, view_ids, evidence=evidence, seed=seed).with_cameras(T)
 
 
 def reprojection_columns(scorer: Scorer, mesh, views) -> dict[str, float]:
@@ -109,19 +111,25 @@ def reprojection_columns(scorer: Scorer, mesh, views) -> dict[str, float]:
     return {"reproj_iou": score.mask_iou, "reproj_depth": score.depth_mae}
 
 
-def refine_rows(scorer: Scorer, base: EvaluationRow, mesh, views, T_true: np.ndarray | None,
+#: The input views of one prediction as a refinement variant reads them (None: there are none).
+ViewsOf = Callable[[str], Any]
+
+
+def refine_rows(scorer: Scorer, base: EvaluationRow, mesh, views_of: ViewsOf, T_true: np.ndarray | None,
                 config: RefineEvaluation, evaluate: Callable[[Any], MeshMetrics],
                 surface_points: np.ndarray | None = None) -> list[tuple[EvaluationRow, Any]]:
-    """One (row, refined trimesh or None) per variant of ``config``; ``evaluate(mesh)`` gives
-    OccNet's metrics of a mesh (:func:`recon.metrics.evaluate_mesh` against the ground truth)."""
-    return [refine_row(scorer, base, mesh, views, T_true, config.settings, variant, evaluate, surface_points)
+    """One (row, refined trimesh or None) per variant of ``config``; ``views_of(variant)`` reads the
+    prediction's input views as the variant says, ``evaluate(mesh)`` gives OccNet's metrics of a mesh
+    (:func:`recon.metrics.evaluate_mesh` against the ground truth)."""
+    return [refine_row(scorer, base, mesh, views_of, T_true, config.settings, variant, evaluate, surface_points)
             for variant in config.variants]
 
 
-def refine_row(scorer: Scorer, base: EvaluationRow, mesh, views, T_true: np.ndarray | None, settings: RefineConfig,
-               variant: str, evaluate: Callable[[Any], MeshMetrics],
+def refine_row(scorer: Scorer, base: EvaluationRow, mesh, views_of: ViewsOf, T_true: np.ndarray | None,
+               settings: RefineConfig, variant: str, evaluate: Callable[[Any], MeshMetrics],
                surface_points: np.ndarray | None = None) -> tuple[EvaluationRow, Any]:
-    """The row of one refinement variant of ``base``'s prediction ``mesh`` on its input ``views``.
+    """The row of one refinement variant of ``base``'s prediction ``mesh`` on its input views
+    (``views_of(variant)``); a variant whose evidence cannot be read is a row that says why.
 
     Pose variants record their cameras' errors against ``T_true`` (V, 3, 4), the pixel error with
     the ground-truth ``surface_points`` (N, 3) projected through ``views.K``."""
@@ -138,17 +146,20 @@ def refine_row(scorer: Scorer, base: EvaluationRow, mesh, views, T_true: np.ndar
     start = time.perf_counter()
     if scorer.renderer is None:
         status, reason = Status.FAILED, f"no refinement: {scorer.unavailable}"
-    elif mesh is None or len(mesh.faces) == 0 or views is None:
+    elif mesh is None or len(mesh.faces) == 0:
         why = "nothing to refine (empty or failed prediction)"
     else:
         try:
+            views = views_of(variant)
+            if views is None:
+                raise InputError("no input views to refine against")
             result = refine_mesh(mesh.vertices, mesh.faces, views, variant_config(settings, variant),
                                  renderer=scorer.renderer)
-            refined = trimesh.Trimesh(result.vertices, result.faces, process=False)
+            refined = trimesh.Trimesh(result.vertices, result.faces, vertex_colors=result.colors, process=False)
             kept = result.after if result.accepted else result.before
             accepted, why = result.accepted, result.reason
             reprojection = {"reproj_iou": kept.mask_iou, "reproj_depth": kept.depth_mae}
-            if T_true is not None and VARIANTS[variant][1]:  # pose variants, noisy or exact cameras
+            if T_true is not None and Evidence.parse(variant).poses:  # pose variants, noisy or exact cameras
                 pose_refined = pose_errors(result.T, T_true, views.K, surface_points)
         except (InputError, RuntimeError, ValueError) as exc:
             logger.warning("%s: refinement failed: %s", label, exc)

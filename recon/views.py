@@ -110,6 +110,14 @@ def camera_noise(T: np.ndarray, regime: str, seed: int, key: str) -> np.ndarray:
     return noisy
 
 
+def noise_seed(seed: int, key: str, count: int) -> int:
+    """The seed of the depth noise on ``count`` views of the object ``key`` (``sil+depth-noisy``):
+    seeded like the view choice, by the evaluation's ``seed`` and the object, never by the model, so
+    every model's refinement sees the same noisy depth."""
+    rng = np.random.default_rng([seed, zlib.crc32(key.encode()), count, 2])
+    return int(rng.integers(2**31))
+
+
 def view_directions(T: np.ndarray) -> np.ndarray:
     """Unit directions (V, 3) from the origin to the camera centres ``C = -R^T t`` of T (V, 3, 4)."""
     centres = cameras.camera_center(T)

@@ -24,6 +24,7 @@ from core.atomic import atomic_path, write_json
 from core.errors import InputError
 from core.outputs import check_outputs
 from render.inverse.cli_views import add_view_arguments, load_views
+from render.inverse.evidence import POSES_SUFFIX, SWITCHES, Evidence, configure
 from render.inverse.observations import ObservedViews, read_camera_json, views_json
 from render.inverse.preparation import read_mesh
 from render.inverse.refine import RefineConfig, RefineResult, refine_with_progress
@@ -43,32 +44,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="corrected cameras (default with --refine-poses: REFINED's name + .cameras.json)")
     parser.add_argument("--config", type=Path, help="TOML file of refinement settings (flags override it)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    configs.add_arguments(parser, RefineConfig)
+    configs.add_arguments(parser, RefineConfig, skip=SWITCHES)
 
 
-def refine_config(args: argparse.Namespace) -> RefineConfig:
+def refine_config(args: argparse.Namespace, evidence: Evidence) -> RefineConfig:
+    """The settings of ``--config`` and the flags, with the switches of ``evidence`` (render/inverse/evidence.py)."""
     cfg = RefineConfig()
     if args.config:
         cfg = configs.load_config_file(RefineConfig, args.config)
-    overrides = configs.overrides_from_args(args)
-    if args.refine_poses:
-        overrides["poses.enabled"] = True
-    if args.no_depth:
-        overrides["use_depth"] = False
-    return configs.apply_overrides(cfg, overrides)
+    return configure(configs.apply_overrides(cfg, configs.overrides_from_args(args)), evidence)
 
 
 def run(args: argparse.Namespace) -> int:
     if args.output.suffix.lower() not in MESH_SUFFIXES:
         raise InputError(f"output must end in {', '.join(MESH_SUFFIXES)}", args.output)
-    cfg = refine_config(args)
-    check_outputs(files={"-o": args.output, "--json": args.json, **camera_outputs(args, cfg)})
+    poses = args.refine_poses or (args.inputs or "").endswith(POSES_SUFFIX)
+    check_outputs(files={"-o": args.output, "--json": args.json, **camera_outputs(args, poses)})
     vertices, faces = read_mesh(args.mesh)
-    views = load_views(args)
+    views, evidence = load_views(args, poses=args.refine_poses)
+    cfg = refine_config(args, evidence)
     result = refine_with_progress(vertices, faces, views, cfg, progress=not args.no_progress)
-    write_refined(result, args, views, cfg)
+    write_refined(result, args, views, cfg, evidence)
     before, after = result.before, result.after
-    print(result.outcome)
+    print(f"inputs {evidence.name}: {result.outcome}")
     print(f"mask IoU {before.mask_iou:.4f} -> {format_value(after.mask_iou if after else float('nan'))}, "
           f"depth MAE {format_value(before.depth_mae)} -> {format_value(after.depth_mae if after else float('nan'))}; "
           f"{result.iterations} iterations, {result.rollbacks} rollbacks, {result.prepared_vertices:,d} vertices, "
@@ -77,10 +75,10 @@ def run(args: argparse.Namespace) -> int:
     return 1 if result.reason.startswith("NaN") else 0
 
 
-def camera_outputs(args: argparse.Namespace, cfg: RefineConfig) -> dict[str, Path]:
+def camera_outputs(args: argparse.Namespace, poses: bool) -> dict[str, Path]:
     """The corrected camera files pose refinement writes (none without it), by what names them:
     ``--cameras-out`` (default: REFINED's name + ``.cameras.json``) and nerfstudio's transforms beside it."""
-    if not cfg.poses.enabled:
+    if not poses:
         return {}
     cameras = args.cameras_out or args.output.with_name(args.output.stem + ".cameras.json")
     transforms = cameras.with_name(cameras.name.replace("cameras.json", "transforms.json")
@@ -88,7 +86,8 @@ def camera_outputs(args: argparse.Namespace, cfg: RefineConfig) -> dict[str, Pat
     return {"--cameras-out": cameras, "the transforms.json beside --cameras-out": transforms}
 
 
-def write_refined(result: RefineResult, args: argparse.Namespace, views: ObservedViews, cfg: RefineConfig) -> None:
+def write_refined(result: RefineResult, args: argparse.Namespace, views: ObservedViews, cfg: RefineConfig,
+                  evidence: Evidence) -> None:
     """The kept mesh, the report and (with pose refinement) the corrected cameras, each atomically."""
     import trimesh  # imported here: every command module is imported for ``3d43d --help``
 
@@ -96,12 +95,12 @@ def write_refined(result: RefineResult, args: argparse.Namespace, views: Observe
         trimesh.Trimesh(result.vertices, result.faces, process=False).export(tmp)
     if args.json:
         write_json(args.json, {"mesh": str(args.mesh), "views": str(args.views), "output": str(args.output),
-                               "config": configs.to_dict(cfg), **result.as_dict()})
+                               "inputs": evidence.name, "config": configs.to_dict(cfg), **result.as_dict()})
     if cfg.poses.enabled:
         corrected = views.with_cameras(result.T)
         source = args.views / "cameras.json" if args.views.is_dir() else args.views
         doc = views_json(corrected, read_camera_json(source)[0])
-        cameras_out, transforms_out = camera_outputs(args, cfg).values()
+        cameras_out, transforms_out = camera_outputs(args, True).values()
         write_json(cameras_out, doc)
         files = [str(v.get("file", f"img/{k:03d}.png")) for k, v in enumerate(doc["views"])]
         write_json(transforms_out, transforms_doc(corrected.K, corrected.T, corrected.size, files))

@@ -29,10 +29,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     check_outputs(files={"--json": args.json})
     vertices, faces = read_mesh(args.mesh)
-    views = load_views(args)
+    views, evidence = load_views(args)
     score = score_mesh(DiffRenderer(args.variant), vertices, faces, views)
+    print(f"inputs {evidence.name} (masks: {views.mask_source})")
     print(score_table(score))
     if args.json:
-        write_json(args.json, {"mesh": str(args.mesh), "views": str(args.views), **score.as_dict()})
+        write_json(args.json, {"mesh": str(args.mesh), "views": str(args.views), "inputs": evidence.name,
+                               "mask_source": views.mask_source, **score.as_dict()})
         print(f"wrote {args.json}")
     return 0

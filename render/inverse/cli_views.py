@@ -10,6 +10,7 @@ import argparse
 from pathlib import Path
 
 from render.images import add_keying_arguments, keying_from_args
+from render.inverse.evidence import NAMES, Evidence, richest
 from render.inverse.observations import ObservedViews, read_views
 
 
@@ -21,10 +22,28 @@ def add_view_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--masks", nargs="+", metavar="MASK",
                         help="mask images, one per view of a camera file (object bright: 0/255 or 0/1)")
     add_keying_arguments(parser, "background colour in [0, 1] of images without alpha: other pixels are the object")
-    parser.add_argument("--no-depth", action="store_true", help="ignore the views' depth even when they have it")
+    parser.add_argument("--inputs", choices=NAMES, metavar="EVIDENCE",
+                        help="what is read of the views: rgb (the images only: masks derived from them, colour "
+                             "compared), sil (masks), sil+depth (masks and depth), sil+depth-noisy (depth with the "
+                             "sensor noise model); +poses also corrects the cameras (refine). Default: the richest "
+                             "the views have (sil+depth, else sil)")
+    parser.add_argument("--noise-seed", type=int, default=0, metavar="SEED",
+                        help="seed of the depth noise of --inputs sil+depth-noisy (default: 0)")
     parser.add_argument("--json", type=Path, metavar="OUT", help="write the per-view scores / the report as JSON here")
 
 
-def load_views(args: argparse.Namespace) -> ObservedViews:
-    """The views the flags of :func:`add_view_arguments` name."""
-    return read_views(args.views, args.masks, keying_from_args(args), depth=not args.no_depth)
+def chosen_evidence(args: argparse.Namespace, poses: bool = False) -> Evidence | None:
+    """The evidence ``--inputs`` names (``poses``: with ``+poses`` added, as ``--refine-poses`` asks);
+    None when it names none (the views decide: :func:`load_views`)."""
+    if args.inputs is None:
+        return None
+    evidence = Evidence.parse(args.inputs)
+    return Evidence.parse(evidence.name + "+poses") if poses and not evidence.poses else evidence
+
+
+def load_views(args: argparse.Namespace, poses: bool = False) -> tuple[ObservedViews, Evidence]:
+    """The views the flags of :func:`add_view_arguments` name, and the evidence read of them (without
+    ``--inputs``: the richest the views have)."""
+    evidence = chosen_evidence(args, poses)
+    views = read_views(args.views, args.masks, keying_from_args(args), evidence=evidence, seed=args.noise_seed)
+    return views, evidence or richest(views.depth is not None, poses)

@@ -68,7 +68,34 @@ class Evidence:
     def uses_depth(self) -> bool:
         return self.depth != "none"
 
+    @property
+    def sees(self) -> str:
+        """What a refinement with this evidence sees of the views, as every table beside the paper
+        says it: "RGB only", "RGB + exact masks", "RGB + exact masks + noisy depth" (+ "poses corrected")."""
+        parts = ["RGB only" if self.masks == "images" else "RGB + exact masks"]
+        if self.uses_depth:
+            parts.append(f"{self.depth} depth")
+        return " + ".join(parts) + (", poses corrected" if self.poses else "")
+
+
+#: What the unrefined models (and the paper's) see.
+MODEL_SEES = "RGB only"
+
 
 def richest(has_depth: bool, poses: bool = False) -> Evidence:
     """The default evidence of views that have (or lack) depth: exact masks, and depth when there is."""
     return Evidence.parse(("sil+depth" if has_depth else "sil") + (POSES_SUFFIX if poses else ""))
+
+
+#: The RefineConfig fields the evidence sets (so no command offers them as flags of their own).
+SWITCHES = ("use_depth", "poses.enabled", "photometric.enabled")
+
+
+def configure(settings, evidence: Evidence):
+    """``settings`` (a :class:`render.inverse.refine.RefineConfig`) with the switches of ``evidence``:
+    the depth term, pose correction and the photometric term."""
+    from dataclasses import replace
+
+    return replace(settings, use_depth=evidence.uses_depth,
+                   poses=replace(settings.poses, enabled=evidence.poses),
+                   photometric=replace(settings.photometric, enabled=evidence.photometric))
