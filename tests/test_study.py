@@ -252,25 +252,29 @@ def test_refinement_adds_columns_scores_and_a_report_section(finished, tmp_path)
     same inputs, reprojection scores, the rank-correlation section of the report."""
     tmp, plan, _ = finished
     text = TINY.replace('name = "tiny"', 'name = "tiny-refine"').replace(
-        "[scope]", '[evaluation.refine]\nvariants = ["sil", "sil+depth"]\n\n'
-        "[evaluation.refine.settings]\niterations = 6\ndepth_start = 3\ncheck_every = 3\n\n[scope]")
+        "[scope]", '[evaluation.refine]\nvariants = ["rgb", "sil", "sil+depth-noisy"]\n\n'
+        "[evaluation.refine.settings]\niterations = 6\ndepth_start = 3\ncheck_every = 3\n\n"
+        "[evaluation.refine.settings.photometric]\nalbedo_iterations = 2\n\n[scope]")
     text = text.replace("qualitative_per_category = 1", "qualitative_per_category = 0")
     refined = plan_study(load_study(_write(tmp_path, text, "refine.toml")), tmp_path / "out", plan.cache)
     results = run_study(refined, workers=1, progress=False)
     records = results["records"]
     models = {r["model"] for r in records}
-    assert models == {"3d43d", "occnet", "3d43d+refine-sil", "3d43d+refine-sil+depth", "occnet+refine-sil",
-                      "occnet+refine-sil+depth"}
+    assert models == {f"{model}{variant}" for model in ("3d43d", "occnet")
+                      for variant in ("", "+refine-rgb", "+refine-sil", "+refine-sil+depth-noisy")}
     base = {(r["model"], r["object"], r["views"]): r for r in records}
     for r in records:
         assert 0.0 <= r["reproj_iou"] <= 1.0
         assert r["predict_s"] > 0 and r["metrics_s"] > 0
         if "+refine-" in r["model"]:
             assert isinstance(r["refine_accepted"], bool) and r["refine_s"] > 0
+            assert not r["refine_reason"].startswith("failed"), r["refine_reason"]  # every variant read its evidence
             if not r["refine_accepted"]:  # the guard kept the input: same metrics as the base row
                 assert r["iou"] == pytest.approx(base[(r["model"].split("+")[0], r["object"], r["views"])]["iou"])
     report = (refined.folder / "report.md").read_text()
-    assert "Reprojection score and refinement" in report and "3D43D + refine (sil+depth)" in report
+    assert "Reprojection score and refinement" in report
+    assert "| 3D43D + refine (sil+depth-noisy) | RGB + exact masks + noisy depth |" in report
+    assert "| 3D43D + refine (rgb) | RGB only |" in report
     assert "## Time per object" in report
 
 
