@@ -101,17 +101,47 @@ def test_random_holes_have_the_documented_rate():
     assert abs(missing - 0.05) < 4 * np.sqrt(0.05 * 0.95 / n)
 
 
-def test_pixels_at_depth_discontinuities_and_the_silhouette_are_missing():
-    model = replace(GAUSSIAN, edge_band_px=1)
+def step_scene() -> np.ndarray:
+    """(H, W) a plane at z = 2 (columns 8-39) and one at z = 4 (columns 40-): a jump of 2 units;
+    background (0) left of column 8."""
     depth = plane(2.0)
-    depth[:, 40:] = 2.5  # a step of 0.5 units between columns 39 and 40
-    depth[:, :8] = 0.0  # background left of column 8
-    noisy = noisy_depth(depth[None], intrinsics(), model, np.random.default_rng(0))[0]
+    depth[:, 40:] = 4.0
+    depth[:, :8] = 0.0
+    return depth
+
+
+def test_pixels_beside_depth_discontinuities_and_the_silhouette_are_missing():
+    focal = intrinsics()[0, 0, 0]
+    native = replace(GAUSSIAN, focal_px=focal, edge_band_px=1.0)  # a sensor of the views' resolution
+    noisy = noisy_depth(step_scene()[None], intrinsics(), native, np.random.default_rng(0))[0]
     assert (noisy[:, [8, 39, 40]] == 0).all()  # both sides of the jump, the silhouette's first pixel
     assert (noisy[:, :8] == 0).all()  # background stays missing
-    assert (noisy[:, 9:39] > 0).all() and (noisy[:, 41:] > 0).all()
-    wider = noisy_depth(depth[None], intrinsics(), replace(model, edge_band_px=2), np.random.default_rng(0))[0]
+    assert (noisy[:, 9:39] > 0).all() and (noisy[:, 41:] > 0).all()  # projector on the right: no shadow
+    wider = noisy_depth(step_scene()[None], intrinsics(), replace(native, edge_band_px=2.0), np.random.default_rng(0))[0]
     assert (wider[:, [9, 38, 41]] == 0).all() and (wider[:, 10:38] > 0).all()
+    # a sensor of 4x the views' resolution: a band of 1 sensor pixel is a quarter of ours, so a
+    # pixel beside a jump is missing with probability 1/4
+    fine = replace(native, focal_px=4 * focal)
+    noisy = noisy_depth(np.stack([step_scene()] * 8), intrinsics(8), fine, np.random.default_rng(0))
+    beside = noisy[:, :, [8, 39, 40]]
+    assert abs((beside == 0).mean() - 0.25) < 4 * np.sqrt(0.25 * 0.75 / beside.size)
+    assert (noisy[:, :, 9:39] > 0).all()
+
+
+@pytest.mark.parametrize("side", [1, -1])
+def test_the_projector_shadow_falls_behind_the_nearer_surface_with_its_documented_width(side):
+    model = replace(GAUSSIAN, projector_side=side)
+    noisy = noisy_depth(step_scene()[None], intrinsics(), model, np.random.default_rng(0))[0]
+    disparity = intrinsics()[0, 0, 0] * model.baseline_m / model.metres_per_unit
+    width = disparity * (1 / 2.0 - 1 / 4.0)  # about 2.6 pixels
+    shadowed = (noisy[:, 40:] == 0).sum(axis=1)
+    if side == 1:  # the far surface lies on the projector's side of the edge: lit
+        assert (shadowed == 0).all()
+    else:
+        assert (np.abs(shadowed - width) <= 1).all() and shadowed.mean() >= 2
+        first = np.argmax(noisy[:, 40:] > 0, axis=1)
+        assert (first == shadowed).all()  # the shadow is the band next to the edge
+    assert (noisy[:, 8:40] > 0).all()  # the nearer surface is always lit
 
 
 @pytest.mark.parametrize("tilt", [50.0, 70.0])
