@@ -171,3 +171,221 @@ def test_render_edges_are_soft_interior_one_background_zero():
         edge = (truth > 0.25) & (truth < 0.75)
         assert ((coverage[edge] > 0) & (coverage[edge] < 1)).mean() > 0.5
         assert np.abs(coverage - truth)[edge].mean() < 0.2
+
+
+# ---------------------------------------------------------------------------------------------
+# The readers: render/inverse/observations.py with evidence
+# ---------------------------------------------------------------------------------------------
+
+BACKGROUND = (0.2, 0.3, 0.45)
+
+
+def render_folder(root, *flags: str):
+    """``3d43d render`` of a procedural chair (3 views at 64², 8 spp) into ``root``: its object folder."""
+    from pipelines.cli import main
+
+    root.mkdir(parents=True, exist_ok=True)
+    procedural("chair", 0).export(root / "chair.ply")
+    argv = ["render", str(root / "chair.ply"), "--out", str(root / "out"), "--width", str(SIZE), "--height", str(SIZE),
+            "--spp", "8", "--views.kind", "sphere", "--views.count", "3", "--views.distance", "1.8"]
+    assert main(argv + list(flags)) == 0
+    return root / "out" / "meshes" / "chair"
+
+
+@pytest.fixture(scope="module")
+def coloured(tmp_path_factory):
+    """An object folder rendered over a coloured background, and its exact masks and depth."""
+    from render.inverse.observations import read_object_views
+
+    folder = render_folder(tmp_path_factory.mktemp("coloured"), "--background", ",".join(map(str, BACKGROUND)))
+    exact = read_object_views(folder)
+    return folder, exact
+
+
+def evidence(name: str):
+    from render.inverse.evidence import Evidence
+
+    return Evidence.parse(name)
+
+
+def copy_folder(folder, to):
+    import shutil
+
+    shutil.copytree(folder, to)
+    return to
+
+
+def test_rgb_reads_only_the_images_of_a_folder_without_mask_and_depth(coloured, tmp_path):
+    import shutil
+
+    from render.inverse.observations import read_object_views
+
+    folder, exact = coloured
+    root = copy_folder(folder.parent.parent, tmp_path / "out")  # render.json comes along
+    shutil.rmtree(root / "meshes" / "chair" / "mask")
+    shutil.rmtree(root / "meshes" / "chair" / "depth")
+    views = read_object_views(root / "meshes" / "chair", evidence=evidence("rgb"))
+    assert views.mask_source == "background" and views.lighting == "studio" and views.depth is None
+    assert np.allclose(views.background, srgb_to_linear(np.asarray(BACKGROUND)), atol=1e-6)
+    assert views.rgb.shape == (3, SIZE, SIZE, 3) and views.rgb.dtype == np.float32
+    corner = views.rgb[:, 0, 0]  # background pixels: the recorded colour, linear
+    assert np.allclose(corner, views.background, atol=0.01)
+    assert np.mean([iou(d, e) for d, e in zip(views.masks, exact.masks)]) > 0.95
+    assert ((views.masks > 0) & (views.masks < 1)).any()  # soft
+    assert np.array_equal(views.K, exact.K) and np.array_equal(views.T, exact.T)
+    # views subset, carried through
+    assert np.array_equal(read_object_views(root / "meshes" / "chair", [2, 0], evidence=evidence("rgb")).rgb,
+                          views.rgb[[2, 0]])
+
+
+def test_evidence_none_reads_as_before_and_sil_reads_no_depth(coloured):
+    from render.inverse.observations import read_object_views
+
+    folder, exact = coloured
+    assert exact.rgb is None and exact.mask_source == "files" and exact.depth is not None
+    sil = read_object_views(folder, evidence=evidence("sil"))
+    assert sil.depth is None and sil.rgb is None and np.array_equal(sil.masks, exact.masks)
+    with_depth = read_object_views(folder, evidence=evidence("sil+depth"))
+    assert np.array_equal(with_depth.depth, exact.depth)
+
+
+def test_noisy_depth_is_seeded_and_never_the_stored_one(coloured, tmp_path):
+    import shutil
+
+    from render.inverse.observations import read_object_views
+
+    folder, exact = coloured
+    a, b, c = (read_object_views(folder, evidence=evidence("sil+depth-noisy"), seed=s).depth for s in (3, 3, 4))
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+    kept = (a > 0) & (exact.depth > 0)
+    assert 0 < np.abs(a - exact.depth)[kept].mean() < 0.05 and (exact.depth > 0).sum() > kept.sum()
+    assert np.array_equal(read_object_views(folder).depth, exact.depth)  # the files are untouched
+    copy = copy_folder(folder, tmp_path / "chair")
+    shutil.rmtree(copy / "depth")
+    with pytest.raises(InputError, match="have no depth"):
+        read_object_views(copy, evidence=evidence("sil+depth-noisy"))
+
+
+def photometric_sil():
+    """Exact masks with the images read (the photometric term beside mask files)."""
+    from dataclasses import replace
+
+    return replace(evidence("sil"), photometric=True)
+
+
+def test_photometric_reads_the_images_beside_the_mask_files(coloured):
+    from render.inverse.observations import read_object_views
+
+    folder, exact = coloured
+    views = read_object_views(folder, evidence=photometric_sil())
+    assert views.mask_source == "files" and np.array_equal(views.masks, exact.masks)
+    assert views.rgb is not None and np.allclose(views.background, srgb_to_linear(np.asarray(BACKGROUND)), atol=1e-6)
+
+
+def test_an_image_of_another_size_than_the_cameras_is_one_line(coloured, tmp_path):
+    from PIL import Image
+
+    from render.inverse.observations import read_object_views
+
+    folder, _ = coloured
+    copy = copy_folder(folder, tmp_path / "chair")
+    Image.open(copy / "img" / "001.png").resize((32, 32)).save(copy / "img" / "001.png")
+    for reads in (evidence("rgb"), photometric_sil()):
+        with pytest.raises(InputError) as caught:
+            read_object_views(copy, evidence=reads)
+        message = str(caught.value)
+        assert "\n" not in message and "view 1: the image is 32x32" in message and "64x64" in message
+        assert "001.png" in message
+
+
+def camera_file_of(folder, out, image_of=lambda path: str(path)) -> str:
+    """``folder``'s cameras.json at ``out/cameras.json``, its views naming ``image_of(image path)``."""
+    import json
+
+    meta = json.loads((folder / "cameras.json").read_text())
+    meta["views"] = [{**view, "file": image_of(folder / view["file"])} for view in meta["views"]]
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "cameras.json").write_text(json.dumps(meta))
+    return str(out / "cameras.json")
+
+
+def test_camera_files_of_our_renders_find_their_record_and_photos_use_the_border(coloured, tmp_path):
+    import shutil
+
+    from render.inverse.observations import read_views
+
+    folder, exact = coloured
+    ours = read_views(camera_file_of(folder, tmp_path / "ours"), evidence=evidence("rgb"))
+    assert ours.mask_source == "background" and ours.lighting == "studio"
+    assert np.mean([iou(d, e) for d, e in zip(ours.masks, exact.masks)]) > 0.95
+    # copied out of the render root: a photo of unknown background, estimated from the border
+    photos = tmp_path / "photos"
+    photos.mkdir()
+
+    def copied(path):
+        shutil.copy(path, photos / path.name)
+        return path.name
+
+    border = read_views(camera_file_of(folder, photos, copied), evidence=evidence("rgb"))
+    assert border.mask_source == "border" and border.lighting is None
+    assert np.allclose(border.background, srgb_to_linear(np.asarray(BACKGROUND)), atol=0.01)
+    assert np.mean([iou(b, o) for b, o in zip(border.masks, ours.masks)]) > 0.99
+    given = read_views(photos / "cameras.json", keying=MaskKeying(BACKGROUND), evidence=evidence("rgb"))
+    assert given.mask_source == "background"
+    with pytest.raises(InputError, match="leave out --masks"):
+        read_views(photos / "cameras.json", masks=[folder / "mask" / "000.png"] * 3, evidence=evidence("rgb"))
+
+
+def test_a_photo_on_a_background_that_is_not_uniform_is_one_line(coloured, tmp_path):
+    from PIL import Image
+
+    from render.inverse.observations import read_views
+
+    folder, _ = coloured
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    ramp = np.linspace(0, 255, SIZE).astype(np.uint8)
+
+    def on_a_ramp(path):
+        image = np.asarray(Image.open(path).convert("RGB")).copy()
+        image[:, :, 0] = ramp[None, :]
+        Image.fromarray(image).save(photos / path.name)
+        return path.name
+
+    with pytest.raises(InputError) as caught:
+        read_views(camera_file_of(folder, photos, on_a_ramp), evidence=evidence("rgb"))
+    message = str(caught.value)
+    assert "\n" not in message and "not one uniform background" in message and "--mask-background R,G,B" in message
+
+
+def test_alpha_images_give_their_alpha(tmp_path):
+    from render.inverse.observations import read_object_views
+
+    folder = render_folder(tmp_path, "--transparent")
+    exact = read_object_views(folder)
+    views = read_object_views(folder, evidence=evidence("rgb"))
+    assert views.mask_source == "alpha" and views.background is None
+    assert np.mean([iou(d, e) for d, e in zip(views.masks, exact.masks)]) > 0.95
+
+
+@pytest.mark.parametrize("kind", ["paletted", "grey16"])
+def test_paletted_and_16_bit_grey_images_go_through_read_rgb(coloured, tmp_path, kind):
+    from PIL import Image
+
+    from render.inverse.observations import read_views
+
+    folder, exact = coloured
+    photos = tmp_path / kind
+    photos.mkdir()
+
+    def converted(path):
+        image = Image.open(path).convert("RGB")
+        if kind == "paletted":
+            image.quantize(64).save(photos / path.name)
+        else:
+            Image.fromarray(np.asarray(image.convert("L")).astype(np.uint16) * 257).save(photos / path.name)
+        return path.name
+
+    views = read_views(camera_file_of(folder, photos, converted), evidence=evidence("rgb"))
+    assert views.mask_source == "border"
+    assert np.mean([iou(d, e) for d, e in zip(views.masks, exact.masks)]) > 0.9, kind
