@@ -6,6 +6,8 @@ pixel-centre masks the renderer stores, and the true coverage of the same colour
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy.ndimage import binary_erosion, distance_transform_edt
@@ -334,6 +336,33 @@ def test_camera_files_of_our_renders_find_their_record_and_photos_use_the_border
     assert given.mask_source == "background"
     with pytest.raises(InputError, match="leave out --masks"):
         read_views(photos / "cameras.json", masks=[folder / "mask" / "000.png"] * 3, evidence=evidence("rgb"))
+
+
+def test_images_of_another_size_than_a_camera_file_says_are_one_line(coloured, tmp_path):
+    import json
+
+    from PIL import Image
+
+    from render.inverse.observations import read_views
+
+    folder, _ = coloured
+    small = tmp_path / "small"
+    small.mkdir()
+
+    def halved(path):
+        Image.open(path).resize((SIZE // 2, SIZE // 2)).save(small / path.name)
+        return path.name
+
+    cams = camera_file_of(folder, small, halved)
+    with pytest.raises(InputError, match="view 0: the image is 32x32, image_size says 64x64"):
+        read_views(cams, evidence=evidence("rgb"))
+    meta = json.loads(Path(cams).read_text())
+    del meta["image_size"]  # then K says it: its principal point (32, 32) is the corner of a 32x32 image
+    for view in meta["views"]:
+        view["K"][0][2] = view["K"][1][2] = 40.0
+    Path(cams).write_text(json.dumps(meta))
+    with pytest.raises(InputError, match=r"principal point \(40, 40\) lies outside the 32x32 image"):
+        read_views(cams, evidence=evidence("rgb"))
 
 
 def test_a_photo_on_a_background_that_is_not_uniform_is_one_line(coloured, tmp_path):

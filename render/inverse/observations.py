@@ -239,6 +239,17 @@ def _check_image_size(image: np.ndarray, size: tuple[int, int] | None, view: int
                          f"{size[0]}x{size[1]}{turned}", path)
 
 
+def _check_principal_points(K: np.ndarray, size: tuple[int, int], paths: list[Path]) -> None:
+    """InputError when a camera's principal point lies outside its image of ``size`` (W, H): the image
+    is then of another size than its K was made for (a camera file without ``image_size``)."""
+    for k, (K_k, path) in enumerate(zip(K, paths)):
+        cx, cy = K_k[0, 2], K_k[1, 2]
+        if not (0 <= cx <= size[0] and 0 <= cy <= size[1]):
+            raise InputError(f"view {k}: the camera's principal point ({cx:g}, {cy:g}) lies outside the "
+                             f"{size[0]}x{size[1]} image: the image is not of the size its K is for (give "
+                             "image_size, or images of that size)", path)
+
+
 def _background_of(rgb: np.ndarray, alpha: np.ndarray | None, given: np.ndarray | None) -> np.ndarray | None:
     """The sRGB background behind an image: None with alpha, else ``given``, else its border's colour
     when that is uniform (else None: the masks come from files, nothing needs it)."""
@@ -256,7 +267,8 @@ def read_images(paths: list[Path], size: tuple[int, int] | None, said_by: str, d
                 keying: MaskKeying | None, record: derived_masks.RenderRecord | None) -> _Images:
     """The images at ``paths`` (one per view), each of ``size`` (W, H; None: all of one size), as
     linear RGB; with ``derive`` their masks too (:func:`render.inverse.masks.derive_mask`) over the
-    ``keying`` colour, else the recorded background, else the border's."""
+    ``keying`` colour, else the recorded background, else the border's (soft coverage: the keying's
+    tolerance is not used)."""
     given = None
     if keying is not None and keying.background is not None:
         given = np.asarray(keying.background, np.float32)
@@ -420,8 +432,10 @@ def read_camera_views(path: str | Path, masks: list[str | Path] | None = None,
             raise InputError(f"view {missing[0]} has no 'file': these inputs read the images", path)
         record = derived_masks.render_record(path.parent) or derived_masks.render_record(
             (path.parent / str(entries[0]["file"])).parent)
-        images = read_images([path.parent / str(e["file"]) for e in entries], size, "image_size", derive, keying,
-                             record)
+        image_paths = [path.parent / str(e["file"]) for e in entries]
+        images = read_images(image_paths, size, "image_size", derive, keying, record)
+        if size is None:
+            _check_principal_points(K, (images.rgb.shape[2], images.rgb.shape[1]), image_paths)
     if derive:
         mask_list = list(images.masks)
     else:
