@@ -397,6 +397,29 @@ def test_alpha_images_give_their_alpha(tmp_path):
     assert np.mean([iou(d, e) for d, e in zip(views.masks, exact.masks)]) > 0.95
 
 
+@pytest.mark.parametrize("quality,bound", [(75, 0.85), (95, 0.92)])
+def test_jpeg_photos_beat_the_fixed_tolerance_keying(coloured, tmp_path, quality, bound):
+    """JPEG ringing and chroma subsampling around the edges, over a coloured background (measured:
+    0.879 at quality 75, 0.932 at 95; the keying 0.748 at 75)."""
+    from PIL import Image
+
+    from render.inverse.observations import read_views
+
+    folder, exact = coloured
+    photos = tmp_path / "jpeg"
+    photos.mkdir()
+
+    def jpeg(path):
+        Image.open(path).convert("RGB").save(photos / f"{path.stem}.jpg", quality=quality)
+        return f"{path.stem}.jpg"
+
+    cams = camera_file_of(folder, photos, jpeg)
+    views = read_views(cams, evidence=evidence("rgb"))
+    keyed = read_views(cams, keying=MaskKeying(BACKGROUND)).masks  # the sil route's keying, default tolerance
+    ours, theirs = (np.mean([iou(m, e) for m, e in zip(masks, exact.masks)]) for masks in (views.masks, keyed))
+    assert views.mask_source == "border" and ours > bound and ours >= theirs + 0.02, (ours, theirs)
+
+
 @pytest.mark.parametrize("kind", ["paletted", "grey16"])
 def test_paletted_and_16_bit_grey_images_go_through_read_rgb(coloured, tmp_path, kind):
     from PIL import Image

@@ -17,7 +17,8 @@ three channels; a colour-blind distance would misjudge edges of coloured parts).
 at an edge pixel: it is taken from the object's pixels around it —
 
 * the **support** is every pixel that differs from ``B`` by more than the background's noise (our
-  renders: one 8-bit level; photos: a multiple of the border's spread);
+  renders: one 8-bit level; photos: a multiple of the border's spread; JPEG and WebP files: 20
+  levels, above the ringing of their compression around edges, which the border does not show);
 * the **interior** is the support eroded by one pixel (its 8 neighbours are in the support too):
   fully covered pixels, coverage 1; ``F`` of a pixel is the mean colour of the interior pixels in a
   5×5 window, else (thin parts, 1-2 pixels wide, have no interior) the support pixel of most contrast
@@ -42,6 +43,9 @@ chair 0.949/0.955/0.966, display 0.960/0.959/0.981, lamp 0.945/0.929/0.968, loud
 0.960/0.890/0.978, rifle 0.928/0.938/0.941, sofa 0.985/0.983/0.985, table 0.963/0.966/0.971,
 telephone 0.983/0.980/0.984, vessel 0.981/0.974/0.983.  What is left: white parts on white (airplane
 tails, a cabinet's clipped top face near its far edge) and pixel-wide gaps between parts (chair slats).
+The same renders as JPEG (every other view): 0.948 / 0.946 / 0.937 at quality 95 / 90 / 75 (the
+keying: 0.929 / 0.928 / 0.925); a chair over a blue-grey background: 0.932 at 95, 0.879 at 75 (the
+keying: 0.748 at 75).
 
 No heavy imports (numpy and scipy.ndimage only).
 """
@@ -70,6 +74,11 @@ class MaskConfig:
     """Smallest difference from the background, in 8-bit sRGB levels (largest over R, G, B), of a pixel
     in the object's support when the background is noise-free (our renders store it exactly; 1.5 is
     above the rounding of a colour to 8 bits)."""
+    lossy_levels: float = 20.0
+    """The support threshold (8-bit levels) of lossy-compressed images (JPEG, WebP), whose ringing
+    around edges the border does not show: 20 keyed quality 75-95 JPEGs of our renders best (mean IoU
+    against the exact masks 0.937-0.948, 12 levels: 0.855-0.951, the keying of ``--mask-background``:
+    0.925-0.929)."""
     noise_sigmas: float = 4.0
     """The support threshold is at least this many robust standard deviations of the border's
     background pixels (photos: JPEG and sensor noise)."""
@@ -125,16 +134,18 @@ def _window_mean(values: np.ndarray, weights: np.ndarray, size: int) -> tuple[np
 
 
 def coverage_from_background(rgb: np.ndarray, background: np.ndarray, config: MaskConfig = MaskConfig(),
-                             noise: float = 0.0) -> np.ndarray:
+                             noise: float = 0.0, lossy: bool = False) -> np.ndarray:
     """Coverage (H, W) float32 in [0, 1] of an image ``rgb`` (H, W, 3) sRGB in [0, 1] over the
     background colour ``background`` (3,) sRGB; ``noise``: the robust standard deviation (sRGB,
-    largest channel) of the background's pixels (0: exact). Method: module docstring."""
+    largest channel) of the background's pixels (0: exact); ``lossy``: a JPEG or WebP image (its
+    support threshold is ``config.lossy_levels``). Method: module docstring."""
     from scipy.ndimage import binary_closing, binary_erosion
 
     rgb = np.asarray(rgb, np.float32)
     background = np.asarray(background, np.float32)
     contrast = np.abs(rgb - background).max(axis=-1) * 255.0  # 8-bit sRGB levels
-    support = contrast > max(config.noise_levels, config.noise_sigmas * noise * 255.0)
+    floor = config.lossy_levels if lossy else config.noise_levels
+    support = contrast > max(floor, config.noise_sigmas * noise * 255.0)
     if not support.any():
         return np.zeros(contrast.shape, np.float32)
     square = np.ones((3, 3), bool)
@@ -188,10 +199,11 @@ def border_background(rgb: np.ndarray, config: MaskConfig = MaskConfig(),
 
 
 def derive_mask(rgb: np.ndarray, alpha: np.ndarray | None, background: np.ndarray | None = None,
-                config: MaskConfig = MaskConfig(), where: str | Path | None = None) -> DerivedMask:
+                config: MaskConfig = MaskConfig(), where: str | Path | None = None, lossy: bool = False) -> DerivedMask:
     """The coverage of one image ``rgb`` (H, W, 3) sRGB in [0, 1] with its ``alpha`` (H, W) or None:
     alpha when there is one, else over ``background`` (3,) sRGB, else over the border's colour
-    (:func:`border_background`; InputError naming ``where`` when it is not uniform)."""
+    (:func:`border_background`; InputError naming ``where`` when it is not uniform); ``lossy``: the
+    image was stored lossy-compressed (:func:`is_lossy`)."""
     if alpha is not None:
         return DerivedMask(np.clip(np.asarray(alpha, np.float32), 0, 1), "alpha", None)
     if background is not None:
@@ -199,9 +211,25 @@ def derive_mask(rgb: np.ndarray, alpha: np.ndarray | None, background: np.ndarra
         pixels = border_pixels(np.asarray(rgb, np.float32), config.border_width)
         near = np.abs(pixels - background).max(axis=-1) <= config.border_tolerance
         noise = 1.4826 * float(np.median(np.abs(pixels[near] - background).max(axis=-1))) if near.any() else 0.0
-        return DerivedMask(coverage_from_background(rgb, background, config, noise), "background", background)
+        return DerivedMask(coverage_from_background(rgb, background, config, noise, lossy), "background", background)
     colour, noise = border_background(rgb, config, where)
-    return DerivedMask(coverage_from_background(rgb, colour, config, noise), "border", colour)
+    return DerivedMask(coverage_from_background(rgb, colour, config, noise, lossy), "border", colour)
+
+
+#: PIL formats whose compression is lossy (ringing around edges).
+LOSSY_FORMATS = ("JPEG", "MPO", "WEBP")
+
+
+def is_lossy(path: str | Path) -> bool:
+    """Whether the image file at ``path`` is stored in a lossy format (:data:`LOSSY_FORMATS`; its header
+    only is read; the pixels are read by :func:`render.images.read_rgb`)."""
+    from PIL import Image
+
+    try:
+        with Image.open(path) as im:
+            return im.format in LOSSY_FORMATS
+    except Exception:  # noqa: BLE001 - read_rgb names the unreadable file
+        return False
 
 
 @dataclass(frozen=True)

@@ -281,7 +281,7 @@ def read_images(paths: list[Path], size: tuple[int, int] | None, said_by: str, d
         size = size or (rgb.shape[1], rgb.shape[0])
         rgbs.append(srgb_to_linear(rgb).astype(np.float32))
         if derive:
-            derived = derived_masks.derive_mask(rgb, alpha, given, where=path)
+            derived = derived_masks.derive_mask(rgb, alpha, given, where=path, lossy=derived_masks.is_lossy(path))
             warn_if_empty(derived.coverage, f"view {k}", path)
             coverages.append(derived.coverage)
             sources.append(derived.source)
