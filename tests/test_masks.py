@@ -298,6 +298,8 @@ def test_an_image_of_another_size_than_the_cameras_is_one_line(coloured, tmp_pat
         message = str(caught.value)
         assert "\n" not in message and "view 1: the image is 32x32" in message and "64x64" in message
         assert "001.png" in message
+    with pytest.raises(InputError, match="view 1: the image is 32x32"):
+        read_object_views(copy, [2, 1], evidence=evidence("rgb"))  # named by its number, not its place
 
 
 def camera_file_of(folder, out, image_of=lambda path: str(path)) -> str:

@@ -264,8 +264,10 @@ def _background_of(rgb: np.ndarray, alpha: np.ndarray | None, given: np.ndarray 
 
 
 def read_images(paths: list[Path], size: tuple[int, int] | None, said_by: str, derive: bool,
-                keying: MaskKeying | None, record: derived_masks.RenderRecord | None) -> _Images:
-    """The images at ``paths`` (one per view), each of ``size`` (W, H; None: all of one size), as
+                keying: MaskKeying | None, record: derived_masks.RenderRecord | None,
+                views: list[int] | None = None) -> _Images:
+    """The images at ``paths`` (of the views numbered ``views``; None: 0, 1, ...), each of ``size``
+    (W, H; None: all of one size), as
     linear RGB; with ``derive`` their masks too (:func:`render.inverse.masks.derive_mask`) over the
     ``keying`` colour, else the recorded background, else the border's (soft coverage: the keying's
     tolerance is not used)."""
@@ -275,7 +277,7 @@ def read_images(paths: list[Path], size: tuple[int, int] | None, said_by: str, d
     elif record is not None and record.background is not None:
         given = np.asarray(record.background, np.float32)
     rgbs, coverages, sources, backgrounds = [], [], [], []
-    for k, path in enumerate(paths):
+    for k, path in zip(views or range(len(paths)), paths):
         rgb, alpha = read_rgb(path)
         _check_image_size(rgb, size, k, path, said_by)
         size = size or (rgb.shape[1], rgb.shape[0])
@@ -330,7 +332,7 @@ def read_object_views(folder: str | Path, view_ids: list[int] | None = None, dep
     images = None
     if with_images:
         images = read_images([p["img"] for p in paths], size, "cameras.json image_size", derive, keying,
-                             derived_masks.render_record(folder))
+                             derived_masks.render_record(folder), ids)
     if derive:
         masks = images.masks
     else:
