@@ -29,7 +29,8 @@ clipping makes some of its pixels exactly the background colour (measured: up to
 cabinet's object pixels, scattered as speckles by the path tracer's noise).  Colour cannot separate
 those from the background, so space does: where the object around a pixel has less contrast to
 ``B`` than ``MaskConfig.faint`` (the colour evidence is weak), holes of the support up to
-``MaskConfig.fill_radius`` pixels are closed (a binary closing) and filled as interior.  Next to
+``MaskConfig.fill_radius`` pixels are closed (a binary closing), and the support there with its
+filled holes counts as covered (coverage 1: a faint colour cannot say how much).  Next to
 parts of clear contrast a background-coloured pixel stays background, so true gaps (between chair
 legs) are kept.
 
@@ -98,7 +99,8 @@ class MaskConfig:
     border to count as one uniform background (the object may touch the border elsewhere)."""
 
     def __post_init__(self) -> None:
-        require(self.noise_levels > 0 and self.noise_sigmas > 0, "noise_levels and noise_sigmas must be > 0")
+        require(self.noise_levels > 0 and self.lossy_levels > 0 and self.noise_sigmas > 0,
+                "noise_levels, lossy_levels and noise_sigmas must be > 0")
         require(self.faint >= 0, f"faint must be >= 0, got {self.faint}")
         require(0 <= self.fill_radius <= 16, f"fill_radius must be in 0..16, got {self.fill_radius}")
         require(self.border_width >= 1, f"border_width must be >= 1, got {self.border_width}")
@@ -139,7 +141,7 @@ def coverage_from_background(rgb: np.ndarray, background: np.ndarray, config: Ma
     background colour ``background`` (3,) sRGB; ``noise``: the robust standard deviation (sRGB,
     largest channel) of the background's pixels (0: exact); ``lossy``: a JPEG or WebP image (its
     support threshold is ``config.lossy_levels``). Method: module docstring."""
-    from scipy.ndimage import binary_closing, binary_erosion
+    from scipy.ndimage import binary_erosion
 
     rgb = np.asarray(rgb, np.float32)
     background = np.asarray(background, np.float32)
@@ -148,24 +150,38 @@ def coverage_from_background(rgb: np.ndarray, background: np.ndarray, config: Ma
     support = contrast > max(floor, config.noise_sigmas * noise * 255.0)
     if not support.any():
         return np.zeros(contrast.shape, np.float32)
-    square = np.ones((3, 3), bool)
-    filled, faint_zone = support, np.zeros_like(support)
-    if config.fill_radius > 0 and config.faint > 0:
-        mean_contrast, count = _window_mean(contrast[..., None], support.astype(np.float32), 2 * config.fill_radius + 1)
-        faint_zone = (count > 0) & (mean_contrast[..., 0] < config.faint)
-        closed = binary_closing(np.pad(support, config.fill_radius), square, iterations=config.fill_radius)
-        closed = closed[config.fill_radius:-config.fill_radius, config.fill_radius:-config.fill_radius]
-        filled = support | (closed & faint_zone)
-    interior = binary_erosion(filled, square, border_value=0)
+    filled, faint = _faint_holes_filled(support, contrast, config)
+    interior = binary_erosion(filled, np.ones((3, 3), bool), border_value=0)
     linear, back = srgb_to_linear(rgb).astype(np.float32), srgb_to_linear(background).astype(np.float32)
+    direction = _object_colour(linear, support, interior, contrast) - back
+    along = (np.einsum("hwc,hwc->hw", linear - back, direction)
+             / np.maximum(np.einsum("hwc,hwc->hw", direction, direction), 1e-12))
+    coverage = np.where(support, np.clip(along, 0.0, 1.0), 0.0)
+    coverage[interior | (filled & faint)] = 1.0  # faint: colour cannot tell how much; the fill says all
+    return coverage.astype(np.float32)
+
+
+def _faint_holes_filled(support: np.ndarray, contrast: np.ndarray, config: MaskConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(``support`` (H, W) with its holes of up to ``fill_radius`` pixels closed where the object around
+    has a mean ``contrast`` (H, W) below ``config.faint`` (bright faces on a bright background), those
+    faint pixels (H, W))."""
+    from scipy.ndimage import binary_closing
+
+    radius = config.fill_radius
+    if radius == 0 or config.faint == 0:
+        return support, np.zeros_like(support)
+    mean_contrast, count = _window_mean(contrast[..., None], support.astype(np.float32), 2 * radius + 1)
+    faint = (count > 0) & (mean_contrast[..., 0] < config.faint)
+    closed = binary_closing(np.pad(support, radius), np.ones((3, 3), bool), iterations=radius)[radius:-radius, radius:-radius]
+    return support | (closed & faint), faint
+
+
+def _object_colour(linear: np.ndarray, support: np.ndarray, interior: np.ndarray, contrast: np.ndarray) -> np.ndarray:
+    """(H, W, 3) the object's linear colour ``F`` near each pixel: the mean of the ``interior`` pixels
+    in its 5×5 window, else (thin parts) the support pixels there weighted by ``contrast``⁴."""
     colour, count = _window_mean(linear, interior.astype(np.float32), 5)
     strongest, _ = _window_mean(linear, (support * (contrast / 255.0) ** 4).astype(np.float32), 5)
-    colour = np.where((count > 0)[..., None], colour, strongest)
-    direction = colour - back
-    along = np.einsum("hwc,hwc->hw", linear - back, direction) / np.maximum(np.einsum("hwc,hwc->hw", direction, direction), 1e-12)
-    coverage = np.where(support, np.clip(along, 0.0, 1.0), 0.0)
-    coverage[interior | (filled & faint_zone)] = 1.0
-    return coverage.astype(np.float32)
+    return np.where((count > 0)[..., None], colour, strongest)
 
 
 # ---------------------------------------------------------------------------------------------
