@@ -56,15 +56,18 @@ def composite(coverage: np.ndarray, colour, background) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("colour", [(0.05, 0.05, 0.05), (0.6, 0.1, 0.05), (0.1, 0.5, 0.9)])
-def test_coverage_of_a_box_filtered_disc_is_its_area_fraction(colour):
+@pytest.mark.parametrize("colour,background", [((0.05, 0.05, 0.05), (1, 1, 1)), ((0.6, 0.1, 0.05), (1, 1, 1)),
+                                               ((0.1, 0.5, 0.9), (1, 1, 1)), ((0.01, 0.012, 0.012), (0, 0, 0)),
+                                               ((0.15, 0.17, 0.2), (0.5, 0.5, 0.5))])
+def test_coverage_of_a_box_filtered_disc_is_its_area_fraction(colour, background):
+    """Dark on black and grey on grey: faint colours whose edges are not filled as on white."""
     truth = disc_coverage()
-    image = composite(truth, colour, (1.0, 1.0, 1.0))
-    derived = derive_mask(image, None, np.ones(3)).coverage
+    image = composite(truth, colour, background)
+    derived = derive_mask(image, None, np.asarray(background, np.float32)).coverage
     edge = (truth > 0.05) & (truth < 0.95)
     assert edge.sum() > 50
     assert np.abs(derived - truth)[edge].mean() < 0.05  # 8-bit rounding only
-    assert (derived[truth >= 1.0] == 1.0).all() and (derived[truth <= 0.0] == 0.0).all()
+    assert (derived[truth >= 1.0] > 0.99).all() and (derived[truth <= 0.0] == 0.0).all()
     # soft: the edge pixels are strictly between 0 and 1, not thresholded
     mid = (truth > 0.2) & (truth < 0.8)
     assert ((derived[mid] > 0) & (derived[mid] < 1)).mean() > 0.9

@@ -29,8 +29,10 @@ clipping makes some of its pixels exactly the background colour (measured: up to
 cabinet's object pixels, scattered as speckles by the path tracer's noise).  Colour cannot separate
 those from the background, so space does: where the object around a pixel has less contrast to
 ``B`` than ``MaskConfig.faint`` (the colour evidence is weak), holes of the support up to
-``MaskConfig.fill_radius`` pixels are closed (a binary closing), and the support there with its
-filled holes counts as covered (coverage 1: a faint colour cannot say how much).  Next to
+``MaskConfig.fill_radius`` pixels are closed (a binary closing) and count as covered; on a white
+background (the only one clipping makes object pixels equal to) the faint support pixels there
+count as covered too (coverage 1: a clipped colour cannot say how much), elsewhere (a dark part on
+black) their edges keep the projection.  Next to
 parts of clear contrast a background-coloured pixel stays background, so true gaps (between chair
 legs) are kept.
 
@@ -47,6 +49,9 @@ tails, a cabinet's clipped top face near its far edge) and pixel-wide gaps betwe
 The same renders as JPEG (every other view): 0.948 / 0.946 / 0.937 at quality 95 / 90 / 75 (the
 keying: 0.929 / 0.928 / 0.925); a chair over a blue-grey background: 0.932 at 95, 0.879 at 75 (the
 keying: 0.748 at 75).
+Other backgrounds (13 categories x 1 object x 8 views): mid-grey 0.5 under the studio light 0.928,
+black under the uniform light 0.951 (true coverage: 0.972; the keying: 0.763, 0.696): thin grey
+legs on grey are the loss (bench 0.88).
 
 No heavy imports (numpy and scipy.ndimage only).
 """
@@ -157,7 +162,9 @@ def coverage_from_background(rgb: np.ndarray, background: np.ndarray, config: Ma
     along = (np.einsum("hwc,hwc->hw", linear - back, direction)
              / np.maximum(np.einsum("hwc,hwc->hw", direction, direction), 1e-12))
     coverage = np.where(support, np.clip(along, 0.0, 1.0), 0.0)
-    coverage[interior | (filled & faint)] = 1.0  # faint: colour cannot tell how much; the fill says all
+    coverage[interior | (filled & ~support)] = 1.0
+    if background.min() >= 1.0 - 0.5 / 255:  # on white, faint pixels are clipped bright faces: all object
+        coverage[filled & faint] = 1.0
     return coverage.astype(np.float32)
 
 
