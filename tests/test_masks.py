@@ -109,6 +109,24 @@ def test_bad_settings_are_refused():
         MaskConfig(border_fraction=0.2)
 
 
+@pytest.mark.parametrize("config,want", [
+    ({"render": {"background": [0.1, 0.2, 0.3], "transparent": False, "scene": "uniform"}}, ((0.1, 0.2, 0.3), "uniform")),
+    ({"render": {"background": [0.1, 0.2, 0.3], "transparent": True, "scene": "studio"}}, (None, "studio")),
+    ({"views": 24, "scene": "uniform"}, ((1.0, 1.0, 1.0), "uniform")),  # generators <= 3: flat, white
+])
+def test_the_render_record_is_read_from_the_root_above(tmp_path, config, want):
+    import json
+
+    from render.inverse.masks import RenderRecord, render_record
+
+    (tmp_path / "dataset.json").write_text(json.dumps({"id": "x", "config": config}))
+    (tmp_path / "chair" / "chair-0").mkdir(parents=True)
+    assert render_record(tmp_path / "chair" / "chair-0") == RenderRecord(*want)
+    (tmp_path / "dataset.json").write_text("{not json")
+    with pytest.raises(InputError, match="not valid JSON"):
+        render_record(tmp_path / "chair" / "chair-0")
+
+
 def test_an_image_of_only_background_has_no_object():
     image = np.ones((16, 16, 3), np.float32)
     assert not coverage_from_background(image, np.ones(3)).any()

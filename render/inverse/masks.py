@@ -51,7 +51,7 @@ keying: 0.929 / 0.928 / 0.925); a chair over a blue-grey background: 0.932 at 95
 keying: 0.748 at 75).
 Other backgrounds (13 categories x 1 object x 8 views): mid-grey 0.5 under the studio light 0.928,
 black under the uniform light 0.951 (true coverage: 0.972; the keying: 0.763, 0.696): thin grey
-legs on grey are the loss (bench 0.88).
+legs on grey are the loss (bench 0.86).
 
 No heavy imports (numpy and scipy.ndimage only).
 """
