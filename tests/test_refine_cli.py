@@ -33,7 +33,7 @@ def test_score_of_the_true_mesh_is_one(rendered, capsys):
     assert out.strip().splitlines()[-2].startswith("mean")
     score = json.loads((tmp / "score.json").read_text())
     assert score["mask_iou"] >= 0.99 and score["depth_mae"] < 1e-3 and len(score["views"]) == 6
-    assert main(["score", str(tmp / "ball.ply"), "--views", str(folder), "--no-depth"]) == 0
+    assert main(["score", str(tmp / "ball.ply"), "--views", str(folder), "--inputs", "sil"]) == 0
     assert "—" in capsys.readouterr().out  # no depth compared
 
 
@@ -58,6 +58,46 @@ def test_refine_writes_the_kept_mesh_report_and_corrected_cameras(rendered, caps
     assert len(cams["views"]) == 6 and cams["frame"] == "opencv" and cams["views"][0]["T"] == original["views"][0]["T"]
     transforms = json.loads((tmp / "posed.transforms.json").read_text())
     assert len(transforms["frames"]) == 6
+
+
+@pytest.fixture(scope="module")
+def opaque_only(tmp_path_factory):
+    """The sofa rendered on white (the background render.json records), its mask/ and depth/ removed."""
+    tmp = tmp_path_factory.mktemp("refine_cli_rgb")
+    procedural("sofa", 1).export(tmp / "sofa.ply")
+    assert main(["render", str(tmp / "sofa.ply"), "--out", str(tmp / "out"), "--width", "48", "--height", "48",
+                 "--spp", "4", "--views.kind", "sphere", "--views.count", "5", "--views.distance", "1.8"]) == 0
+    folder = tmp / "out" / "meshes" / "sofa"
+    shutil.rmtree(folder / "mask")
+    shutil.rmtree(folder / "depth")
+    trimesh.creation.icosphere(3, radius=0.3).export(tmp / "ball.ply")
+    return tmp, folder
+
+
+def test_inputs_rgb_reads_the_images_only(opaque_only, capsys):
+    """--inputs rgb on an object folder without mask/ and depth/: masks keyed from the recorded white
+    background, the true mesh scores near 1; the exact-mask inputs refuse the folder in one line."""
+    tmp, folder = opaque_only
+    assert main(["score", str(tmp / "sofa.ply"), "--views", str(folder), "--inputs", "rgb",
+                 "--json", str(tmp / "s.json")]) == 0
+    assert "inputs rgb (masks: background)" in capsys.readouterr().out
+    score = json.loads((tmp / "s.json").read_text())
+    assert score["inputs"] == "rgb" and score["mask_iou"] >= 0.93 and len(score["views"]) == 5
+    assert main(["score", str(tmp / "sofa.ply"), "--views", str(folder), "--inputs", "sil"]) == 2
+    assert "no mask file" in capsys.readouterr().err
+
+
+def test_refine_with_rgb_inputs_improves_and_writes_colours(opaque_only, capsys):
+    tmp, folder = opaque_only
+    out = tmp / "refined.ply"
+    assert main(["refine", str(tmp / "ball.ply"), "--views", str(folder), "--inputs", "rgb", "-o", str(out),
+                 "--json", str(tmp / "r.json"), "--iterations", "30", "--no-progress"]) == 0
+    report = json.loads((tmp / "r.json").read_text())
+    assert report["inputs"] == "rgb" and report["config"]["photometric"]["enabled"]
+    assert report["accepted"] and report["after"]["mask_iou"] > report["before"]["mask_iou"] + 0.2
+    mesh = trimesh.load(out)
+    colours = np.asarray(mesh.visual.vertex_colors)[:, :3]
+    assert len(colours) == len(mesh.vertices) and colours.std(axis=0).max() > 0  # the albedo, not one default
 
 
 def test_score_from_a_camera_file_with_alpha_masks(rendered, capsys):

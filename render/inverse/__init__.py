@@ -3,7 +3,10 @@
 The forward renderer (``render/renderer.py``, ``render/scene.py``) makes images from meshes; this
 package goes the other way:
 
+* :mod:`render.inverse.evidence` — what a refinement reads of the views (``--inputs``, the variants);
 * :mod:`render.inverse.observations` — posed views as evidence (cameras, masks, depth, images);
+* :mod:`render.inverse.masks` — soft masks derived from the images (alpha, background, border);
+* :mod:`render.inverse.depth_noise` — the depth sensor's noise model of the ``-noisy`` inputs;
 * :mod:`render.inverse.diffrender` — differentiable silhouettes and depth of one mesh;
 * :mod:`render.inverse.score` — the reprojection score (mask IoU, depth error), no ground truth;
 * :mod:`render.inverse.preparation` — the start mesh: components, vertex budget, orientation, remeshing;
