@@ -38,6 +38,7 @@ from core.configs import require
 from core.errors import InputError
 from render.inverse.diffrender import DiffRenderer
 from render.inverse.observations import ObservedViews
+from render.inverse.photometric import PhotometricConfig, PhotometricTerm, linear_to_srgb, transfer_albedo
 from render.inverse.poses import correct, move_vertices
 from render.inverse.preparation import check_mesh, mean_edge, prepare_start_mesh, remesh
 from render.inverse.score import Score, score_mesh
@@ -105,6 +106,8 @@ class RefineConfig:
     """Mitsuba variant (an autodiff one: llvm_ad_rgb, cuda_ad_rgb); empty: the project's choice."""
     poses: PoseConfig = field(default_factory=PoseConfig)
     """Camera pose correction."""
+    photometric: PhotometricConfig = field(default_factory=PhotometricConfig)
+    """The photometric term: colour renders against the images, with an unknown albedo."""
 
     def __post_init__(self) -> None:
         """InputError for settings no refinement can use."""
@@ -149,6 +152,13 @@ class RefineResult:
     """Wall time."""
     prepared_vertices: int = 0
     """Vertices after preparation (drop, simplify)."""
+    colors: np.ndarray | None = None
+    """(V, 3) float32 sRGB in [0, 1]: the albedo of the kept mesh's vertices (None without the
+    photometric term, or after a NaN)."""
+    photometric_before: float | None = None
+    """Mean L1 linear RGB error of the prepared mesh with its first (one-colour) albedo (None without the term)."""
+    photometric_after: float | None = None
+    """The same of the best state with its albedo (None without the term or when it failed)."""
 
     @property
     def outcome(self) -> str:
@@ -163,6 +173,7 @@ class RefineResult:
             "faces": int(len(self.faces)), "before": self.before.as_dict(),
             "after": None if self.after is None else self.after.as_dict(),
             "first_loss": self.losses[0] if self.losses else None, "last_loss": self.losses[-1] if self.losses else None,
+            "photometric_before": self.photometric_before, "photometric_after": self.photometric_after,
         }
 
 
@@ -178,6 +189,8 @@ class RefineState:
     """Rotation vector (3,) of each corrected view (views 1..N-1 with pose refinement, else none)."""
     tau: dict[int, np.ndarray]
     """Translation (3,) of each corrected view."""
+    albedo: np.ndarray | None = None
+    """(V, 3) float32 linear albedo of the vertices (None without the photometric term)."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -200,11 +213,14 @@ class _Problem:
         self.omega = {k: np.zeros(3) for k in self.pose_views}
         self.tau = {k: np.zeros(3) for k in self.pose_views}
         self.pose_lr = config.poses.lr
+        self.photo = PhotometricTerm(renderer, views, config.photometric, config.seed) if config.photometric.enabled else None
         self.set_shape(vertices, faces, config.lr)
 
     # -- shape --------------------------------------------------------------------------------
 
-    def set_shape(self, vertices: np.ndarray, faces: np.ndarray, lr: float) -> None:
+    def set_shape(self, vertices: np.ndarray, faces: np.ndarray, lr: float, albedo: np.ndarray | None = None) -> None:
+        """A new shape (start, remeshing, rollback) with fresh optimizers; with the photometric term its
+        ``albedo`` (V, 3) linear, else the current albedo carried over to the new vertices (nearest vertex)."""
         mi = self.mi
         self.faces = faces
         self.r.set_mesh(vertices, faces)
@@ -212,6 +228,8 @@ class _Problem:
                                    self.config.smoothness)
         self.opt = mi.ad.Adam(lr=lr, uniform=True)
         self.opt["u"] = self.ls.to_differential(mi.Float(np.ascontiguousarray(vertices, np.float32).ravel()))
+        if self.photo is not None:
+            self.photo.set_shape(vertices, faces, albedo)
 
     def _keep_inside(self) -> None:
         """Project the vertices back into the padded cube (a box constraint on Large Steps' variable)."""
@@ -220,6 +238,10 @@ class _Problem:
         if np.abs(vertices).max() > bound:
             clamped = np.clip(vertices, -bound, bound)
             self.opt["u"] = self.ls.to_differential(self.mi.Float(np.ascontiguousarray(clamped, np.float32).ravel()))
+
+    def finite(self) -> bool:
+        """Whether the vertices (and the albedo) are all finite: the NaN stop."""
+        return bool(np.isfinite(self.vertices()).all()) and (self.photo is None or self.photo.finite())
 
     def vertices(self) -> np.ndarray:
         with self.dr.suspend_grad():
@@ -235,10 +257,18 @@ class _Problem:
             dr.enable_grad(omega, tau)
         return omega, tau
 
-    def step(self, iteration: int, shape: bool, poses: bool, use_depth: bool) -> float:
-        """Render every view, back-propagate, update; the summed loss (NaN when it diverged)."""
-        mi, dr, cfg = self.mi, self.dr, self.config
+    def step(self, iteration: int, shape: bool, poses: bool, use_depth: bool, shape_iteration: int = -1) -> float:
+        """Render every view, back-propagate, update; the summed loss (NaN when it diverged).
+
+        ``shape_iteration``: the index of a shape iteration (-1: none); the photometric term, when
+        there is one, moves the albedo from shape iteration 0, its detail from ``detail_after``, and
+        the shape from ``albedo_iterations``.
+        """
+        mi, dr, cfg, pc = self.mi, self.dr, self.config, self.config.photometric
         total, pose_grads = 0.0, {}
+        photo = self.photo is not None and shape and shape_iteration >= 0
+        photo_shape = photo and shape_iteration >= pc.albedo_iterations
+        detail = photo and shape_iteration >= pc.detail_after
         for k in range(len(self.views)):
             u = self.opt["u"] if shape else dr.detach(self.opt["u"])
             points = dr.unravel(mi.Point3f, self.ls.from_differential(u))
@@ -247,8 +277,11 @@ class _Problem:
                 omega, tau = self._pose_variables(k, pose_k)
                 points = move_vertices(mi, dr, points, self.views.T[k], omega, tau)
             self.r.set_vertices(points)
-            coverage = self.r.silhouette(k, cfg.spp, cfg.seed + iteration * len(self.views) + k)
+            seed = cfg.seed + iteration * len(self.views) + k
+            coverage = self.r.silhouette(k, cfg.spp, seed)
             loss = dr.mean(dr.square(coverage - self.targets[k]), axis=None)
+            if photo:
+                loss = loss + self.photo.loss(k, points, coverage, photo_shape, detail, seed)
             if use_depth:
                 z, hit = self.r.depth(k)
                 residual = dr.abs(z - self.depths[k])
@@ -259,11 +292,17 @@ class _Problem:
             total += float(loss.array[0] if hasattr(loss, "array") else loss)
             if pose_k:
                 pose_grads[k] = (np.asarray(dr.grad(omega), np.float64).ravel(), np.asarray(dr.grad(tau), np.float64).ravel())
+        regularizer = self.photo.regularizer(detail) if photo else None
+        if regularizer is not None:
+            dr.backward(regularizer)
+            total += float(regularizer.array[0] if hasattr(regularizer, "array") else regularizer)
         if not math.isfinite(total):
             return float("nan")
         if shape:
             self.opt.step()
             self._keep_inside()
+        if photo:
+            self.photo.step()
         if poses:
             self._pose_step(pose_grads, iteration)
         return total
@@ -298,13 +337,14 @@ class _Problem:
 
     def snapshot(self) -> RefineState:
         return RefineState(self.vertices(), self.faces, {k: v.copy() for k, v in self.omega.items()},
-                           {k: v.copy() for k, v in self.tau.items()})
+                           {k: v.copy() for k, v in self.tau.items()},
+                           None if self.photo is None else self.photo.albedo.numpy())
 
     def restore(self, state: RefineState, lr: float) -> None:
         self.omega = {k: v.copy() for k, v in state.omega.items()}
         self.tau = {k: v.copy() for k, v in state.tau.items()}
         self._moments = {k: [np.zeros(6), np.zeros(6), 0] for k in self.pose_views}
-        self.set_shape(state.vertices, state.faces, lr)
+        self.set_shape(state.vertices, state.faces, lr, state.albedo)
 
     def score(self) -> Score:
         """Score of the current state on the (refinement-resolution) views, corrected cameras."""
@@ -312,6 +352,23 @@ class _Problem:
         score = score_mesh(self.r, self.vertices(), self.faces, views)
         self.r.set_views(self.views.K, self.views.T, self.views.size)  # back to the given cameras
         return score
+
+    def photometric_error(self) -> float | None:
+        """The guard's photometric error of the current state (None without the term): colour at
+        ``photometric.score_spp`` with fixed seeds, composited with the coverage at as many samples."""
+        if self.photo is None:
+            return None
+        vertices, spp = self.vertices(), self.config.photometric.score_spp
+        self.r.set_mesh(vertices, self.faces)
+        with self.dr.suspend_grad():
+            coverage = [np.asarray(self.r.silhouette(k, spp, seed=k), np.float32) for k in range(len(self.views))]
+        return self.photo.error(coverage, vertices)
+
+
+def _objective(score: Score, photometric: float | None, config: RefineConfig) -> float:
+    """What the guard maximizes: mask IoU - depth_weight × depth MAE (- score_weight × the RGB error)."""
+    penalty = 0.0 if photometric is None else config.photometric.score_weight * photometric
+    return score.objective(config.depth_weight) - penalty
 
 
 @dataclass
@@ -322,17 +379,21 @@ class _Guard:
     best_score: Score
     lr: float
     rollbacks: int = 0
+    best_photometric: float | None = None
+    """The best state's photometric error (None without the term)."""
 
-    def check(self, problem: _Problem, depth_weight: float) -> None:
-        """Keep the current state when it scores no worse than the best; else roll back to the best
-        with halved step sizes."""
-        score = problem.score()
-        if score.better_than(self.best_score, depth_weight) or score.objective() == self.best_score.objective():
-            self.best, self.best_score = problem.snapshot(), score
+    def check(self, problem: _Problem, config: RefineConfig) -> None:
+        """Keep the current state when it scores no worse than the best (:func:`_objective`); else
+        roll back to the best (shape, poses, albedo) with halved step sizes."""
+        score, photometric = problem.score(), problem.photometric_error()
+        if _objective(score, photometric, config) >= _objective(self.best_score, self.best_photometric, config):
+            self.best, self.best_score, self.best_photometric = problem.snapshot(), score, photometric
         else:
             self.rollbacks += 1
             self.lr *= 0.5
             problem.pose_lr *= 0.5
+            if problem.photo is not None:
+                problem.photo.halve_lr()
             problem.restore(self.best, self.lr)
 
 
@@ -347,6 +408,10 @@ class _Optimization:
     losses: list[float]
     diverged: bool
     """A NaN stopped it at iteration ``iterations``."""
+    first_photometric: float | None = None
+    """The start's photometric error (None without the term)."""
+    best_photometric: float | None = None
+    """The best state's photometric error."""
 
 
 def _schedule(config: RefineConfig) -> list[tuple[bool, int]]:
@@ -359,31 +424,42 @@ def _optimize(problem: _Problem, config: RefineConfig, use_depth: bool, remesh_e
               on_iteration: Callable[[int, float], None] | None) -> _Optimization:
     """Steps 2-4 of the module docstring: the schedule of pose and shape iterations, remeshing,
     and the guard's checks every ``check_every`` iterations."""
-    guard = _Guard(problem.snapshot(), problem.score(), config.lr)
+    first_photometric = problem.photometric_error()
+    guard = _Guard(problem.snapshot(), problem.score(), config.lr, best_photometric=first_photometric)
     losses: list[float] = []
     schedule = _schedule(config)
     for n, (shape, i) in enumerate(schedule, start=1):
         poses = config.poses.enabled and (not shape or config.poses.joint)
-        loss = problem.step(n, shape, poses, use_depth and (not shape or i >= config.depth_start))
-        if not math.isfinite(loss) or not np.isfinite(problem.vertices()).all():
-            return _Optimization(guard.best, n, guard.rollbacks, losses, diverged=True)
+        loss = problem.step(n, shape, poses, use_depth and (not shape or i >= config.depth_start), i if shape else -1)
+        if not math.isfinite(loss) or not problem.finite():
+            return _Optimization(guard.best, n, guard.rollbacks, losses, True, first_photometric)
         losses.append(loss)
         if on_iteration is not None:
             on_iteration(n, loss)
         if shape and config.remesh_every and (i + 1) % config.remesh_every == 0 and i + 1 < config.iterations:
             problem.set_shape(*remesh(problem.vertices(), problem.faces, remesh_edge), guard.lr)
         if n % config.check_every == 0 or n == len(schedule):
-            guard.check(problem, config.depth_weight)
-    return _Optimization(guard.best, len(schedule), guard.rollbacks, losses, diverged=False)
+            guard.check(problem, config)
+    return _Optimization(guard.best, len(schedule), guard.rollbacks, losses, False, first_photometric,
+                         guard.best_photometric)
 
 
-def _rejection(state: RefineState, after: Score, before: Score, config: RefineConfig) -> str | None:
+def _rejection(state: RefineState, after: Score, before: Score, config: RefineConfig,
+               run: _Optimization) -> str | None:
     """Step 5: why the refined ``state`` (scoring ``after``) is not kept, or None when it is."""
     if not np.all(np.abs(state.vertices) <= config.bound):
         return f"left the padded cube |x| <= {config.bound:g}"
-    if not after.better_than(before, config.depth_weight):
+    if not _objective(after, run.best_photometric, config) > _objective(before, run.first_photometric, config):
         return "the reprojection score did not improve"
     return None
+
+
+def _colors(run: _Optimization, vertices: np.ndarray) -> np.ndarray | None:
+    """sRGB (V, 3) of the best state's albedo at ``vertices`` (nearest vertex), None without one."""
+    best = run.best
+    if best.albedo is None or run.diverged:
+        return None
+    return linear_to_srgb(transfer_albedo(best.vertices, best.albedo, np.asarray(vertices, np.float32)))
 
 
 def refine_mesh(
@@ -399,6 +475,9 @@ def refine_mesh(
     vertices, faces = np.asarray(vertices, np.float32), np.asarray(faces, np.int64)
     check_mesh(vertices, faces)
     config.check_views(len(views))
+    if config.photometric.enabled and views.rgb is None:
+        raise InputError("the photometric term needs the views' images, and these views have none "
+                         "(refine with the images, or without the photometric term)")
     start = time.perf_counter()
     renderer = renderer or DiffRenderer(config.variant)
     before = score_mesh(renderer, vertices, faces, views)
@@ -411,17 +490,19 @@ def refine_mesh(
     kept_input = RefineResult(
         vertices=vertices, faces=faces, T=views.T.copy(), accepted=False, reason="", before=before, after=None,
         iterations=run.iterations, rollbacks=run.rollbacks, losses=run.losses, seconds=0.0,
-        prepared_vertices=len(prepared[0]))
+        prepared_vertices=len(prepared[0]), photometric_before=run.first_photometric)
     if run.diverged:
         return replace(kept_input, reason=f"NaN at iteration {run.iterations}",
                        seconds=time.perf_counter() - start)
     best, T = run.best, problem.cameras(run.best)
     after = score_mesh(renderer, best.vertices, best.faces, views.with_cameras(T))
-    reason = _rejection(best, after, before, config)
+    reason = _rejection(best, after, before, config, run)
     if reason is not None:
-        return replace(kept_input, reason=reason, after=after, seconds=time.perf_counter() - start)
+        return replace(kept_input, reason=reason, after=after, seconds=time.perf_counter() - start,
+                       colors=_colors(run, vertices), photometric_after=run.best_photometric)
     return replace(kept_input, vertices=best.vertices, faces=best.faces.astype(np.int64), T=T, accepted=True,
-                   reason="improved", after=after, seconds=time.perf_counter() - start)
+                   reason="improved", after=after, seconds=time.perf_counter() - start,
+                   colors=_colors(run, best.vertices), photometric_after=run.best_photometric)
 
 
 def refine_with_progress(vertices: np.ndarray, faces: np.ndarray, views: ObservedViews, config: RefineConfig,
