@@ -21,6 +21,10 @@ corrects the cameras (written beside the mesh as ``<mesh>.cameras.json``). Masks
 come from ``--masks``, the images' alpha channel, or ``--mask-background R,G,B`` (the colour behind
 the object in the photos; ``--mask-background-tolerance`` how far a background pixel may be from it).
 
+With ``--colour`` the mesh written gets vertex colours projected from the input images
+(render/inverse/colours.py: a vertex takes colour only from the views that see it); the output
+must then be .ply, .glb or .obj, and the images of one size.
+
 ``T`` maps the *normalized object frame* (the object centred at the origin, its largest
 bounding-box edge 1, up = +y) to the camera. Views are matched to the images by file name when
 every image's name appears among the views' ``file`` entries, otherwise by order. Images of any
@@ -43,7 +47,7 @@ import numpy as np
 from core.configs import add_alias
 from core.configs import add_arguments as add_config_arguments
 from core.configs import apply_overrides, overrides_from_args
-from core.atomic import atomic_path, write_json
+from core.atomic import write_json
 from core.devices import resolve_device
 from core.errors import InputError
 from core.outputs import check_outputs
@@ -52,7 +56,9 @@ from render.images import (TURNED_HINT, add_keying_arguments, keying_from_args, 
                            warn_if_empty)
 from render.inverse.observations import (MASK_HINT, ObservedViews, camera_arrays, check_camera_sees_object, check_cameras,
                                  image_mask, read_camera_json, read_depth, views_json)
+from render.inverse.colours import MESH_FORMATS, project_vertex_colours, write_mesh
 from render.inverse.refine import RefineConfig, refine_with_progress
+from render.meshes import srgb_to_linear
 
 if TYPE_CHECKING:  # torch (and the modules that import it) only inside the functions: --help and errors stay fast
     import torch
@@ -66,7 +72,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run", required=True, metavar="RUN_DIR", help="a training run folder")
     parser.add_argument("images", nargs="+", metavar="IMAGE", help="input images (PNG/JPEG, RGB or RGBA)")
     parser.add_argument("--cameras", required=True, metavar="JSON", help="camera file (format: see the module doc)")
-    parser.add_argument("-o", "--output", required=True, metavar="MESH", help="output mesh (.ply, .obj, .off, .stl)")
+    parser.add_argument("-o", "--output", required=True, metavar="MESH", help="output mesh (.ply, .glb, .obj, .off, .stl)")
     parser.add_argument("--masks", nargs="+", metavar="MASK",
                         help="object masks, one per image (object bright: 0/255 or 0/1)")
     parser.add_argument("--background", default="1,1,1", metavar="R,G,B",
@@ -76,6 +82,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--refine", action="store_true",
                         help="refine the mesh against the images' silhouettes with Mitsuba's differentiable renderer")
     parser.add_argument("--refine-poses", action="store_true", help="with --refine: also correct the cameras (view 0 is the reference)")
+    parser.add_argument("--colour", "--color", action="store_true",
+                        help="colour the mesh's vertices from the input images (each from the views that see it); "
+                             "output .ply, .glb or .obj")
     add_keying_arguments(parser, "for --refine without masks or alpha: the photos' background colour in [0, 1]")
     parser.add_argument("--depths", nargs="+", metavar="DEPTH",
                         help="for --refine: z-depth per image (.npz, key 'depth', 0 = none), e.g. from an RGB-D camera")
@@ -149,7 +158,7 @@ def load_inputs(args: argparse.Namespace, size: int, native: list | None = None)
             K_i = cameras.resize_intrinsics(K_i, camera_size, original)
         check_camera_sees_object(K_i, T_i, original, image.name, camera_file)
         if native is not None:
-            native.append((K_i, T_i, original, used_mask if args.refine else None))  # masks kept only to refine
+            native.append((K_i, T_i, original, used_mask if args.refine or args.colour else None))  # masks kept only to refine or colour
         tensors.append(tensor)
         Ks.append(cameras.resize_intrinsics(K_i, original, (size, size)))
     import torch
@@ -168,8 +177,11 @@ def run(args: argparse.Namespace) -> int:
     from recon.runs import load_model
 
     output = Path(args.output)
-    if output.suffix.lower() not in (".ply", ".obj", ".off", ".stl"):
-        raise InputError("output must end in .ply, .obj, .off or .stl", output)
+    if output.suffix.lower() not in MESH_FORMATS:
+        raise InputError(f"output must end in {', '.join(MESH_FORMATS)}", output)
+    if args.colour and not MESH_FORMATS[output.suffix.lower()]:
+        raise InputError(f"--colour needs an output that keeps vertex colours "
+                         f"({', '.join(k for k, v in MESH_FORMATS.items() if v)})", output)
     overrides = {k.removeprefix("extraction."): v for k, v in overrides_from_args(args).items()
                  if k.startswith("extraction.")}
     config = apply_overrides(ExtractionConfig(), overrides, where="extraction")
@@ -181,6 +193,7 @@ def run(args: argparse.Namespace) -> int:
     native: list = []
     images, K, T = load_inputs(args, int(info["image_size"]), native)
     observed = observed_views(args, native) if args.refine else None  # bad masks fail before the model runs
+    coloured = colour_views(args, native) if args.colour else None
     start = time.perf_counter()
     result = reconstruct(model, images, K, T, config, device)
     seconds = time.perf_counter() - start
@@ -190,8 +203,12 @@ def run(args: argparse.Namespace) -> int:
     mesh = result.mesh
     if observed is not None:
         mesh = refine_prediction(mesh, observed, refine_cfg, output)
-    with atomic_path(output) as tmp:
-        mesh.export(tmp)
+    colors = None
+    if coloured is not None:
+        colors, seen = project_vertex_colours(mesh.vertices, mesh.faces, coloured)
+        print(f"coloured the vertices from {len(coloured)} views: {seen.mean():.0%} seen, the others from their "
+              "nearest seen neighbour")
+    write_mesh(output, mesh.vertices, mesh.faces, colors)
     print(f"wrote {output}: {len(mesh.vertices):,d} vertices, {len(mesh.faces):,d} faces, "
           f"from {len(images)} views at {info['image_size']} px, {result.n_queries:,d} queries, {seconds:.1f} s")
     if config.simplify_faces and result.extracted_faces > len(result.mesh.faces):
@@ -253,6 +270,26 @@ def refine_prediction(mesh, views, cfg, output: Path):
         write_json(path, views_json(views.with_cameras(result.T)))
         print(f"wrote corrected cameras {path}")
     return trimesh.Trimesh(result.vertices, result.faces, process=False)
+
+
+def colour_views(args: argparse.Namespace, native: list) -> ObservedViews:
+    """The input images (linear RGB) with their cameras and masks (the mask file or alpha, else keyed
+    with ``--mask-background``, else every pixel), for :func:`render.inverse.colours.project_vertex_colours`."""
+    keying = keying_from_args(args)
+    rgbs, masks = [], []
+    for k, image in enumerate(args.images):
+        rgb, _ = read_rgb(Path(image))
+        mask = native[k][3]
+        if mask is None:
+            mask = keying.mask(rgb)
+        rgbs.append(srgb_to_linear(rgb).astype(np.float32))
+        masks.append(np.ones(rgb.shape[:2], np.float32) if mask is None else np.asarray(mask, np.float32))
+    if len({m.shape for m in masks}) != 1:
+        raise InputError("--colour needs images of one size")
+    views = ObservedViews(np.stack([n[0] for n in native]), np.stack([n[1] for n in native]), np.stack(masks), None,
+                          tuple(Path(p).name for p in args.images), rgb=np.stack(rgbs))
+    check_cameras(views.K, views.T, views.size, args.cameras)
+    return views
 
 
 def cameras_path(output: Path) -> Path:

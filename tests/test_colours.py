@@ -163,3 +163,40 @@ def test_bad_suffix_and_colour_count_are_errors(tmp_path):
     assert not (tmp_path / "mesh.xyz").exists()
     with pytest.raises(ValueError, match="colors"):
         write_mesh(tmp_path / "mesh.ply", mesh.vertices, mesh.faces, np.zeros((3, 3)))
+
+
+def test_reconstruct_writes_a_mesh_coloured_from_the_input_images(tmp_path, monkeypatch, capsys):
+    """``3d43d reconstruct --colour`` with a stand-in model (a sphere inside a rendered sofa): the
+    written GLB carries vertex colours, those of the sofa's pixels (not the background's); a
+    format without colours is refused in one line."""
+    import json
+
+    import recon.runs
+    from helpers_eval import SphereModel, stand_in_loader
+    from helpers_refine import procedural
+    from pipelines.cli import main
+    from render.images import read_rgb
+
+    procedural("sofa", 1).export(tmp_path / "sofa.ply")
+    assert main(["render", str(tmp_path / "sofa.ply"), "--out", str(tmp_path / "out"), "--width", "40", "--height", "40",
+                 "--spp", "4", "--transparent", "--views.kind", "sphere", "--views.count", "4",
+                 "--views.distance", "1.8"]) == 0
+    folder = tmp_path / "out" / "meshes" / "sofa"
+    monkeypatch.setattr(recon.runs, "load_model", stand_in_loader({"run": SphereModel()}, image_size=16))
+    (tmp_path / "run").mkdir()
+    images = [str(folder / v["file"]) for v in json.loads((folder / "cameras.json").read_text())["views"]]
+    base = ["reconstruct", "--run", str(tmp_path / "run"), *images, "--cameras", str(folder / "cameras.json"),
+            "--extraction.resolution_0", "8", "--extraction.upsampling_steps", "1", "--colour"]
+    capsys.readouterr()
+    assert main(base + ["-o", str(tmp_path / "mesh.glb")]) == 0
+    assert "coloured the vertices from 4 views" in capsys.readouterr().out
+    mesh = trimesh.load(tmp_path / "mesh.glb", force="mesh")
+    assert mesh.visual.kind == "vertex"
+    colors = np.asarray(mesh.visual.vertex_colors, float)[:, :3] / 255.0
+    pixels = [(rgb, alpha) for rgb, alpha in map(read_rgb, images)]
+    sofa = np.concatenate([rgb[alpha > 0.99] for rgb, alpha in pixels])  # the object's pixels, straight colour
+    np.testing.assert_allclose(np.median(colors, axis=0), np.median(sofa, axis=0), atol=0.08)
+    assert colors.max(axis=1).min() > 0.04  # none took the masked-out background (black in these RGBA files)
+    assert main(base + ["-o", str(tmp_path / "mesh.stl")]) == 2
+    err = capsys.readouterr().err
+    assert "--colour needs an output that keeps vertex colours (.ply, .glb, .obj)" in err and err.count("\n") == 1
