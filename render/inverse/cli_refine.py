@@ -20,10 +20,11 @@ import argparse
 from pathlib import Path
 
 from core import configs
-from core.atomic import atomic_path, write_json
+from core.atomic import write_json
 from core.errors import InputError
 from core.outputs import check_outputs
 from render.inverse.cli_views import add_view_arguments, load_views
+from render.inverse.colours import MESH_FORMATS, write_mesh
 from render.inverse.evidence import POSES_SUFFIX, SWITCHES, Evidence, configure
 from render.inverse.observations import ObservedViews, read_camera_json, views_json
 from render.inverse.preparation import read_mesh
@@ -32,13 +33,12 @@ from render.inverse.score import format_value
 from render.writer import transforms_doc
 
 HELP = "refine a mesh (and camera poses) against posed views with Mitsuba's differentiable renderer"
-MESH_SUFFIXES = (".ply", ".obj", ".off", ".stl", ".glb")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_view_arguments(parser)
     parser.add_argument("-o", "--output", required=True, type=Path, metavar="REFINED",
-                        help=f"output mesh ({', '.join(MESH_SUFFIXES)})")
+                        help=f"output mesh ({', '.join(MESH_FORMATS)})")
     parser.add_argument("--refine-poses", action="store_true", help="also correct the camera poses (view 0 is the reference)")
     parser.add_argument("--cameras-out", type=Path, metavar="JSON",
                         help="corrected cameras (default with --refine-poses: REFINED's name + .cameras.json)")
@@ -56,8 +56,8 @@ def refine_config(args: argparse.Namespace, evidence: Evidence) -> RefineConfig:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.output.suffix.lower() not in MESH_SUFFIXES:
-        raise InputError(f"output must end in {', '.join(MESH_SUFFIXES)}", args.output)
+    if args.output.suffix.lower() not in MESH_FORMATS:
+        raise InputError(f"output must end in {', '.join(MESH_FORMATS)}", args.output)
     poses = args.refine_poses or (args.inputs or "").endswith(POSES_SUFFIX)
     check_outputs(files={"-o": args.output, "--json": args.json, **camera_outputs(args, poses)})
     vertices, faces = read_mesh(args.mesh)
@@ -89,10 +89,7 @@ def camera_outputs(args: argparse.Namespace, poses: bool) -> dict[str, Path]:
 def write_refined(result: RefineResult, args: argparse.Namespace, views: ObservedViews, cfg: RefineConfig,
                   evidence: Evidence) -> None:
     """The kept mesh, the report and (with pose refinement) the corrected cameras, each atomically."""
-    import trimesh  # imported here: every command module is imported for ``3d43d --help``
-
-    with atomic_path(args.output) as tmp:
-        trimesh.Trimesh(result.vertices, result.faces, process=False).export(tmp)
+    write_mesh(args.output, result.vertices, result.faces, result.colors)
     if args.json:
         write_json(args.json, {"mesh": str(args.mesh), "views": str(args.views), "output": str(args.output),
                                "inputs": evidence.name, "config": configs.to_dict(cfg), **result.as_dict()})
