@@ -35,7 +35,8 @@ MODEL_ORDER = tuple(MODEL_DISPLAY_NAMES)
 
 
 #: The keys of a record that say which object, model and cell it is (the others are its numbers).
-RECORD_KEYS = ("model", "category", "object", "seen", "views", "viewpoints", "failed", "status", "refine_accepted")
+RECORD_KEYS = ("model", "category", "object", "seen", "views", "viewpoints", "failed", "status", "refine_accepted",
+               "refine_reason")
 #: The keys every record needs (a report groups records by them).
 REQUIRED_RECORD_KEYS = ("model", "category", "views")
 

@@ -293,6 +293,7 @@ def _record(model: str, row: EvaluationRow, numeric: list[str], names: dict[str,
         rec[HEADLINE_FSCORE] = rec.get(headline_column, float("nan"))
     if row.refine is not None:
         rec["refine_accepted"] = row.refine.accepted
+        rec["refine_reason"] = row.refine.reason
     return rec
 
 
