@@ -54,11 +54,13 @@ from core.outputs import check_outputs
 from render import cameras
 from render.images import (TURNED_HINT, add_keying_arguments, keying_from_args, parse_colour, read_mask, read_rgb,
                            warn_if_empty)
-from render.inverse.observations import (MASK_HINT, ObservedViews, camera_arrays, check_camera_sees_object, check_cameras,
-                                 image_mask, read_camera_json, read_depth, views_json)
+from render.inverse.cli_views import add_inputs_arguments, chosen_evidence
 from render.inverse.colours import MESH_FORMATS, project_vertex_colours, write_mesh
+from render.inverse.evidence import SWITCHES, Evidence, configure, richest
+from render.inverse.observations import (MASK_HINT, ObservedViews, camera_arrays, check_camera_sees_object,
+                                         check_cameras, depth_as, image_mask, read_camera_json, read_depth, read_images,
+                                         views_json)
 from render.inverse.refine import RefineConfig, refine_with_progress
-from render.meshes import srgb_to_linear
 
 if TYPE_CHECKING:  # torch (and the modules that import it) only inside the functions: --help and errors stay fast
     import torch
@@ -80,7 +82,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoint", choices=("best", "last"), default="best", help="checkpoint (default: best)")
     parser.add_argument("--device", default="auto", help="torch device, or auto (default)")
     parser.add_argument("--refine", action="store_true",
-                        help="refine the mesh against the images' silhouettes with Mitsuba's differentiable renderer")
+                        help="refine the mesh against the images with Mitsuba's differentiable renderer (what it "
+                             "reads: --inputs)")
     parser.add_argument("--refine-poses", action="store_true", help="with --refine: also correct the cameras (view 0 is the reference)")
     parser.add_argument("--colour", "--color", action="store_true",
                         help="colour the mesh's vertices from the input images (each from the views that see it); "
@@ -90,7 +93,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="for --refine: z-depth per image (.npz, key 'depth', 0 = none), e.g. from an RGB-D camera")
     add_config_arguments(parser, ExtractionConfig, prefix="extraction.")
     add_alias(parser, "--faces", "extraction.simplify_faces")
-    add_config_arguments(parser, RefineConfig, prefix="refine.")
+    add_inputs_arguments(parser)
+    add_config_arguments(parser, RefineConfig, prefix="refine.", skip=tuple(f"refine.{name}" for name in SWITCHES))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -186,81 +190,92 @@ def run(args: argparse.Namespace) -> int:
                  if k.startswith("extraction.")}
     config = apply_overrides(ExtractionConfig(), overrides, where="extraction")
     device = resolve_device(args.device, "--device")
-    refine_cfg = refine_config(args)
+    evidence = refine_evidence(args)
+    refine_cfg = refine_config(args, evidence)
     corrected_cameras = {"the corrected cameras": cameras_path(output)} if refine_cfg.poses.enabled else {}
     check_outputs(files={"-o": output, **corrected_cameras})
     model, _, info = load_model(args.run, which=args.checkpoint, device=device)
     native: list = []
     images, K, T = load_inputs(args, int(info["image_size"]), native)
-    observed = observed_views(args, native) if args.refine else None  # bad masks fail before the model runs
-    coloured = colour_views(args, native) if args.colour else None
+    # bad masks fail before the model runs; colours alone take the masks the images give
+    observed = input_views(args, native, evidence if args.refine else Evidence.parse("rgb") if not args.masks
+                           else richest(False)) if args.refine or args.colour else None
     start = time.perf_counter()
     result = reconstruct(model, images, K, T, config, device)
     seconds = time.perf_counter() - start
     if len(result.mesh.faces) == 0:
         print(f"the model predicts no surface at probability {config.threshold} (try a lower --extraction.threshold)")
         return 1
-    mesh = result.mesh
-    if observed is not None:
-        mesh = refine_prediction(mesh, observed, refine_cfg, output)
-    colors = None
-    if coloured is not None:
-        colors, seen = project_vertex_colours(mesh.vertices, mesh.faces, coloured)
-        print(f"coloured the vertices from {len(coloured)} views: {seen.mean():.0%} seen, the others from their "
+    vertices, faces, colors = result.mesh.vertices, result.mesh.faces, None
+    if args.refine:
+        vertices, faces, colors = refine_prediction(result.mesh, observed, refine_cfg, output)
+    if args.colour and colors is None:
+        colors, seen = project_vertex_colours(vertices, faces, observed)
+        print(f"coloured the vertices from {len(observed)} views: {seen.mean():.0%} seen, the others from their "
               "nearest seen neighbour")
-    write_mesh(output, mesh.vertices, mesh.faces, colors)
-    print(f"wrote {output}: {len(mesh.vertices):,d} vertices, {len(mesh.faces):,d} faces, "
+    write_mesh(output, vertices, faces, colors if args.colour or args.refine else None)
+    print(f"wrote {output}: {len(vertices):,d} vertices, {len(faces):,d} faces, "
           f"from {len(images)} views at {info['image_size']} px, {result.n_queries:,d} queries, {seconds:.1f} s")
     if config.simplify_faces and result.extracted_faces > len(result.mesh.faces):
         print(f"simplified from {result.extracted_faces:,d} marching-cubes faces to the budget of {config.simplify_faces:,d}")
-    elif not config.simplify_faces and len(mesh.faces) > 20_000:
-        print(f"a {info['image_size']}-px model rarely carries {len(mesh.faces):,d} faces of detail: "
+    elif not config.simplify_faces and len(faces) > 20_000:
+        print(f"a {info['image_size']}-px model rarely carries {len(faces):,d} faces of detail: "
               "--faces N simplifies the mesh to N faces")
     return 0
 
 
-def refine_config(args: argparse.Namespace):
+def refine_evidence(args: argparse.Namespace) -> Evidence:
+    """What ``--refine`` reads of the input images: ``--inputs``, else exact masks (and ``--depths``)."""
+    return chosen_evidence(args, poses=args.refine_poses) or richest(bool(args.depths), args.refine_poses)
+
+
+def refine_config(args: argparse.Namespace, evidence: Evidence) -> RefineConfig:
     overrides = {k.removeprefix("refine."): v for k, v in overrides_from_args(args).items() if k.startswith("refine.")}
-    if args.refine_poses:
-        overrides["poses.enabled"] = True
-    if (args.refine_poses or args.depths or overrides) and not args.refine:
-        raise InputError("--refine-poses, --depths and --refine.* settings go with --refine")
-    cfg = apply_overrides(RefineConfig(), overrides, where="refine")
+    if (args.refine_poses or args.depths or args.inputs or overrides) and not args.refine:
+        raise InputError("--inputs, --refine-poses, --depths and --refine.* settings go with --refine")
+    cfg = configure(apply_overrides(RefineConfig(), overrides, where="refine"), evidence)
     if args.refine:
         cfg.check_views(len(args.images))  # before the model runs
     return cfg
 
 
-def observed_views(args: argparse.Namespace, native: list):
-    """The evidence refinement compares against: each image's mask (and depth) with its camera."""
+def input_views(args: argparse.Namespace, native: list, evidence: Evidence) -> ObservedViews:
+    """The input images as evidence (``--refine``, ``--colour``) with their cameras at the images' own
+    size: linear RGB; masks derived from the images (``rgb``: render/inverse/masks.py) or the mask
+    file / alpha the input was masked by, else keyed with ``--mask-background``; ``--depths`` (with
+    the noise model for ``sil+depth-noisy``)."""
+    images = [Path(p) for p in args.images]
+    if args.depths and len(args.depths) != len(images):
+        raise InputError(f"{len(images)} images but {len(args.depths)} depth files")
     keying = keying_from_args(args)
-    if args.depths and len(args.depths) != len(args.images):
-        raise InputError(f"{len(args.images)} images but {len(args.depths)} depth files")
-    masks, depths = [], []
-    for k, image in enumerate(args.images):
-        mask = native[k][3]  # the mask file or the alpha the input was masked by
-        if mask is None:
-            mask = image_mask(Path(image), Path(image).name, keying)
-        if mask is None:
-            raise InputError(f"--refine needs masks: the image has no alpha channel (or an opaque one) ({MASK_HINT})",
-                             image)
-        masks.append(mask)
-        if args.depths:
-            depths.append(read_depth(Path(args.depths[k]), mask.shape))
-    if len({m.shape for m in masks}) != 1:
-        raise InputError("--refine needs images of one size")
+    derive = evidence.masks == "images"
+    if derive and args.masks:
+        raise InputError("--inputs rgb derives the masks from the images: leave out --masks (or use --inputs sil)")
+    read = read_images(images, None, "the first image", derive, keying, record=None)
+    masks = read.masks if derive else np.stack([_given_mask(image, native[k][3], keying)
+                                                for k, image in enumerate(images)])
+    depths = [read_depth(Path(d), masks.shape[1:]) for d in args.depths or []]
     K = np.stack([n[0] for n in native])
-    T = np.stack([n[1] for n in native])
-    views = ObservedViews(K, T, np.stack(masks), np.stack(depths) if depths else None,
-                          tuple(Path(p).name for p in args.images))
+    depth = depth_as(depths, len(images), evidence.depth, K, args.noise_seed, images[0],
+                     "give --depths D1.npz ..., one per image")
+    views = ObservedViews(K, np.stack([n[1] for n in native]), masks, depth, tuple(p.name for p in images),
+                          rgb=read.rgb, background=read.background, mask_source=read.mask_source)
     check_cameras(views.K, views.T, views.size, args.cameras)
     return views
 
 
-def refine_prediction(mesh, views, cfg, output: Path):
-    """The predicted mesh refined against ``views`` (the guard may keep it as it is); prints what happened."""
-    import trimesh
+def _given_mask(image: Path, mask: np.ndarray | None, keying) -> np.ndarray:
+    """The mask file or alpha the input image was masked by, else the ``--mask-background`` keying."""
+    mask = mask if mask is not None else image_mask(image, image.name, keying)
+    if mask is None:
+        raise InputError(f"--refine needs masks: the image has no alpha channel (or an opaque one) ({MASK_HINT}; "
+                         "or --inputs rgb to derive them)", image)
+    return mask
 
+
+def refine_prediction(mesh, views: ObservedViews, cfg: RefineConfig, output: Path):
+    """(vertices, faces, albedo (V, 3) sRGB or None) of the predicted mesh refined against ``views``
+    (the guard may keep it as it is); prints what happened."""
     result = refine_with_progress(mesh.vertices, mesh.faces, views, cfg)
     after = result.after.mask_iou if result.after else float("nan")
     print(f"refinement: {result.outcome}; mask IoU {result.before.mask_iou:.3f} -> {after:.3f} "
@@ -269,27 +284,7 @@ def refine_prediction(mesh, views, cfg, output: Path):
         path = cameras_path(output)
         write_json(path, views_json(views.with_cameras(result.T)))
         print(f"wrote corrected cameras {path}")
-    return trimesh.Trimesh(result.vertices, result.faces, process=False)
-
-
-def colour_views(args: argparse.Namespace, native: list) -> ObservedViews:
-    """The input images (linear RGB) with their cameras and masks (the mask file or alpha, else keyed
-    with ``--mask-background``, else every pixel), for :func:`render.inverse.colours.project_vertex_colours`."""
-    keying = keying_from_args(args)
-    rgbs, masks = [], []
-    for k, image in enumerate(args.images):
-        rgb, _ = read_rgb(Path(image))
-        mask = native[k][3]
-        if mask is None:
-            mask = keying.mask(rgb)
-        rgbs.append(srgb_to_linear(rgb).astype(np.float32))
-        masks.append(np.ones(rgb.shape[:2], np.float32) if mask is None else np.asarray(mask, np.float32))
-    if len({m.shape for m in masks}) != 1:
-        raise InputError("--colour needs images of one size")
-    views = ObservedViews(np.stack([n[0] for n in native]), np.stack([n[1] for n in native]), np.stack(masks), None,
-                          tuple(Path(p).name for p in args.images), rgb=np.stack(rgbs))
-    check_cameras(views.K, views.T, views.size, args.cameras)
-    return views
+    return result.vertices, result.faces, result.colors
 
 
 def cameras_path(output: Path) -> Path:

@@ -173,6 +173,32 @@ def test_reconstruct_with_refine(rendered, monkeypatch, tmp_path, capsys):
     assert not np.allclose(plain.bounds, refined.bounds)
     assert main(base + ["-o", str(tmp_path / "x.ply"), "--refine-poses"]) == 2
     assert "go with --refine" in capsys.readouterr().err
+    assert main(base + ["-o", str(tmp_path / "x.ply"), "--inputs", "rgb"]) == 2
+    assert "go with --refine" in capsys.readouterr().err
+
+
+def test_reconstruct_with_refine_from_rgb_only(opaque_only, monkeypatch, tmp_path, capsys):
+    """reconstruct --refine --inputs rgb: photos without alpha or masks, the background given
+    (--mask-background) or estimated from the border; the refined mesh carries its albedo."""
+    import recon.runs
+    from helpers_eval import SphereModel, stand_in_loader
+
+    tmp, folder = opaque_only
+    monkeypatch.setattr(recon.runs, "load_model", stand_in_loader({"run": SphereModel()}, image_size=16))
+    (tmp_path / "run").mkdir()
+    meta = json.loads((folder / "cameras.json").read_text())
+    images = [str(folder / v["file"]) for v in meta["views"]]
+    base = ["reconstruct", "--run", str(tmp_path / "run"), *images, "--cameras", str(folder / "cameras.json"),
+            "--extraction.resolution_0", "8", "--extraction.upsampling_steps", "1", "--refine", "--inputs", "rgb",
+            "--refine.iterations", "20"]
+    assert main(base + ["-o", str(tmp_path / "given.ply"), "--mask-background", "1,1,1"]) == 0
+    assert "refinement: kept the refined mesh: improved" in capsys.readouterr().out
+    colours = np.asarray(trimesh.load(tmp_path / "given.ply").visual.vertex_colors)[:, :3]
+    assert colours.std(axis=0).max() > 0
+    assert main(base + ["-o", str(tmp_path / "border.glb")]) == 0  # the border's white estimated
+    assert "refinement: kept the refined mesh" in capsys.readouterr().out
+    assert main(base + ["-o", str(tmp_path / "x.ply"), "--masks", *images]) == 2
+    assert "leave out --masks" in capsys.readouterr().err
 
 
 def test_cuda_variant_without_cuda_is_a_one_line_error(rendered):

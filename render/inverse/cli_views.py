@@ -22,14 +22,19 @@ def add_view_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--masks", nargs="+", metavar="MASK",
                         help="mask images, one per view of a camera file (object bright: 0/255 or 0/1)")
     add_keying_arguments(parser, "background colour in [0, 1] of images without alpha: other pixels are the object")
+    add_inputs_arguments(parser)
+    parser.add_argument("--json", type=Path, metavar="OUT", help="write the per-view scores / the report as JSON here")
+
+
+def add_inputs_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--inputs EVIDENCE`` and ``--noise-seed SEED`` (render/inverse/evidence.py)."""
     parser.add_argument("--inputs", choices=NAMES, metavar="EVIDENCE",
                         help="what is read of the views: rgb (the images only: masks derived from them, colour "
                              "compared), sil (masks), sil+depth (masks and depth), sil+depth-noisy (depth with the "
-                             "sensor noise model); +poses also corrects the cameras (refine). Default: the richest "
-                             "the views have (sil+depth, else sil)")
+                             "sensor noise model); +poses also corrects the cameras. Default: the richest the views "
+                             "have (sil+depth, else sil)")
     parser.add_argument("--noise-seed", type=int, default=0, metavar="SEED",
                         help="seed of the depth noise of --inputs sil+depth-noisy (default: 0)")
-    parser.add_argument("--json", type=Path, metavar="OUT", help="write the per-view scores / the report as JSON here")
 
 
 def chosen_evidence(args: argparse.Namespace, poses: bool = False) -> Evidence | None:

@@ -296,7 +296,7 @@ def read_images(paths: list[Path], size: tuple[int, int] | None, said_by: str, d
                    "+".join(sorted(set(sources))) if derive else "files", None if record is None else record.scene)
 
 
-def _finish_depth(depths: list[np.ndarray], n: int, mode: str, K: np.ndarray, seed: int, where: Path,
+def depth_as(depths: list[np.ndarray], n: int, mode: str, K: np.ndarray, seed: int, where: Path,
                   hint: str) -> np.ndarray | None:
     """The views' depth as ``mode`` asks ("none", "present", "exact", "noisy"): None unless all ``n``
     views have one; InputError for "exact"/"noisy" without (``hint``: where it would be)."""
@@ -339,7 +339,7 @@ def read_object_views(folder: str | Path, view_ids: list[int] | None = None, dep
         image_size = None if images is None else (images.rgb.shape[2], images.rgb.shape[1])
         masks = np.stack(_read_mask_files(paths, ids, folder, image_size))
     depths = [read_depth(p["depth"], masks.shape[1:]) for p in paths if depth_mode != "none" and p["depth"].is_file()]
-    depth_maps = _finish_depth(depths, len(ids), depth_mode, K[ids], seed, folder, "depth/kkk.npz")
+    depth_maps = depth_as(depths, len(ids), depth_mode, K[ids], seed, folder, "depth/kkk.npz")
     views = ObservedViews(K[ids], T[ids], masks, depth_maps, tuple(layout.view_name(v) for v in ids),
                           **_image_fields(images))
     check_cameras(views.K, views.T, views.size, meta_path)
@@ -453,7 +453,7 @@ def read_camera_views(path: str | Path, masks: list[str | Path] | None = None,
     if depths and len(depths) != len(entries):
         raise InputError("some views give 'depth_path' and some do not: give depth for all or none", path)
     names = tuple(Path(str(e.get("file") or e.get("mask_path"))).name for e in entries)
-    depth_maps = _finish_depth(depths, len(entries), depth_mode, K, seed, path, "'depth_path' per view")
+    depth_maps = depth_as(depths, len(entries), depth_mode, K, seed, path, "'depth_path' per view")
     views = ObservedViews(K, T, np.stack(mask_list), depth_maps, names, **_image_fields(images))
     check_cameras(views.K, views.T, views.size, path)
     return views
