@@ -13,7 +13,8 @@ per-vertex buffer with derivatives.  The coverage ``alpha`` is the silhouette pa
 both are unbiased estimates of the same pixel integrals, so the composite is the data's in expectation.
 
 The albedo is ``base`` (one linear RGB colour, estimated from the images first by
-:func:`uniform_albedo`) plus a per-vertex ``detail`` that is freed only after
+:func:`uniform_albedo`, then optimized) plus a per-vertex ``detail`` that is freed (and ``base``
+frozen: both free at once made Adam oscillate, measured) only after
 ``PhotometricConfig.detail_after`` iterations and kept smooth by an edge penalty: on a Lambertian
 surface under fixed lighting the shading does not depend on the view, so a free per-vertex albedo
 could absorb it all and leave the shape no gradient (issue 41).
@@ -64,14 +65,16 @@ class PhotometricConfig:
     sppi: int = 4
     """Interior samples per pixel (shading and albedo derivatives); > 0."""
     sppc: int = 4
-    """Boundary (silhouette edge) samples per pixel of the colour pass."""
+    """Boundary (silhouette edge) samples per pixel of the colour pass; >= 1 (measured in Mitsuba 3.9.1:
+    sppc = 0 leaves the colour pass without any derivative, the albedo's included)."""
     guiding: Literal["none", "grid", "octree"] = "none"
     """Guiding of the indirect-visibility samples (``sppc``): Mitsuba's "octree" default rebuilds an
     octree every render (measured: ~5 s a view at 64² on 2 cores, 20x the render); "none" samples edges uniformly."""
     albedo: Literal["vertex", "uniform"] = "vertex"
     """Albedo parametrization: one colour plus a per-vertex detail, or one colour only."""
-    albedo_lr: float = 0.02
-    """Adam step size of the albedo (linear RGB)."""
+    albedo_lr: float = 0.01
+    """Adam step size of the albedo (linear RGB); measured on a checker cube at 4 spp: 0.05 and more
+    oscillate (the error of the recovered albedo stalls at 0.77 of a single colour's, 0.51 at 0.01)."""
     detail_after: int = 10
     """Shape iteration from which the per-vertex albedo detail is optimized (one colour before)."""
     albedo_smoothness: float = 1.0
@@ -88,9 +91,9 @@ class PhotometricConfig:
 
     def __post_init__(self) -> None:
         """InputError for settings no photometric term can use."""
-        for name in ("spp", "sppi", "score_spp"):
+        for name in ("spp", "sppi", "sppc", "score_spp"):
             require(getattr(self, name) >= 1, f"refine photometric.{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("sppc", "detail_after", "albedo_iterations"):
+        for name in ("detail_after", "albedo_iterations"):
             require(getattr(self, name) >= 0, f"refine photometric.{name} must be >= 0, got {getattr(self, name)}")
         for name in ("weight", "albedo_smoothness", "score_weight"):
             require(getattr(self, name) >= 0, f"refine photometric.{name} must be >= 0, got {getattr(self, name)}")
@@ -326,7 +329,8 @@ class PhotometricTerm:
         silhouette pass); derivatives reach the shape only when ``shape``, the detail when ``detail``."""
         dr, cfg = self.dr, self.config
         self.colour.set_vertices(points if shape else dr.detach(points))
-        self.colour.set_albedo(self.albedo.value(True, detail and cfg.albedo == "vertex"))
+        free = detail and cfg.albedo == "vertex"  # one colour first, then the per-vertex detail only
+        self.colour.set_albedo(self.albedo.value(not free, free))
         radiance = self.colour.render(k, seed)
         alpha = coverage if shape else dr.detach(coverage)
         h, w = alpha.shape

@@ -298,11 +298,11 @@ class _Problem:
             total += float(regularizer.array[0] if hasattr(regularizer, "array") else regularizer)
         if not math.isfinite(total):
             return float("nan")
+        if photo:
+            self.photo.step()
         if shape:
             self.opt.step()
             self._keep_inside()
-        if photo:
-            self.photo.step()
         if poses:
             self._pose_step(pose_grads, iteration)
         return total
