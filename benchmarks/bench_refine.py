@@ -11,7 +11,10 @@ Printed side by side in one run:
 * the first iteration (JIT compilation) against the steady state;
 * one whole object with the default schedule: in process (``refine_mesh``) and as the whole
   ``3d43d refine`` process a user runs (start-up, mesh and view loading, writing included);
-* the reprojection score of one object (5 views); peak resident memory.
+* the reprojection score of one object (5 views); peak resident memory;
+* the photometric schedule (``RefineConfig.photometric``, the ``rgb`` inputs) beside it: one
+  iteration per view at 64² and 128² (silhouette + colour pass, albedo and shape derivatives),
+  one whole object with the default schedule at 64², and the peak memory again.
 
 Usage: ``python benchmarks/bench_refine.py [--views 5] [--rounds 3]``
 """
@@ -67,6 +70,7 @@ def main() -> None:
 
     from render.inverse.diffrender import DiffRenderer
     from render.inverse.preparation import prepare_start_mesh
+    from render.inverse.photometric import PhotometricConfig
     from render.inverse.refine import RefineConfig, _Problem, refine_mesh
     from render.inverse.score import score_mesh
 
@@ -77,9 +81,10 @@ def main() -> None:
     print(f"machine: {dr.thread_count()} Dr.Jit threads, variant {mi.variant()}; start mesh "
           f"{len(start_mesh.vertices)} vertices, {args.views} views")
     rows = []
+    photometric = RefineConfig(use_depth=False, photometric=PhotometricConfig(enabled=True))
     for size in (64, 128):
         K, T = _cameras(size, args.views)
-        views = renderer.observe(target.vertices, target.faces, K, T, (size, size))
+        views = _with_images(renderer.observe(target.vertices, target.faces, K, T, (size, size)), target, K, T, size)
         prepared = prepare_start_mesh(start_mesh.vertices, start_mesh.faces, RefineConfig())
         renderer.set_views(K, T, (size, size))
         renderer.set_mesh(*prepared)
@@ -106,12 +111,18 @@ def main() -> None:
             first = time.perf_counter() - first
             counter = iter(range(1, 10_000))
             t_ours = _median_time(lambda: problem.step(next(counter), True, False, depth), args.rounds) / args.views
-            rows.append((size, depth, t_bare, t_ours, first, cold))
+            rows.append((size, "sil + depth" if depth else "silhouette", t_bare, t_ours, first, cold))
+        problem = _Problem(renderer, views, *prepared, photometric)
+        first = time.perf_counter()
+        problem.step(0, True, False, False, 1000)
+        first = time.perf_counter() - first
+        counter = iter(range(1, 10_000))
+        t_ours = _median_time(lambda: problem.step(next(counter), True, False, False, 1000), args.rounds) / args.views
+        rows.append((size, "sil + rgb", t_bare, t_ours, first, cold))
     print("\nper view and iteration (median of rounds)")
     print(f"{'size':>5} {'terms':<12} {'bare render+backward':>21} {'ours':>9} {'ours/bare':>10} "
           f"{'first bare view (JIT)':>22} {'our first iteration':>20}")
-    for size, depth, t_bare, t_ours, first, cold in rows:
-        terms = "sil + depth" if depth else "silhouette"
+    for size, terms, t_bare, t_ours, first, cold in rows:
         print(f"{size:>4}² {terms:<12} {1e3 * t_bare:>18.1f} ms {1e3 * t_ours:>6.1f} ms {t_ours / t_bare:>9.2f}x "
               f"{cold:>20.2f} s {first:>18.2f} s")
 
@@ -138,6 +149,33 @@ def main() -> None:
           f"{result.before.mask_iou:.3f} -> {result.after.mask_iou:.3f}")
     print(f"reprojection score of one object ({args.views} views at 64²): {1e3 * t_score:.1f} ms")
     print(f"peak resident memory of this process: {peak:.0f} MiB")
+
+    views = _with_images(views, target, K, T, 64)
+    for name, cfg in (("silhouettes only", RefineConfig(use_depth=False)), ("photometric (rgb)", photometric)):
+        start = time.perf_counter()
+        result = refine_mesh(start_mesh.vertices, start_mesh.faces, views, cfg, renderer)
+        print(f"one object, default schedule, {name}: {time.perf_counter() - start:.1f} s wall "
+              f"({result.iterations} iterations, {args.views} views at 64²), {result.outcome}")
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"peak resident memory after the photometric rows: {peak:.0f} MiB")
+
+
+def _with_images(views, mesh: trimesh.Trimesh, K, T, size: int):
+    """``views`` with the colour images of ``mesh`` rendered by our renderer (studio, grey, white background)."""
+    import dataclasses
+
+    from render.meshes import PreparedMesh, srgb_to_linear
+    from render.renderer import RenderConfig, Renderer
+    from render.viewpoints import Viewpoints
+
+    vertices = np.asarray(mesh.vertices, np.float32)
+    grey = np.broadcast_to(srgb_to_linear(np.array([0.7, 0.7, 0.7])), vertices.shape).astype(np.float32)
+    prepared = PreparedMesh(vertices, np.asarray(mesh.faces, np.uint32), grey, np.zeros(3), 1.0, "<bench>")
+    zeros = np.zeros(len(T))
+    result = Renderer(RenderConfig(width=size, height=size, scene="studio")).render(
+        prepared, views=Viewpoints(T, zeros, zeros, zeros), K=K)
+    return dataclasses.replace(views, rgb=srgb_to_linear(result.rgb / 255.0).astype(np.float32),
+                               background=srgb_to_linear(np.ones(3)).astype(np.float32), lighting="studio")
 
 
 def _write_object(tmp: Path, mesh: trimesh.Trimesh, K, T, views) -> None:

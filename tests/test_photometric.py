@@ -144,9 +144,9 @@ def test_the_gradient_wrt_the_albedo_matches_finite_differences():
 def checker_cube() -> tuple[trimesh.Trimesh, np.ndarray]:
     """A subdivided cube (side 0.5) with a red/blue checker of per-vertex linear colours."""
     mesh = trimesh.creation.box((0.5, 0.5, 0.5))
-    for _ in range(3):
+    for _ in range(2):
         mesh = mesh.subdivide()
-    cells = np.floor((mesh.vertices + 0.25) / 0.125 + 1e-6).astype(int).sum(axis=1) % 2
+    cells = np.floor((mesh.vertices + 0.25) / 0.25 + 1e-6).astype(int).sum(axis=1) % 2
     colors = np.where(cells[:, None] == 1, [0.6, 0.1, 0.1], [0.1, 0.2, 0.6]).astype(np.float32)
     return mesh, colors
 
@@ -168,8 +168,29 @@ def test_a_checker_albedo_is_recovered_with_the_shape_known():
     assert result.photometric_after < 0.75 * result.photometric_before  # measured: 0.65
 
 
+def hull_start(mesh: trimesh.Trimesh, vertices: int = 300) -> trimesh.Trimesh:
+    """The convex hull of ``mesh`` subdivided to at least ``vertices`` vertices (a start without the cavity)."""
+    v, f = mesh.convex_hull.vertices, mesh.convex_hull.faces
+    while len(v) < vertices:
+        v, f = trimesh.remesh.subdivide(v, f)
+    return trimesh.Trimesh(v, f)
+
+
+@pytest.mark.xfail(strict=True, reason="not reached (issue 41): under distant lighting a uniform Lambertian "
+                   "surface's shading depends on its normals and visibility only, so the hull's flat lid gets no "
+                   "gradient towards the cavity; measured at 64², 60 iterations: 3D IoU 0.310 -> 0.308 (rgb) vs "
+                   "0.310 (sil); see render/inverse/photometric.py")
 def test_the_photometric_term_carves_the_bowl_that_silhouettes_cannot():
-    pytest.skip("filled in once the measurements of issue 41 are in")
+    target = bowl()
+    views = rendered_views(target)
+    start = hull_start(target)
+    silhouettes = RefineConfig(iterations=10, resolution=SIZE, use_depth=False)
+    rgb = dataclasses.replace(silhouettes, photometric=PhotometricConfig(enabled=True, albedo_iterations=5))
+    ious = {}
+    for name, config in (("sil", silhouettes), ("rgb", rgb)):
+        result = refine_mesh(start.vertices, start.faces, views, config, renderer())
+        ious[name] = voxel_iou(trimesh.Trimesh(result.vertices, result.faces, process=False), target)
+    assert ious["rgb"] > ious["sil"] + 0.02, ious
 
 
 # ---------------------------------------------------------------------------------------------

@@ -19,9 +19,27 @@ frozen: both free at once made Adam oscillate, measured) only after
 surface under fixed lighting the shading does not depend on the view, so a free per-vertex albedo
 could absorb it all and leave the shape no gradient (issue 41).
 
-What we found on small cases (5 views at 64², a procedural bowl from its convex hull, 2 loaded
-cores; see the report of issue 41 and ``tests/test_photometric.py``) is written in
-:data:`FINDINGS`.
+Why a naive photometric term does not help (issue 41's prototype), measured on a lathed bowl
+(radius 0.4, depth 0.25, grey, studio lighting, rendered by :mod:`render.renderer`), 5 views at
+64², started from its convex hull subdivided to 4.4k vertices (3D IoU 0.310; the hull has the
+bowl's silhouettes exactly, mask IoU 1.000), 2 cores under load:
+
+* **Cost, not noise, first:** ``prb_projective`` / ``direct_projective`` guide their indirect
+  visibility samples with an octree rebuilt at every render: ~5 s a view, 20x the render itself
+  (``guiding = "none"`` here).  ``sppc = 0`` silently drops every derivative (the albedo's too).
+* **Shading has no depth gradient under distant light.**  A Lambertian surface's radiance depends
+  on its normal and on visibility only; the hull's flat lid moving down into the cavity keeps its
+  normals, so with direct lighting only (``direct_projective``) its descent direction is unrelated
+  to the truth: at 32 spp the mean cosine between -gradient and the direction to the true surface
+  over the lid is +0.09 (56 % of the lid vertices > 0; net push *up*).  With the one indirect
+  bounce the data were rendered with (``prb_projective``, the template's ``max_depth`` 3) it is
+  +0.35 (72 % > 0; net push down, 7x larger): occlusion and interreflection carry the depth.
+* **The guard undid it:** any shape change costs mask IoU at the pixel centres (1.000 -> 0.987),
+  which outweighed the RGB error's gain (0.0245 -> 0.0194) until the RGB error got a weight
+  (``score_weight``) in the guard's objective; the silhouette-only run rolled back every check too.
+* **Result:** even then the shape does not improve: 3D IoU 0.310 -> 0.308 (weight 1) and 0.304
+  (weight 0.2) after 40 iterations, silhouettes alone 0.310; the image error falls because the
+  albedo and small normal changes absorb it.  The aim (concavities improve) is not reached.
 
 Lighting: ``recorded`` reuses the views' scene template (``ObservedViews.lighting``); for photos
 (no recorded lighting) ``uniform`` assumes the ``uniform`` template's constant white environment,
@@ -42,8 +60,6 @@ from render.meshes import srgb_to_linear
 
 #: Name of the mesh in the colour scene.
 MESH_KEY = "object"
-#: What the measurements of item 4 of issue 41 showed (filled in from the experiments, see the report).
-FINDINGS = """see the module docstring of tests/test_photometric.py and the report"""
 
 
 @dataclass(frozen=True)

@@ -12,13 +12,17 @@ the evidence.  :func:`refine_mesh`:
    ``smoothness``) and uniform Adam: the silhouette loss (mean squared coverage error) of every
    view, plus from ``depth_start`` on a truncated L1 depth term when the views have depth
    (residuals above ``depth_truncation`` are ignored, or a thin wall can turn inside out), with
-   the poses too when ``poses.joint``; optional Botsch–Kobbelt remeshing (gpytoolbox) between
-   rounds;
+   the poses too when ``poses.joint``; with ``photometric.enabled`` plus the photometric term
+   (:mod:`render.inverse.photometric`: colour renders under the views' lighting against their
+   images, an unknown albedo moved alone for ``photometric.albedo_iterations`` iterations, then
+   jointly with the shape); optional Botsch–Kobbelt remeshing (gpytoolbox) between rounds, the
+   albedo carried to the new vertices;
 4. every ``check_every`` iterations scores the state (:mod:`render.inverse.score`) and **rolls back** to
    the best one with halved step sizes when it got worse;
 5. **guards** the result: the refined mesh (and cameras) are kept only when the reprojection
-   score on the given views improved and the mesh stayed inside the padded cube; a NaN stops the
-   optimization and keeps the input.  :class:`RefineResult` says what happened.
+   score on the given views improved (with the photometric term, minus ``photometric.score_weight``
+   × the mean RGB error) and the mesh stayed inside the padded cube; a NaN (vertices or albedo)
+   stops the optimization and keeps the input.  :class:`RefineResult` says what happened.
 
 Refinement moves vertices; it cannot change topology: holes, filled cavities and missing thin
 parts of the start stay as they are.
