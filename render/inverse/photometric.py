@@ -38,8 +38,14 @@ bowl's silhouettes exactly, mask IoU 1.000), 2 cores under load:
   which outweighed the RGB error's gain (0.0245 -> 0.0194) until the RGB error got a weight
   (``score_weight``) in the guard's objective; the silhouette-only run rolled back every check too.
 * **Result:** even then the shape does not improve: 3D IoU 0.310 -> 0.308 (weight 1) and 0.304
-  (weight 0.2) after 40 iterations, silhouettes alone 0.310; the image error falls because the
-  albedo and small normal changes absorb it.  The aim (concavities improve) is not reached.
+  (weight 0.2) after 40 iterations, silhouettes alone 0.310; one colour only (no per-vertex
+  albedo to absorb the shading), weight 5 and the guard all but off: 0.310 after 60 iterations.
+  The right direction is too weak a step: in 30 iterations the lid sinks 6 mm on average (12 mm
+  at most; the cavity is 210 mm deep) while the rest drifts (IoU 0.305).  Uniform Adam on Large
+  Steps' variable scales every vertex by one second moment, which the noisy edge terms dominate,
+  Large Steps (λ 19) ties the lid to the rim the silhouettes pin, and the hull's cap has 25
+  interior vertices.  The image error falls (0.0245 -> 0.0218) without the shape: the aim
+  (concavities improve) is not reached.
 
 Lighting: ``recorded`` reuses the views' scene template (``ObservedViews.lighting``); for photos
 (no recorded lighting) ``uniform`` assumes the ``uniform`` template's constant white environment,
