@@ -176,10 +176,10 @@ def hull_start(mesh: trimesh.Trimesh, vertices: int = 300) -> trimesh.Trimesh:
     return trimesh.Trimesh(v, f)
 
 
-@pytest.mark.xfail(strict=True, reason="not reached (issue 41): under distant lighting a uniform Lambertian "
-                   "surface's shading depends on its normals and visibility only, so the hull's flat lid gets no "
-                   "gradient towards the cavity; measured at 64², 60 iterations: 3D IoU 0.310 -> 0.308 (rgb) vs "
-                   "0.310 (sil); see render/inverse/photometric.py")
+@pytest.mark.xfail(strict=True, reason="not reached (issue 41): the hull's lid gets a depth gradient only "
+                   "through occlusion and interreflection, too weak a step under uniform Adam and Large Steps; "
+                   "measured at 64², 60 iterations: 3D IoU 0.310 -> 0.308 (rgb) vs 0.310 (sil); see "
+                   "render/inverse/photometric.py")
 def test_the_photometric_term_carves_the_bowl_that_silhouettes_cannot():
     target = bowl()
     views = rendered_views(target)
