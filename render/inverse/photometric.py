@@ -13,14 +13,39 @@ per-vertex buffer with derivatives.  The coverage ``alpha`` is the silhouette pa
 both are unbiased estimates of the same pixel integrals, so the composite is the data's in expectation.
 
 The albedo is ``base`` (one linear RGB colour, estimated from the images first by
-:func:`uniform_albedo`) plus a per-vertex ``detail`` that is freed only after
+:func:`uniform_albedo`, then optimized) plus a per-vertex ``detail`` that is freed (and ``base``
+frozen: both free at once made Adam oscillate, measured) only after
 ``PhotometricConfig.detail_after`` iterations and kept smooth by an edge penalty: on a Lambertian
 surface under fixed lighting the shading does not depend on the view, so a free per-vertex albedo
 could absorb it all and leave the shape no gradient (issue 41).
 
-What we found on small cases (5 views at 64², a procedural bowl from its convex hull, 2 loaded
-cores; see the report of issue 41 and ``tests/test_photometric.py``) is written in
-:data:`FINDINGS`.
+Why a naive photometric term does not help (issue 41's prototype), measured on a lathed bowl
+(radius 0.4, depth 0.25, grey, studio lighting, rendered by :mod:`render.renderer`), 5 views at
+64², started from its convex hull subdivided to 4.4k vertices (3D IoU 0.310; the hull has the
+bowl's silhouettes exactly, mask IoU 1.000), 2 cores under load:
+
+* **Cost, not noise, first:** ``prb_projective`` / ``direct_projective`` guide their indirect
+  visibility samples with an octree rebuilt at every render: ~5 s a view, 20x the render itself
+  (``guiding = "none"`` here).  ``sppc = 0`` silently drops every derivative (the albedo's too).
+* **Shading has no depth gradient under distant light.**  A Lambertian surface's radiance depends
+  on its normal and on visibility only; the hull's flat lid moving down into the cavity keeps its
+  normals, so with direct lighting only (``direct_projective``) its descent direction is unrelated
+  to the truth: at 32 spp the mean cosine between -gradient and the direction to the true surface
+  over the lid is +0.09 (56 % of the lid vertices > 0; net push *up*).  With the one indirect
+  bounce the data were rendered with (``prb_projective``, the template's ``max_depth`` 3) it is
+  +0.35 (72 % > 0; net push down, 7x larger): occlusion and interreflection carry the depth.
+* **The guard undid it:** any shape change costs mask IoU at the pixel centres (1.000 -> 0.987),
+  which outweighed the RGB error's gain (0.0245 -> 0.0194) until the RGB error got a weight
+  (``score_weight``) in the guard's objective; the silhouette-only run rolled back every check too.
+* **Result:** even then the shape does not improve: 3D IoU 0.310 -> 0.308 (weight 1) and 0.304
+  (weight 0.2) after 40 iterations, silhouettes alone 0.310; one colour only (no per-vertex
+  albedo to absorb the shading), weight 5 and the guard all but off: 0.310 after 60 iterations.
+  The right direction is too weak a step: in 30 iterations the lid sinks 6 mm on average (12 mm
+  at most; the cavity is 210 mm deep) while the rest drifts (IoU 0.305).  Uniform Adam on Large
+  Steps' variable scales every vertex by one second moment, which the noisy edge terms dominate,
+  Large Steps (λ 19) ties the lid to the rim the silhouettes pin, and the hull's cap has 25
+  interior vertices.  The image error falls (0.0245 -> 0.0218) without the shape: the aim
+  (concavities improve) is not reached.
 
 Lighting: ``recorded`` reuses the views' scene template (``ObservedViews.lighting``); for photos
 (no recorded lighting) ``uniform`` assumes the ``uniform`` template's constant white environment,
@@ -41,8 +66,6 @@ from render.meshes import srgb_to_linear
 
 #: Name of the mesh in the colour scene.
 MESH_KEY = "object"
-#: What the measurements of item 4 of issue 41 showed (filled in from the experiments, see the report).
-FINDINGS = """see the module docstring of tests/test_photometric.py and the report"""
 
 
 @dataclass(frozen=True)
@@ -64,14 +87,16 @@ class PhotometricConfig:
     sppi: int = 4
     """Interior samples per pixel (shading and albedo derivatives); > 0."""
     sppc: int = 4
-    """Boundary (silhouette edge) samples per pixel of the colour pass."""
+    """Boundary (silhouette edge) samples per pixel of the colour pass; >= 1 (measured in Mitsuba 3.9.1:
+    sppc = 0 leaves the colour pass without any derivative, the albedo's included)."""
     guiding: Literal["none", "grid", "octree"] = "none"
     """Guiding of the indirect-visibility samples (``sppc``): Mitsuba's "octree" default rebuilds an
     octree every render (measured: ~5 s a view at 64² on 2 cores, 20x the render); "none" samples edges uniformly."""
     albedo: Literal["vertex", "uniform"] = "vertex"
     """Albedo parametrization: one colour plus a per-vertex detail, or one colour only."""
-    albedo_lr: float = 0.02
-    """Adam step size of the albedo (linear RGB)."""
+    albedo_lr: float = 0.01
+    """Adam step size of the albedo (linear RGB); measured on a checker cube at 4 spp: 0.05 and more
+    oscillate (the error of the recovered albedo stalls at 0.77 of a single colour's, 0.51 at 0.01)."""
     detail_after: int = 10
     """Shape iteration from which the per-vertex albedo detail is optimized (one colour before)."""
     albedo_smoothness: float = 1.0
@@ -88,9 +113,9 @@ class PhotometricConfig:
 
     def __post_init__(self) -> None:
         """InputError for settings no photometric term can use."""
-        for name in ("spp", "sppi", "score_spp"):
+        for name in ("spp", "sppi", "sppc", "score_spp"):
             require(getattr(self, name) >= 1, f"refine photometric.{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("sppc", "detail_after", "albedo_iterations"):
+        for name in ("detail_after", "albedo_iterations"):
             require(getattr(self, name) >= 0, f"refine photometric.{name} must be >= 0, got {getattr(self, name)}")
         for name in ("weight", "albedo_smoothness", "score_weight"):
             require(getattr(self, name) >= 0, f"refine photometric.{name} must be >= 0, got {getattr(self, name)}")
@@ -326,7 +351,8 @@ class PhotometricTerm:
         silhouette pass); derivatives reach the shape only when ``shape``, the detail when ``detail``."""
         dr, cfg = self.dr, self.config
         self.colour.set_vertices(points if shape else dr.detach(points))
-        self.colour.set_albedo(self.albedo.value(True, detail and cfg.albedo == "vertex"))
+        free = detail and cfg.albedo == "vertex"  # one colour first, then the per-vertex detail only
+        self.colour.set_albedo(self.albedo.value(not free, free))
         radiance = self.colour.render(k, seed)
         alpha = coverage if shape else dr.detach(coverage)
         h, w = alpha.shape
