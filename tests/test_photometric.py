@@ -208,14 +208,16 @@ def test_refining_photometrically_without_images_is_one_line():
     assert "\n" not in str(error.value)
 
 
-def test_views_without_recorded_lighting_need_the_uniform_option():
+def test_views_without_recorded_lighting_are_lit_uniformly_unless_recorded_lighting_is_asked():
     mesh = trimesh.creation.icosphere(1, radius=0.3)
     views = dataclasses.replace(rendered_views(mesh), lighting=None)
-    config = RefineConfig(iterations=1, resolution=SIZE, photometric=PhotometricConfig(enabled=True))
-    with pytest.raises(InputError, match="--photometric.lighting uniform"):
+    config = RefineConfig(iterations=1, resolution=SIZE,
+                          photometric=PhotometricConfig(enabled=True, lighting="recorded"))
+    with pytest.raises(InputError, match="photometric.lighting uniform or auto"):
         refine_mesh(mesh.vertices, mesh.faces, views, config, renderer())
-    uniform = dataclasses.replace(config, photometric=PhotometricConfig(enabled=True, lighting="uniform"))
-    assert refine_mesh(mesh.vertices, mesh.faces, views, uniform, renderer()).colors is not None
+    for lighting in ("uniform", "auto"):  # auto: the recorded lighting when there is one, else uniform
+        chosen = dataclasses.replace(config, photometric=PhotometricConfig(enabled=True, lighting=lighting))
+        assert refine_mesh(mesh.vertices, mesh.faces, views, chosen, renderer()).colors is not None
 
 
 def test_an_albedo_going_nan_stops_and_keeps_the_input(monkeypatch):

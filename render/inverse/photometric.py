@@ -103,9 +103,10 @@ class PhotometricConfig:
     """Weight of the mean squared albedo difference over the mesh's edges (a low-frequency albedo)."""
     albedo_iterations: int = 10
     """First shape iterations in which the photometric term moves only the albedo (then shape too)."""
-    lighting: Literal["recorded", "uniform"] = "recorded"
-    """"recorded": the views' scene template (``views.lighting``); "uniform": a constant white
-    environment (photos; the albedo absorbs its intensity)."""
+    lighting: Literal["auto", "recorded", "uniform"] = "auto"
+    """"recorded": the views' scene template (``views.lighting``: our renders record theirs), an error
+    for views that record none; "uniform": a constant white environment (photos; the albedo absorbs
+    its intensity); "auto": the recorded one when there is one, else uniform."""
     score_spp: int = 16
     """Samples per pixel of the photometric error the guard compares states by."""
     score_weight: float = 1.0
@@ -138,11 +139,11 @@ def linear_to_srgb(linear: np.ndarray) -> np.ndarray:
 
 def lighting_template(lighting: str | None, config: PhotometricConfig) -> scene_lib.SceneTemplate:
     """The scene template the colour pass lights the mesh with; InputError when the views record none."""
-    if config.lighting == "uniform":
+    if config.lighting == "uniform" or (config.lighting == "auto" and lighting is None):
         return scene_lib.load_template("uniform")
     if lighting is None:
         raise InputError("the photometric term needs the views' lighting, which these views do not record "
-                         "(photos): pass --photometric.lighting uniform")
+                         "(photos): choose photometric.lighting uniform or auto")
     return scene_lib.load_template(lighting)
 
 
