@@ -106,7 +106,9 @@ def _view_colours(vertices: np.ndarray, normals: np.ndarray, views: "ObservedVie
     whose cast z-depth is ``depth`` (H, W); weight 0 where the view does not see the vertex."""
     width, height = views.size
     K, T = views.K[k], views.T[k]
-    uv, z = cameras.project(vertices, K, T)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        uv, z = cameras.project(vertices, K, T)
+    uv = np.where((z > 0)[:, None] & np.isfinite(uv), uv, -2.0)  # behind the camera: off the image
     to_camera = cameras.camera_center(T)[None] - vertices
     cosine = np.abs(np.einsum("ij,ij->i", normals, to_camera)) / np.maximum(np.linalg.norm(to_camera, axis=1), 1e-12)
     footprint = z / K[0, 0]  # one pixel's size at the vertex's depth

@@ -91,10 +91,12 @@ class RefineConfig:
     """The input mesh is simplified to about this many vertices first."""
     min_component_faces: int = 20
     """Connected components with fewer faces are dropped first."""
-    remesh_every: int = 0
-    """Isotropic remeshing (gpytoolbox Botsch–Kobbelt) every this many iterations; 0: never."""
+    remesh_every: int = 25
+    """Isotropic remeshing (gpytoolbox Botsch–Kobbelt) every this many shape iterations, keeping the
+    triangles well shaped as the surface moves; 0: never."""
     remesh_edge: float = 0.0
-    """Target edge length of remeshing (normalized units); 0: the prepared mesh's mean edge."""
+    """Target edge length of remeshing (normalized units); 0: the prepared mesh's mean edge (about the
+    edge that gives ``vertex_budget`` vertices: preparation remeshes a coarse start up to it)."""
     check_every: int = 10
     """Score the state every this many iterations; roll back to the best when it got worse."""
     bound: float = 0.55
@@ -111,6 +113,8 @@ class RefineConfig:
         for name in ("resolution", "spp", "vertex_budget", "check_every"):
             require(getattr(self, name) >= 1, f"refine {name} must be >= 1, got {getattr(self, name)}")
         require(self.iterations >= 0, f"refine iterations must be >= 0, got {self.iterations}")
+        require(self.remesh_every >= 0 and self.remesh_edge >= 0,
+                f"refine remesh_every and remesh_edge must be >= 0, got {self.remesh_every} and {self.remesh_edge}")
         require(self.lr > 0 and self.smoothness > 0 and self.bound > 0 and self.depth_truncation > 0,
                 "refine lr, smoothness, bound and depth_truncation must be > 0")
 
