@@ -96,3 +96,11 @@ def test_a_coarse_convex_hull_refines_better_with_the_new_defaults():
           f"{iou['adapted']:.3f} ({adapted.seconds:.1f} s, {adapted.prepared_vertices} vertices)")
     assert adapted.accepted and adapted.prepared_vertices > 800
     assert iou["adapted"] > iou["kept"] + 0.05 and iou["adapted"] > start + 0.1
+
+
+def test_remeshing_without_an_edge_keeps_the_vertex_count_as_the_area_changes():
+    sphere = trimesh.creation.icosphere(4, radius=0.2)  # 2562 vertices
+    vertices, faces = remesh(sphere.vertices * 1.8, sphere.faces)  # 3.2x the area
+    assert 0.8 * 2562 <= len(vertices) <= 1.25 * 2562
+    longer, _ = remesh(sphere.vertices * 1.8, sphere.faces, 2 * budget_edge(sphere.vertices * 1.8, sphere.faces, 2562))
+    assert len(longer) < 0.4 * 2562  # a given edge is kept to

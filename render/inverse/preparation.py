@@ -13,8 +13,8 @@ decimation) or remeshes a coarse one *up* to it, and orients the result outwards
 Multiresolution Modeling", SGP 2004; gpytoolbox's ``remesh_botsch``: edge splits, collapses,
 flips and tangential smoothing, projected back onto the input surface), used both to bring a
 coarse start up to the budget and between rounds of refinement, so that triangles stay well
-shaped as the surface moves.  The edge length for a budget comes from the surface area
-(:func:`budget_edge`).  Meshes gpytoolbox cannot remesh (non-manifold edges) are subdivided
+shaped as the surface moves (at the edge length that keeps the vertex count as the area
+changes).  The edge length for a vertex count comes from the surface area (:func:`budget_edge`).  Meshes gpytoolbox cannot remesh (non-manifold edges) are subdivided
 instead (:func:`subdivide_to_budget`) when coarse, and kept as they are between rounds.
 """
 
@@ -146,11 +146,13 @@ def _remesh_botsch(vertices: np.ndarray, faces: np.ndarray, edge: float, iterati
     return V, F
 
 
-def remesh(vertices: np.ndarray, faces: np.ndarray, edge: float) -> tuple[np.ndarray, np.ndarray]:
-    """Botsch–Kobbelt isotropic remeshing (gpytoolbox) to edge length ``edge``, oriented outwards; a
-    mesh it cannot remesh (non-manifold edges) is returned as it is."""
+def remesh(vertices: np.ndarray, faces: np.ndarray, edge: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Botsch–Kobbelt isotropic remeshing (gpytoolbox) to edge length ``edge`` (0: the edge that keeps
+    the vertex count for the mesh's current area, :func:`budget_edge`), oriented outwards; a mesh it
+    cannot remesh (non-manifold edges) is returned as it is."""
     import trimesh
 
+    edge = edge or budget_edge(vertices, faces, len(vertices))
     remeshed = _remesh_botsch(vertices, faces, edge, iterations=5)
     if remeshed is None:
         return np.asarray(vertices, np.float32), np.asarray(faces, np.uint32)

@@ -95,8 +95,9 @@ class RefineConfig:
     """Isotropic remeshing (gpytoolbox Botsch–Kobbelt) every this many shape iterations, keeping the
     triangles well shaped as the surface moves; 0: never."""
     remesh_edge: float = 0.0
-    """Target edge length of remeshing (normalized units); 0: the prepared mesh's mean edge (about the
-    edge that gives ``vertex_budget`` vertices: preparation remeshes a coarse start up to it)."""
+    """Target edge length of remeshing (normalized units); 0: the edge that keeps the mesh's vertex
+    count for its area at that time (the prepared count: about ``vertex_budget`` for coarse and fine
+    starts)."""
     check_every: int = 10
     """Score the state every this many iterations; roll back to the best when it got worse."""
     bound: float = 0.55
@@ -375,7 +376,7 @@ def _optimize(problem: _Problem, config: RefineConfig, use_depth: bool, remesh_e
         if on_iteration is not None:
             on_iteration(n, loss)
         if shape and config.remesh_every and (i + 1) % config.remesh_every == 0 and i + 1 < config.iterations:
-            problem.set_shape(*remesh(problem.vertices(), problem.faces, remesh_edge), guard.lr)
+            problem.set_shape(*remesh(problem.vertices(), problem.faces, config.remesh_edge), guard.lr)
         if n % config.check_every == 0 or n == len(schedule):
             guard.check(problem, config.depth_weight)
     return _Optimization(guard.best, len(schedule), guard.rollbacks, losses, diverged=False)
