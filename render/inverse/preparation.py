@@ -137,8 +137,9 @@ def _remesh_botsch(vertices: np.ndarray, faces: np.ndarray, edge: float, iterati
     import gpytoolbox
 
     try:
-        V, F = gpytoolbox.remesh_botsch(np.asarray(vertices, np.float64), np.asarray(faces, np.int32),
-                                        i=iterations, h=float(edge), detect_feature_edges=creases)
+        with np.errstate(divide="ignore", invalid="ignore"):  # its crease detection divides by zero-area normals
+            V, F = gpytoolbox.remesh_botsch(np.asarray(vertices, np.float64), np.asarray(faces, np.int32),
+                                            i=iterations, h=float(edge), detect_feature_edges=creases)
     except ValueError:  # "Input mesh is non-manifold."
         return None
     if len(F) == 0 or not np.isfinite(V).all():
@@ -148,12 +149,12 @@ def _remesh_botsch(vertices: np.ndarray, faces: np.ndarray, edge: float, iterati
 
 def remesh(vertices: np.ndarray, faces: np.ndarray, edge: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Botsch–Kobbelt isotropic remeshing (gpytoolbox) to edge length ``edge`` (0: the edge that keeps
-    the vertex count for the mesh's current area, :func:`budget_edge`), oriented outwards; a mesh it
-    cannot remesh (non-manifold edges) is returned as it is."""
+    the vertex count for the mesh's current area, :func:`budget_edge`), creases kept, oriented
+    outwards; a mesh it cannot remesh (non-manifold edges) is returned as it is."""
     import trimesh
 
     edge = edge or budget_edge(vertices, faces, len(vertices))
-    remeshed = _remesh_botsch(vertices, faces, edge, iterations=5)
+    remeshed = _remesh_botsch(vertices, faces, edge, iterations=5, creases=True)
     if remeshed is None:
         return np.asarray(vertices, np.float32), np.asarray(faces, np.uint32)
     mesh = trimesh.Trimesh(*remeshed, process=True)
