@@ -96,10 +96,13 @@ class RefineConfig:
     """The input mesh is simplified to about this many vertices first."""
     min_component_faces: int = 20
     """Connected components with fewer faces are dropped first."""
-    remesh_every: int = 0
-    """Isotropic remeshing (gpytoolbox Botsch–Kobbelt) every this many iterations; 0: never."""
+    remesh_every: int = 25
+    """Isotropic remeshing (gpytoolbox Botsch–Kobbelt) every this many shape iterations, keeping the
+    triangles well shaped as the surface moves; 0: never."""
     remesh_edge: float = 0.0
-    """Target edge length of remeshing (normalized units); 0: the prepared mesh's mean edge."""
+    """Target edge length of remeshing (normalized units); 0: the edge that keeps the mesh's vertex
+    count for its area at that time (the prepared count: about ``vertex_budget`` for coarse and fine
+    starts)."""
     check_every: int = 10
     """Score the state every this many iterations; roll back to the best when it got worse."""
     bound: float = 0.55
@@ -118,6 +121,8 @@ class RefineConfig:
         for name in ("resolution", "spp", "vertex_budget", "check_every"):
             require(getattr(self, name) >= 1, f"refine {name} must be >= 1, got {getattr(self, name)}")
         require(self.iterations >= 0, f"refine iterations must be >= 0, got {self.iterations}")
+        require(self.remesh_every >= 0 and self.remesh_edge >= 0,
+                f"refine remesh_every and remesh_edge must be >= 0, got {self.remesh_every} and {self.remesh_edge}")
         require(self.lr > 0 and self.smoothness > 0 and self.bound > 0 and self.depth_truncation > 0,
                 "refine lr, smoothness, bound and depth_truncation must be > 0")
 
@@ -441,7 +446,7 @@ def _optimize(problem: _Problem, config: RefineConfig, use_depth: bool, remesh_e
         if on_iteration is not None:
             on_iteration(n, loss)
         if shape and config.remesh_every and (i + 1) % config.remesh_every == 0 and i + 1 < config.iterations:
-            problem.set_shape(*remesh(problem.vertices(), problem.faces, remesh_edge), guard.lr)
+            problem.set_shape(*remesh(problem.vertices(), problem.faces, config.remesh_edge), guard.lr)
         if n % config.check_every == 0 or n == len(schedule):
             guard.check(problem, config)
     return _Optimization(guard.best, len(schedule), guard.rollbacks, losses, False, first_photometric,
