@@ -5,7 +5,8 @@ the evidence.  :func:`refine_mesh`:
 
 1. **prepares** the mesh: components under ``min_component_faces`` faces are dropped (Large Steps
    does not damp a small component's translation: simplification fragments get flung away), it is
-   simplified to ``vertex_budget`` vertices and oriented outwards (area emitters are one-sided);
+   simplified to ``vertex_budget`` vertices (a coarse start remeshed up to it) and oriented outwards
+   (area emitters are one-sided);
 2. optionally **corrects the poses** first (shape fixed, ``poses.iterations_before`` iterations),
    view 0 being the reference frame, with a step-size limit per iteration;
 3. **optimizes the vertices** with Large Steps preconditioning (``mi.ad.LargeSteps``, λ =
@@ -15,7 +16,7 @@ the evidence.  :func:`refine_mesh`:
    the poses too when ``poses.joint``; with ``photometric.enabled`` plus the photometric term
    (:mod:`render.inverse.photometric`: colour renders under the views' lighting against their
    images, an unknown albedo moved alone for ``photometric.albedo_iterations`` iterations, then
-   jointly with the shape); optional Botsch–Kobbelt remeshing (gpytoolbox) between rounds, the
+   jointly with the shape); Botsch–Kobbelt remeshing (gpytoolbox) every ``remesh_every`` (25) iterations, the
    albedo carried to the new vertices;
 4. every ``check_every`` iterations scores the state (:mod:`render.inverse.score`) and **rolls back** to
    the best one with halved step sizes when it got worse;
@@ -44,7 +45,7 @@ from render.inverse.diffrender import DiffRenderer
 from render.inverse.observations import ObservedViews
 from render.inverse.photometric import PhotometricConfig, PhotometricTerm, linear_to_srgb, transfer_albedo
 from render.inverse.poses import correct, move_vertices
-from render.inverse.preparation import check_mesh, mean_edge, prepare_start_mesh, remesh
+from render.inverse.preparation import check_mesh, prepare_start_mesh, remesh
 from render.inverse.score import Score, score_mesh
 
 
@@ -93,7 +94,8 @@ class RefineConfig:
     use_depth: bool = True
     """Use the views' depth when they have it (RGB-D); False: silhouettes only."""
     vertex_budget: int = 5000
-    """The input mesh is simplified to about this many vertices first."""
+    """The input mesh is simplified to about this many vertices first (a start under a tenth of it is
+    remeshed up to it: render/inverse/preparation.py)."""
     min_component_faces: int = 20
     """Connected components with fewer faces are dropped first."""
     remesh_every: int = 25
@@ -429,7 +431,7 @@ def _schedule(config: RefineConfig) -> list[tuple[bool, int]]:
     return [(False, i) for i in range(poses_first)] + [(True, i) for i in range(config.iterations)]
 
 
-def _optimize(problem: _Problem, config: RefineConfig, use_depth: bool, remesh_edge: float,
+def _optimize(problem: _Problem, config: RefineConfig, use_depth: bool,
               on_iteration: Callable[[int, float], None] | None) -> _Optimization:
     """Steps 2-4 of the module docstring: the schedule of pose and shape iterations, remeshing,
     and the guard's checks every ``check_every`` iterations."""
@@ -494,8 +496,7 @@ def refine_mesh(
     prepared = prepare_start_mesh(vertices, faces, config)
     renderer.set_views(small.K, small.T, small.size)
     problem = _Problem(renderer, small, *prepared, config)
-    run = _optimize(problem, config, config.use_depth and small.depth is not None,
-                    config.remesh_edge or mean_edge(*prepared), on_iteration)
+    run = _optimize(problem, config, config.use_depth and small.depth is not None, on_iteration)
     kept_input = RefineResult(
         vertices=vertices, faces=faces, T=views.T.copy(), accepted=False, reason="", before=before, after=None,
         iterations=run.iterations, rollbacks=run.rollbacks, losses=run.losses, seconds=0.0,
