@@ -154,17 +154,22 @@ def test_bad_inputs_are_one_line_errors(rendered, tmp_path, capsys):
     assert "output must end" in error(["refine", str(tmp / "ball.ply"), "--views", str(folder), "-o", str(tmp_path / "x.txt")])
 
 
-def test_reconstruct_with_refine(rendered, monkeypatch, tmp_path, capsys):
+def _reconstruct_argv(folder, monkeypatch, tmp_path) -> list[str]:
+    """``3d43d reconstruct`` of the object folder's images and cameras with a stand-in sphere model."""
     import recon.runs
     from helpers_eval import SphereModel, stand_in_loader
 
-    tmp, folder = rendered
     monkeypatch.setattr(recon.runs, "load_model", stand_in_loader({"run": SphereModel()}, image_size=16))
     (tmp_path / "run").mkdir()
     meta = json.loads((folder / "cameras.json").read_text())
     images = [str(folder / v["file"]) for v in meta["views"]]
-    base = ["reconstruct", "--run", str(tmp_path / "run"), *images, "--cameras", str(folder / "cameras.json"),
+    return ["reconstruct", "--run", str(tmp_path / "run"), *images, "--cameras", str(folder / "cameras.json"),
             "--extraction.resolution_0", "8", "--extraction.upsampling_steps", "1"]
+
+
+def test_reconstruct_with_refine(rendered, monkeypatch, tmp_path, capsys):
+    tmp, folder = rendered
+    base = _reconstruct_argv(folder, monkeypatch, tmp_path)
     assert main(base + ["-o", str(tmp_path / "plain.ply")]) == 0
     assert main(base + ["-o", str(tmp_path / "refined.ply"), "--refine", "--refine.iterations", "30"]) == 0
     out = capsys.readouterr().out
@@ -180,24 +185,16 @@ def test_reconstruct_with_refine(rendered, monkeypatch, tmp_path, capsys):
 def test_reconstruct_with_refine_from_rgb_only(opaque_only, monkeypatch, tmp_path, capsys):
     """reconstruct --refine --inputs rgb: photos without alpha or masks, the background given
     (--mask-background) or estimated from the border; the refined mesh carries its albedo."""
-    import recon.runs
-    from helpers_eval import SphereModel, stand_in_loader
-
     tmp, folder = opaque_only
-    monkeypatch.setattr(recon.runs, "load_model", stand_in_loader({"run": SphereModel()}, image_size=16))
-    (tmp_path / "run").mkdir()
-    meta = json.loads((folder / "cameras.json").read_text())
-    images = [str(folder / v["file"]) for v in meta["views"]]
-    base = ["reconstruct", "--run", str(tmp_path / "run"), *images, "--cameras", str(folder / "cameras.json"),
-            "--extraction.resolution_0", "8", "--extraction.upsampling_steps", "1", "--refine", "--inputs", "rgb",
-            "--refine.iterations", "20"]
+    base = _reconstruct_argv(folder, monkeypatch, tmp_path) + ["--refine", "--inputs", "rgb",
+                                                               "--refine.iterations", "20"]
     assert main(base + ["-o", str(tmp_path / "given.ply"), "--mask-background", "1,1,1"]) == 0
     assert "refinement: kept the refined mesh: improved" in capsys.readouterr().out
     colours = np.asarray(trimesh.load(tmp_path / "given.ply").visual.vertex_colors)[:, :3]
     assert colours.std(axis=0).max() > 0
     assert main(base + ["-o", str(tmp_path / "border.glb")]) == 0  # the border's white estimated
     assert "refinement: kept the refined mesh" in capsys.readouterr().out
-    assert main(base + ["-o", str(tmp_path / "x.ply"), "--masks", *images]) == 2
+    assert main(base + ["-o", str(tmp_path / "x.ply"), "--masks", *(a for a in base if a.endswith(".png"))]) == 2
     assert "leave out --masks" in capsys.readouterr().err
 
 
