@@ -156,7 +156,8 @@ def test_a_checker_albedo_is_recovered_with_the_shape_known():
     views = rendered_views(mesh, truth)
     photometric = PhotometricConfig(enabled=True, albedo_iterations=1000, detail_after=0, albedo_smoothness=0.0,
                                     albedo_lr=0.01, spp=4, sppi=4, sppc=1)
-    config = RefineConfig(iterations=30, resolution=SIZE, use_depth=False, lr=1e-6, photometric=photometric)
+    config = RefineConfig(iterations=30, resolution=SIZE, use_depth=False, lr=1e-6, photometric=photometric,
+                          vertex_budget=len(mesh.vertices), remesh_every=0)  # the known shape, its own vertices
     result = refine_mesh(mesh.vertices, mesh.faces, views, config, renderer())
     assert result.colors is not None and result.colors.shape == (len(mesh.vertices), 3)
     assert result.colors.dtype == np.float32 and result.colors.min() >= 0 and result.colors.max() <= 1
