@@ -115,7 +115,9 @@ def test_reprojection_section_gives_pose_errors_as_given_and_after_pose_refineme
         rows.append({**base, **scores, "model": "3d43d+refine-sil+depth+poses", "object": f"lamp-{k}", "refine_accepted": True,
                      "pose_error_after_deg": 1.0 + k, "centre_error_after": 0.01 * (k + 1), "pose_error_px_after": 0.5 * k})
     lines = "\n".join(report.reprojection_section(rows))
-    assert "| 3D43D | 3 | 0.300 | 0.100 | 0.700 | 1.00 |" in lines and "| — | 2.40 | 0.80 | 3.50 |" in lines  # as given
+    assert "| 3D43D | RGB only | 3 | 0.300 | 0.100 | 0.700 | 1.00 |" in lines  # what each row sees, then its numbers
+    assert "| — | 2.40 | 0.80 | 3.50 |" in lines  # as given
+    assert "| RGB + exact masks + exact depth, poses corrected | 3 |" in lines
     assert "| 3/3 | 2.40 | 0.80 | 3.50 |" in lines  # silhouettes + depth keeps the given cameras
     assert "| 3/3 | 2.00 | 2.00 | 0.50 |" in lines  # after pose refinement: means of 1, 2, 3 deg, 1, 2, 3 %, 0, 0.5, 1 px
 
