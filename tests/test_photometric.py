@@ -185,7 +185,7 @@ def test_the_photometric_term_carves_the_bowl_that_silhouettes_cannot():
     target = bowl()
     views = rendered_views(target)
     start = hull_start(target)
-    silhouettes = RefineConfig(iterations=10, resolution=SIZE, use_depth=False)
+    silhouettes = RefineConfig(iterations=10, resolution=SIZE, use_depth=False, vertex_budget=len(start.vertices))
     rgb = dataclasses.replace(silhouettes, photometric=PhotometricConfig(enabled=True, albedo_iterations=5))
     ious = {}
     for name, config in (("sil", silhouettes), ("rgb", rgb)):
@@ -212,7 +212,7 @@ def test_refining_photometrically_without_images_is_one_line():
 def test_views_without_recorded_lighting_are_lit_uniformly_unless_recorded_lighting_is_asked():
     mesh = trimesh.creation.icosphere(1, radius=0.3)
     views = dataclasses.replace(rendered_views(mesh), lighting=None)
-    config = RefineConfig(iterations=1, resolution=SIZE,
+    config = RefineConfig(iterations=1, resolution=SIZE, vertex_budget=400,
                           photometric=PhotometricConfig(enabled=True, lighting="recorded"))
     with pytest.raises(InputError, match="photometric.lighting uniform or auto"):
         refine_mesh(mesh.vertices, mesh.faces, views, config, renderer())
@@ -230,7 +230,7 @@ def test_an_albedo_going_nan_stops_and_keeps_the_input(monkeypatch):
         self.opt["detail"] = self.mi.Float(np.full(3 * self.count, np.nan, np.float32))
 
     monkeypatch.setattr(photometric_module.Albedo, "step", poisoned)
-    config = RefineConfig(iterations=5, resolution=SIZE, photometric=PhotometricConfig(enabled=True))
+    config = RefineConfig(iterations=5, resolution=SIZE, vertex_budget=400, photometric=PhotometricConfig(enabled=True))
     result = refine_mesh(start.vertices, start.faces, views, config, renderer())
     assert not result.accepted and result.reason == "NaN at iteration 1"
     np.testing.assert_array_equal(result.vertices, np.asarray(start.vertices, np.float32))
@@ -244,7 +244,7 @@ def test_remeshing_carries_the_albedo_to_the_new_vertices():
     np.testing.assert_array_equal(transfer_albedo(old, albedo, new), albedo[[1, 0, 2, 1]])
     mesh = trimesh.creation.icosphere(2, radius=0.3)
     views = rendered_views(mesh)
-    config = RefineConfig(iterations=4, resolution=SIZE, remesh_every=2, remesh_edge=0.08,
+    config = RefineConfig(iterations=4, resolution=SIZE, remesh_every=2, remesh_edge=0.08, vertex_budget=400,
                           photometric=PhotometricConfig(enabled=True))
     result = refine_mesh(mesh.vertices, mesh.faces, views, config, renderer())
     assert result.colors is not None and len(result.colors) == len(result.vertices)

@@ -60,7 +60,8 @@ def test_a_two_degree_one_percent_pose_error_is_recovered_with_depth():
     noisy_T = T.copy()
     noisy_T[2] = poses.perturb(T[2], 2.0, 0.01, np.random.default_rng(1))
     assert poses.rotation_error_deg(noisy_T[2], T[2]) == pytest.approx(2.0)
-    cfg = RefineConfig(iterations=0, poses=PoseConfig(enabled=True, iterations_before=80))
+    cfg = RefineConfig(iterations=0, poses=PoseConfig(enabled=True, iterations_before=80),
+                       vertex_budget=len(mesh.vertices))  # the true shape, as it is
     result = refine_mesh(mesh.vertices, mesh.faces, views.with_cameras(noisy_T), cfg, renderer())
     assert result.accepted
     assert poses.rotation_error_deg(result.T[2], T[2]) < 0.5
@@ -75,7 +76,8 @@ def test_a_diverging_pose_refinement_is_rolled_back():
     mesh = chair()
     views = observe(mesh, K, T)
     wild = PoseConfig(enabled=True, iterations_before=20, lr=0.5, max_rotation_step_deg=30.0, max_translation_step=0.5)
-    result = refine_mesh(mesh.vertices, mesh.faces, views, RefineConfig(iterations=0, check_every=5, poses=wild), renderer())
+    result = refine_mesh(mesh.vertices, mesh.faces, views, RefineConfig(iterations=0, check_every=5, poses=wild,
+                                                                        vertex_budget=len(mesh.vertices)), renderer())
     assert result.rollbacks >= 1
     # The exact start is the best state: the guard keeps the input cameras.
     assert not result.accepted and "did not improve" in result.reason

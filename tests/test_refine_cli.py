@@ -91,7 +91,7 @@ def test_refine_with_rgb_inputs_improves_and_writes_colours(opaque_only, capsys)
     tmp, folder = opaque_only
     out = tmp / "refined.ply"
     assert main(["refine", str(tmp / "ball.ply"), "--views", str(folder), "--inputs", "rgb", "-o", str(out),
-                 "--json", str(tmp / "r.json"), "--iterations", "30", "--no-progress"]) == 0
+                 "--json", str(tmp / "r.json"), "--iterations", "15", "--no-progress"]) == 0
     report = json.loads((tmp / "r.json").read_text())
     assert report["inputs"] == "rgb" and report["config"]["photometric"]["enabled"]
     assert report["accepted"] and report["after"]["mask_iou"] > report["before"]["mask_iou"] + 0.2
@@ -171,7 +171,8 @@ def test_reconstruct_with_refine(rendered, monkeypatch, tmp_path, capsys):
     tmp, folder = rendered
     base = _reconstruct_argv(folder, monkeypatch, tmp_path)
     assert main(base + ["-o", str(tmp_path / "plain.ply")]) == 0
-    assert main(base + ["-o", str(tmp_path / "refined.ply"), "--refine", "--refine.iterations", "30"]) == 0
+    assert main(base + ["-o", str(tmp_path / "refined.ply"), "--refine", "--refine.iterations", "30",
+                        "--refine.vertex_budget", "600"]) == 0
     out = capsys.readouterr().out
     assert "refinement: kept the refined mesh: improved" in out
     plain, refined = trimesh.load(tmp_path / "plain.ply"), trimesh.load(tmp_path / "refined.ply")
@@ -187,7 +188,7 @@ def test_reconstruct_with_refine_from_rgb_only(opaque_only, monkeypatch, tmp_pat
     (--mask-background) or estimated from the border; the refined mesh carries its albedo."""
     tmp, folder = opaque_only
     base = _reconstruct_argv(folder, monkeypatch, tmp_path) + ["--refine", "--inputs", "rgb",
-                                                               "--refine.iterations", "20"]
+                                                               "--refine.iterations", "12", "--refine.vertex_budget", "600"]
     assert main(base + ["-o", str(tmp_path / "given.ply"), "--mask-background", "1,1,1"]) == 0
     assert "refinement: kept the refined mesh: improved" in capsys.readouterr().out
     colours = np.asarray(trimesh.load(tmp_path / "given.ply").visual.vertex_colors)[:, :3]
