@@ -97,6 +97,13 @@ def srgb_to_linear(c: np.ndarray) -> np.ndarray:
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
 
 
+def linear_to_srgb(linear: np.ndarray) -> np.ndarray:
+    """Linear RGB (any shape) to sRGB in [0, 1], float32: the inverse of :func:`srgb_to_linear`
+    (the renderer's 8-bit output is ``render.renderer.linear_to_srgb8``)."""
+    c = np.clip(np.asarray(linear, np.float64), 0.0, 1.0)
+    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * np.power(c, 1 / 2.4) - 0.055).astype(np.float32)
+
+
 def occnet_normalization(vertices: np.ndarray) -> tuple[np.ndarray, float]:
     """OccNet normalization of ``vertices`` (V, 3): ``(loc (3,), scale)`` = bbox centre, largest edge."""
     vertices = np.asarray(vertices, dtype=np.float64)

@@ -18,7 +18,7 @@ from helpers_refine import five_cameras, renderer, voxel_iou
 from render.inverse import photometric as photometric_module
 from render.inverse.photometric import PhotometricConfig, PhotometricTerm, transfer_albedo
 from render.inverse.refine import RefineConfig, refine_mesh
-from render.meshes import PreparedMesh, srgb_to_linear
+from render.meshes import PreparedMesh, linear_to_srgb, srgb_to_linear
 from render.renderer import RenderConfig, Renderer
 from render.viewpoints import Viewpoints
 
@@ -162,7 +162,7 @@ def test_a_checker_albedo_is_recovered_with_the_shape_known():
     assert result.colors is not None and result.colors.shape == (len(mesh.vertices), 3)
     assert result.colors.dtype == np.float32 and result.colors.min() >= 0 and result.colors.max() <= 1
     seen = mesh.vertices[:, 1] > -0.249  # the views look from above: the bottom face is never seen
-    srgb_truth = photometric_module.linear_to_srgb(truth)
+    srgb_truth = linear_to_srgb(truth)
     error = np.abs(result.colors - srgb_truth)[seen].mean()
     uniform_error = np.abs(srgb_truth[seen].mean(axis=0) - srgb_truth[seen]).mean()
     assert error < 0.65 * uniform_error  # the checker, not one colour (measured: 0.51)

@@ -131,12 +131,6 @@ def robust(residual: Any, dr: Any, config: PhotometricConfig) -> Any:
     return dr.mean(dr.sqrt(dr.square(residual) + eps * eps) - eps, axis=None)
 
 
-def linear_to_srgb(linear: np.ndarray) -> np.ndarray:
-    """Linear RGB (any shape) to sRGB in [0, 1], float32 (the inverse of :func:`render.meshes.srgb_to_linear`)."""
-    c = np.clip(np.asarray(linear, np.float64), 0.0, 1.0)
-    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * np.power(c, 1 / 2.4) - 0.055).astype(np.float32)
-
-
 def lighting_template(lighting: str | None, config: PhotometricConfig) -> scene_lib.SceneTemplate:
     """The scene template the colour pass lights the mesh with; InputError when the views record none."""
     if config.lighting == "uniform" or (config.lighting == "auto" and lighting is None):

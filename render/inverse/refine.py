@@ -43,7 +43,8 @@ from core.configs import require
 from core.errors import InputError
 from render.inverse.diffrender import DiffRenderer
 from render.inverse.observations import ObservedViews
-from render.inverse.photometric import PhotometricConfig, PhotometricTerm, linear_to_srgb, transfer_albedo
+from render.inverse.photometric import PhotometricConfig, PhotometricTerm, transfer_albedo
+from render.meshes import linear_to_srgb
 from render.inverse.poses import correct, move_vertices
 from render.inverse.preparation import check_mesh, prepare_start_mesh, remesh
 from render.inverse.score import Score, score_mesh
