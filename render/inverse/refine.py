@@ -16,8 +16,8 @@ the evidence.  :func:`refine_mesh`:
    the poses too when ``poses.joint``; with ``photometric.enabled`` plus the photometric term
    (:mod:`render.inverse.photometric`: colour renders under the views' lighting against their
    images, an unknown albedo moved alone for ``photometric.albedo_iterations`` iterations, then
-   jointly with the shape); Botsch–Kobbelt remeshing (gpytoolbox) every ``remesh_every`` (25) iterations, the
-   albedo carried to the new vertices;
+   jointly with the shape); Botsch–Kobbelt remeshing (gpytoolbox) every ``remesh_every`` (25)
+   iterations, the albedo carried to the new vertices;
 4. every ``check_every`` iterations scores the state (:mod:`render.inverse.score`) and **rolls back** to
    the best one with halved step sizes when it got worse;
 5. **guards** the result: the refined mesh (and cameras) are kept only when the reprojection
@@ -44,10 +44,10 @@ from core.errors import InputError
 from render.inverse.diffrender import DiffRenderer
 from render.inverse.observations import ObservedViews
 from render.inverse.photometric import PhotometricConfig, PhotometricTerm, transfer_albedo
-from render.meshes import linear_to_srgb
 from render.inverse.poses import correct, move_vertices
 from render.inverse.preparation import check_mesh, prepare_start_mesh, remesh
 from render.inverse.score import Score, score_mesh
+from render.meshes import linear_to_srgb
 
 
 @dataclass(frozen=True)
