@@ -1,19 +1,30 @@
 """Training and inference throughput of every model with the ``cpu`` preset (or ``--preset``).
 
-Training: objects/s and points/s of full steps (data sampling, colour jitter, forward, backward,
-Adam) on a small synthetic data set at the preset's image size, and the peak resident memory of
-training and inference (each model runs in its own fresh process, so its peak is its own).
-Inference: points/s of ``decode`` for 1 and 5 views (encode excluded, eval mode). All models are
-measured side by side in one run, with ratios to 3D43D.
+Training, on a real data set on disk (``3d43d dataset make``: procedural car/chair/airplane,
+12 views at the preset's image size), measured three ways side by side in one run:
 
-    .venv/bin/python benchmarks/bench_train.py [--preset cpu] [--steps 5] [--device cpu]
+* in-process: objects/s of full steps (data sampling, colour jitter, forward, backward, Adam)
+  of the trainer the CLI uses, each model in its own fresh process, with the minor page faults
+  per step and the peak resident memory of training and inference;
+* whole process: ``3d43d train`` as a user runs it (its own ``metrics.jsonl`` rates, the first
+  logging window left out), validation and checkpoints as the preset has them;
+* the same whole process with glibc's allocator defaults (``3D43D_MALLOC=default``): the
+  baseline of ``core/allocator.py``.
+
+Inference: points/s of ``decode`` for 1 and 5 views (encode excluded, eval mode). Ratios to 3D43D.
+The machine's load (1-minute average) is printed with each figure.
+
+    .venv/bin/python benchmarks/bench_train.py [--preset cpu] [--steps 5] [--cli-steps 40] [--device cpu]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import multiprocessing
+import os
 import resource
+import subprocess
 import sys
 import tempfile
 import time
@@ -22,12 +33,39 @@ from pathlib import Path
 
 import torch
 
-from recon.config import MODEL_NAMES, resolve_config
-from recon.data import collate
-from recon.train import Trainer
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # this checkout's code, also in the spawned processes (they inherit sys.path)
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the tests' analytic data sets
-from synthetic import make_recon_dataset  # noqa: E402
+from recon.config import MODEL_NAMES, resolve_config  # noqa: E402
+from recon.data import collate  # noqa: E402
+from recon.train import Trainer  # noqa: E402
+
+CATEGORIES = ("car", "chair", "airplane")
+
+
+def load() -> str:
+    return f"load {os.getloadavg()[0]:.1f}"
+
+
+def make_dataset_on_disk(root: Path, size: int, per_category: int = 4) -> Path:
+    """A real data set, made by the command users run."""
+    subprocess.run([sys.executable, "-m", "pipelines.cli", "dataset", "make", "--out", str(root),
+                    "--categories", ",".join(CATEGORIES), "--per_category", str(per_category),
+                    "--render.views.count", "12", "--res", str(size), "--render.views.kind", "r2n2"],
+                   check=True, capture_output=True, cwd=ROOT)
+    return root
+
+
+def cli_rate(name: str, preset: str, root: Path, out: Path, steps: int, device: str, env: dict[str, str]) -> float:
+    """objects/s of ``3d43d train`` as a whole process (its metrics.jsonl, first window left out)."""
+    log_every = max(1, steps // 4)
+    subprocess.run([sys.executable, "-m", "pipelines.cli", "train", "--preset", preset, "--model", name,
+                    "--data", str(root), "--out", str(out), "--train.max_steps", str(steps),
+                    "--train.log_every", str(log_every), "--train.device", device, "--no-progress"],
+                   check=True, capture_output=True, env={**os.environ, **env}, cwd=ROOT)
+    rates = [r["objects_per_s"] for r in map(json.loads, (out / "metrics.jsonl").read_text().splitlines())
+             if r.get("split") == "train"]
+    return sum(rates[1:]) / len(rates[1:])
 
 
 def peak_rss_mib() -> float:
@@ -36,18 +74,20 @@ def peak_rss_mib() -> float:
 
 def bench_model(name: str, preset: str, root: Path, out: Path, steps: int, device: str) -> dict[str, float]:
     cfg = resolve_config(preset, name, overrides={"data.root": str(root), "data.val_objects": 0, "train.device": device,
-                                                   "train.max_steps": steps + 1, "train.tensorboard": False})
+                                                   "train.max_steps": steps + 2, "train.tensorboard": False})
     trainer = Trainer(cfg, out / name, progress=False)
-    trainer.train_step(0)  # warm-up
+    trainer.train_step(0)  # warm-up (the heap grows to its working size over the first steps)
+    trainer.train_step(1)
     sync = torch.cuda.synchronize if trainer.device.type == "cuda" else (lambda: None)
     sync()
-    t0 = time.perf_counter()
-    for step in range(1, steps + 1):
+    t0, faults0 = time.perf_counter(), resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for step in range(2, steps + 2):
         trainer.train_step(step)
     sync()
     train_s = (time.perf_counter() - t0) / steps
     bs = cfg.train.batch_size
-    result = {"objects_per_s": bs / train_s, "points_per_s": bs * cfg.data.num_points / train_s, "step_s": train_s}
+    result = {"objects_per_s": bs / train_s, "points_per_s": bs * cfg.data.num_points / train_s, "step_s": train_s,
+              "faults_per_step": (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults0) / steps, "load": load()}
     model = trainer.model.eval()
     n_points = 8192
     for views in (1, 5):
@@ -78,27 +118,33 @@ def bench_in_fresh_process(*args) -> dict[str, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--preset", default="cpu")
-    parser.add_argument("--steps", type=int, default=5)
+    parser.add_argument("--steps", type=int, default=5, help="in-process steps per model")
+    parser.add_argument("--cli-steps", type=int, default=40, help="steps of each whole-process 3d43d train (0: skip)")
     parser.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     parser.add_argument("--models", default=",".join(MODEL_NAMES))
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         size = resolve_config(args.preset).data.image_size
-        root = make_recon_dataset(Path(tmp) / "data", size=size, n_views=6, n_points=20000)
-        # 4 objects; repeat them so one step holds a full batch
-        bs = resolve_config(args.preset).train.batch_size
-        for cat in ("ball", "egg"):
-            ids = (Path(root) / cat / "train.lst").read_text().split()
-            (Path(root) / cat / "train.lst").write_text("\n".join((ids * bs)[: max(2, bs // 2)]) + "\n")
+        root = make_dataset_on_disk(Path(tmp) / "data", size)
         results = {}
         names = args.models.split(",")
         for name in names:
             results[name] = bench_in_fresh_process(name, args.preset, root, Path(tmp) / "runs", args.steps, args.device)
             r = results[name]
-            print(f"{name:9s} train {r['objects_per_s']:7.2f} obj/s {r['points_per_s']:10.0f} pts/s "
-                  f"({r['step_s']:.2f} s/step) | infer 1 view {r['infer_1v_points_per_s']:10.0f} pts/s, "
+            print(f"{name:9s} in-process train {r['objects_per_s']:7.2f} obj/s {r['points_per_s']:10.0f} pts/s "
+                  f"({r['step_s']:.2f} s/step, {r['faults_per_step']:.0f} page faults/step, {r['load']}) | "
+                  f"infer 1 view {r['infer_1v_points_per_s']:10.0f} pts/s, "
                   f"5 views {r['infer_5v_points_per_s']:10.0f} pts/s | peak RSS {r['peak_rss_mib']:.0f} MiB"
                   + (f", CUDA {r['peak_cuda_mib']:.0f} MiB" if "peak_cuda_mib" in r else ""), flush=True)
+            if args.cli_steps:
+                device = "cpu" if args.device == "auto" and not torch.cuda.is_available() else args.device
+                tuned = cli_rate(name, args.preset, root, Path(tmp) / f"cli-{name}", args.cli_steps, device, {})
+                glibc = cli_rate(name, args.preset, root, Path(tmp) / f"cli-{name}-glibc", args.cli_steps, device,
+                                 {"3D43D_MALLOC": "default"})
+                r["cli_objects_per_s"] = tuned
+                print(f"{name:9s} whole process (3d43d train, {args.cli_steps} steps): {tuned:7.2f} obj/s "
+                      f"({tuned / r['objects_per_s']:.2f} x in-process); with glibc's malloc defaults {glibc:7.2f} "
+                      f"obj/s (tuned / default {tuned / glibc:.2f}) | {load()}", flush=True)
     ref = results.get("3d43d")
     if ref:
         print("ratios to 3d43d (train obj/s, infer 1v, infer 5v):")

@@ -17,6 +17,7 @@ import importlib
 import logging
 import sys
 
+from core.allocator import keep_freed_memory
 from core.errors import InputError
 
 #: subcommand name -> module implementing it (imported lazily, so ``--help`` stays fast).
@@ -85,6 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     if not args.command:
         parser.print_help()
         return 2
+    keep_freed_memory()  # training and evaluation reuse freed pages (core/allocator.py)
     try:
         return int(modules[args.command].run(args) or 0)  # type: ignore[attr-defined]
     except InputError as exc:

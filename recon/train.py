@@ -25,6 +25,7 @@ import torch.nn.functional as F
 from torch.nn.parallel import DistributedDataParallel
 from tqdm import tqdm
 
+from core.allocator import keep_freed_memory
 from core.atomic import output_lock, write_json, write_text
 from core.configs import to_dict
 from core.devices import resolve_device
@@ -101,8 +102,14 @@ def build_datasets(cfg: DataConfig, train: list[ObjectRecord], val: list[ObjectR
 
 
 def build_optimizer(cfg: TrainConfig, model: nn.Module) -> torch.optim.Optimizer:
-    """Adam over every parameter (PyTorch's default settings); :meth:`Trainer.learning_rate` sets each step's rate."""
-    return torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    """Adam over every parameter (PyTorch's default settings); :meth:`Trainer.learning_rate` sets each step's rate.
+
+    The fused implementation (one kernel over all parameters instead of ~10 small ops per tensor:
+    ~0.1 s of a 1.1 s CPU step of the ``cpu`` preset) where torch has it for the parameters'
+    device and dtype; it computes the same update (``tests/test_training.py`` compares both)."""
+    params = list(model.parameters())
+    fused = all(p.dtype in (torch.float32, torch.float64) and p.device.type in ("cpu", "cuda") for p in params)
+    return torch.optim.Adam(params, lr=cfg.lr, fused=fused or None)
 
 
 def resumable_changes(cfg: TrainConfig) -> tuple[str, ...]:
@@ -124,6 +131,7 @@ class Trainer:
     def __init__(self, cfg: ExperimentConfig, run_dir: str | Path, resume: bool = False, progress: bool = True):
         self.run_dir = Path(run_dir)
         self._lock = contextlib.ExitStack()
+        keep_freed_memory()  # no page faults for each step's activations (core/allocator.py)
         try:
             existed = self.run_dir.is_dir()
             if existed:  # a folder that holds something is locked before it is read

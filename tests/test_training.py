@@ -1,5 +1,6 @@
 """Configs, the training loop, checkpoints/resume, load_model, and `3d43d train` errors."""
 
+import copy
 import json
 import shutil
 
@@ -352,3 +353,26 @@ def test_a_smoke_run_is_small(data_root, tmp_path):
         assert "optimizer" not in runs.read_checkpoint(runs.checkpoint_path(tmp_path / name, "best"))
         assert "optimizer" in runs.read_checkpoint(runs.checkpoint_path(tmp_path / name, "last"))
     assert sizes["3d43d"] < 50 * 2**20 and sizes["occnet"] < 20 * 2**20, sizes
+
+
+def test_fused_adam_makes_the_updates_of_the_reference_adam():
+    """build_optimizer's fused Adam against torch's for-loop Adam on the same gradients: the same
+    parameters after 20 steps (to float32 rounding), and a wrong rate would show."""
+    from recon.train import build_optimizer
+
+    cfg = resolve_config("smoke", "3d43d").train
+    torch.manual_seed(0)
+    fused_model = torch.nn.Sequential(torch.nn.Linear(7, 16), torch.nn.ReLU(), torch.nn.Linear(16, 1))
+    reference_model = copy.deepcopy(fused_model)
+    fused = build_optimizer(cfg, fused_model)
+    reference = torch.optim.Adam(reference_model.parameters(), lr=cfg.lr, foreach=False)
+    assert fused.defaults["fused"]
+    for step in range(20):
+        x = torch.randn(32, 7, generator=torch.Generator().manual_seed(step))
+        for model, optimizer in ((fused_model, fused), (reference_model, reference)):
+            optimizer.zero_grad()
+            model(x).square().mean().backward()
+            optimizer.step()
+    moved = [(a - b).abs().max().item() for a, b in zip(fused_model.parameters(), reference_model.parameters())]
+    assert max(moved) < 1e-6
+    assert cfg.lr * 20 > 1e-4  # the steps moved the weights far more than the tolerance
