@@ -1,4 +1,4 @@
-"""``3d43d demo``: a small unseen-categories study on the built-in procedural shapes (~15 min on 2 cores)."""
+"""``3d43d demo``: a small unseen-categories study on the built-in procedural shapes with a refinement row (~12 min on 2 cores)."""
 
 from __future__ import annotations
 

@@ -127,6 +127,9 @@ class StudyConfig:
         require(bool(self.train_categories), "train_categories must name at least one category")
         require(not self.evaluation.categories,
                 "evaluation.categories is set by the study: use test_categories / scope.seen_categories")
+        missing = sorted(set(self.evaluation.refine.views) - set(self.evaluation.views))
+        require(not missing, f"evaluation.refine.views {missing} are not among the evaluated views "
+                             f"{list(self.evaluation.views)}")
         resolve_paper_tables(self.paper_tables)
         if self.eval_dataset:
             apply_overrides(self.dataset, self.eval_dataset, where="eval_dataset")  # the overrides must fit

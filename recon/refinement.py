@@ -52,8 +52,13 @@ class RefineEvaluation:
     sil+depth-noisy, each optionally +poses (render/inverse/evidence.py); empty: no refinement."""
     settings: RefineConfig = field(default_factory=RefineConfig)
     """The refinement's settings (its use_depth, poses.enabled and photometric.enabled are set by each variant)."""
+    views: tuple[int, ...] = ()
+    """The input-view counts (of ``evaluation.views``) whose predictions are refined; empty: every one.
+    The demo refines only its 5-view predictions, to stay short."""
 
     def __post_init__(self) -> None:
+        if any(v < 1 for v in self.views):
+            raise InputError(f"refine.views must be view counts >= 1, got {list(self.views)}")
         for name in self.variants:
             try:
                 Evidence.parse(name)
@@ -120,7 +125,10 @@ def refine_rows(scorer: Scorer, base: EvaluationRow, mesh, views_of: ViewsOf, T_
                 surface_points: np.ndarray | None = None) -> list[tuple[EvaluationRow, Any]]:
     """One (row, refined trimesh or None) per variant of ``config``; ``views_of(variant)`` reads the
     prediction's input views as the variant says, ``evaluate(mesh)`` gives OccNet's metrics of a mesh
-    (:func:`recon.metrics.evaluate_mesh` against the ground truth)."""
+    (:func:`recon.metrics.evaluate_mesh` against the ground truth); none for a view count that
+    ``config.views`` leaves out."""
+    if config.views and base.cell.views not in config.views:
+        return []
     return [refine_row(scorer, base, mesh, views_of, T_true, config.settings, variant, evaluate, surface_points)
             for variant in config.variants]
 

@@ -278,6 +278,25 @@ def test_refinement_adds_columns_scores_and_a_report_section(finished, tmp_path)
     assert "## Time per object" in report
 
 
+def test_refinement_of_chosen_view_counts_only(finished, tmp_path):
+    """[evaluation.refine] views = [2] (the demo's way of staying short): refined rows at 2 views
+    and none at 1, the report's refinement table with the refined row; a view count that is not
+    evaluated is refused when the study loads."""
+    tmp, plan, _ = finished
+    text = TINY.replace('name = "tiny"', 'name = "tiny-refine-2"').replace(
+        "[scope]", '[evaluation.refine]\nvariants = ["sil"]\nviews = [2]\n\n'
+        "[evaluation.refine.settings]\niterations = 4\ncheck_every = 2\n\n[scope]")
+    text = text.replace("qualitative_per_category = 1", "qualitative_per_category = 0")
+    refined = plan_study(load_study(_write(tmp_path, text, "refine2.toml")), tmp_path / "out", plan.cache)
+    records = run_study(refined, workers=1, progress=False)["records"]
+    views_refined = {r["views"] for r in records if "+refine-" in r["model"]}
+    assert views_refined == {2}
+    assert {r["views"] for r in records if "+refine-" not in r["model"]} == {1, 2}
+    assert "| 3D43D + refine (sil) | RGB + exact masks |" in (refined.folder / "report.md").read_text()
+    with pytest.raises(InputError, match=r"evaluation.refine.views \[5\] are not among the evaluated views"):
+        load_study(_write(tmp_path, text.replace("views = [2]", "views = [5]"), "refine5.toml"))
+
+
 def test_a_failed_run_puts_the_previous_report_back(finished, tmp_path, monkeypatch):
     import shutil
 
