@@ -67,6 +67,9 @@ class DatasetConfig:
     """Fractions of each category's objects in train, val, test."""
     ground_truth: GroundTruthConfig = field(default_factory=GroundTruthConfig)
     """Point counts and near-surface sampling of the ground-truth files."""
+    formats: tuple[str, ...] = ()
+    """Files for other tools written into each object folder, as ``3d43d render --formats``
+    (docs/render.md, "Formats for other tools"); none by default."""
 
     def __post_init__(self) -> None:
         """InputError naming the setting when no data set can be built with these values (the
@@ -82,6 +85,10 @@ class DatasetConfig:
                 "set needs a sampler (sphere, ring, r2n2, band)")
         require(min(self.splits) >= 0 and abs(sum(self.splits) - 1.0) <= 1e-6,
                 f"splits must be three fractions >= 0 summing to 1, got {self.splits}")
+        from render.formats import format_problem
+
+        problem = format_problem(self.formats)
+        require(problem is None, problem or "")
 
 
 @dataclass(frozen=True)
@@ -119,6 +126,8 @@ OUTPUT_NEUTRAL = ("render.strict_materials",)
 def dataset_id(cfg: DatasetConfig) -> str:
     """Content id of a data set: the config plus :data:`GENERATOR_VERSION`; equal ids, equal data."""
     settings = to_dict(cfg)
+    if not settings["formats"]:  # no formats: the id data sets had before there were any
+        del settings["formats"]
     for dotted in OUTPUT_NEUTRAL:
         *parents, key = dotted.split(".")
         table = settings
@@ -155,9 +164,9 @@ def stored_config(data: dict[str, Any], where: str | Path = DATASET_FILE) -> Dat
 
 
 def render_config(cfg: DatasetConfig, threads: int = 0) -> RenderConfig:
-    """The renderer config of ``cfg``: its render settings, its seed, ``threads`` Dr.Jit threads."""
+    """The renderer config of ``cfg``: its render settings, its seed, its formats, ``threads`` Dr.Jit threads."""
     return RenderConfig(**{f.name: getattr(cfg.render, f.name) for f in fields(RenderSettings)},
-                        seed=cfg.seed, threads=threads)
+                        seed=cfg.seed, threads=threads, formats=cfg.formats)
 
 
 def require_source(cfg: DatasetConfig) -> None:
@@ -271,7 +280,7 @@ def build_object(cfg: DatasetConfig, root: Path, renderer: Renderer, task: Objec
         t3 = time.perf_counter()
         timings = {"shape": t1 - t0, "ground_truth": t2 - t1, "render": t3 - t2}
         with atomic_dir(layout.object_dir(root, task.category, task.model_id)) as tmp:
-            write_render_outputs(result, tmp)
+            write_render_outputs(result, tmp, cfg.formats)
             write_ground_truth(tmp, gt)
         timings["write"] = time.perf_counter() - t3
     except InputError as exc:

@@ -312,3 +312,49 @@ def normalized_from_world_mat(world_mat: np.ndarray, loc: np.ndarray, scale: flo
     loc = check_shape("loc", np.asarray(loc, float), "3")
     R, t = world_mat[..., :3], world_mat[..., 3]
     return np.concatenate([R * scale, (t + R @ loc)[..., None]], axis=-1)
+
+
+# --- capture formats (write) ---
+# Rotations as unit quaternions (w, x, y, z), the order COLMAP's images.txt writes (QW QX QY QZ).
+
+
+def quaternion_from_rotation(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion ``(w, x, y, z)`` (4,) of the rotation matrix ``R`` (3, 3), with ``w >= 0``.
+
+    The branch on the largest of ``w, x, y, z`` keeps the square root away from zero (exact to
+    ~1e-16 for any rotation, 180-degree turns included)."""
+    R = check_shape("R", np.asarray(R, float), "3 3")
+    trace = np.trace(R)
+    diag = np.array([trace, R[0, 0], R[1, 1], R[2, 2]])
+    i = int(np.argmax(diag))
+    if i == 0:
+        s = 2.0 * np.sqrt(1.0 + trace)  # 4w
+        q = np.array([0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s])
+    elif i == 1:
+        s = 2.0 * np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])  # 4x
+        q = np.array([(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s])
+    elif i == 2:
+        s = 2.0 * np.sqrt(1.0 - R[0, 0] + R[1, 1] - R[2, 2])  # 4y
+        q = np.array([(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s])
+    else:
+        s = 2.0 * np.sqrt(1.0 - R[0, 0] - R[1, 1] + R[2, 2])  # 4z
+        q = np.array([(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s])
+    q /= np.linalg.norm(q)
+    return -q if q[0] < 0 else q
+
+
+def rotation_from_quaternion(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix (3, 3) of the quaternion ``q = (w, x, y, z)`` (4,) (normalized first)."""
+    q = check_shape("q", np.asarray(q, float), "4")
+    w, x, y, z = q / np.linalg.norm(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def normals_to_camera(normal_world: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """World-frame normals (..., 3) in the OpenCV camera frame of ``T`` (3, 4): ``R n`` (zeros stay zero)."""
+    T = check_shape("T", np.asarray(T, float), "3 4")
+    return np.asarray(normal_world) @ T[:, :3].T

@@ -57,8 +57,8 @@ def render_object(out: Path, renderer: Renderer, source: MeshSource,
         return Outcome(source, str(exc) if exc.path else f"{source.path}: {exc}")
     except Exception as exc:  # a broken mesh must not end a run over thousands of objects
         return Outcome(source, f"{source.path}: {type(exc).__name__}: {exc}".splitlines()[0])
-    return WriteLater(Outcome(source, None, result.warnings),
-                      partial(write_object_folder, result, object_folder(out, source)), str(source.path))
+    write = partial(write_object_folder, result, object_folder(out, source), renderer.config.formats)
+    return WriteLater(Outcome(source, None, result.warnings), write, str(source.path))
 
 
 def render_meshes(cfg: RenderConfig, sources: list[MeshSource], out: Path, executor: Executor = Executor(),

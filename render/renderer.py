@@ -112,6 +112,18 @@ class RenderConfig(RenderSettings):
     """Mitsuba variant; empty chooses llvm_ad_rgb when libLLVM >= 16 is found, else scalar_rgb."""
     threads: int = 0
     """Dr.Jit worker threads per process; 0 uses all cores (renders do not depend on it)."""
+    formats: tuple[str, ...] = ("nerf-synthetic",)
+    """Files for other tools written beside each object folder's own (docs/render.md, "Formats for
+    other tools"): nerf-synthetic, nerfstudio, nerfstudio-mask, nerfstudio-ply, colmap, exr; an
+    empty list writes none."""
+
+    def __post_init__(self) -> None:
+        """RenderSettings' checks, and InputError for an unknown format name (the known ones listed)."""
+        super().__post_init__()
+        from render.formats import format_problem
+
+        problem = format_problem(self.formats)
+        require(problem is None, problem or "")
 
 
 @dataclass(frozen=True)
@@ -142,6 +154,10 @@ class RenderResult:
     """Where the mesh came from."""
     warnings: tuple[str, ...] = ()
     """Material or texture files that were missing and replaced by a fallback colour."""
+    rgba: np.ndarray | None = None
+    """(N, H, W, 4) uint8 straight-alpha sRGB over a transparent background, kept beside an opaque
+    ``rgb`` when the config's formats write RGBA images; None otherwise (``rgb`` is then RGBA
+    itself when transparent)."""
 
     @property
     def T(self) -> np.ndarray:
@@ -170,6 +186,14 @@ def linear_to_srgb8(linear: np.ndarray) -> np.ndarray:
     c = np.clip(np.asarray(linear, np.float32), 0.0, 1.0)
     srgb = np.where(c <= 0.0031308, c * np.float32(12.92), np.float32(1.055) * np.power(c, np.float32(1 / 2.4)) - np.float32(0.055))
     return (srgb * np.float32(255.0) + np.float32(0.5)).astype(np.uint8)
+
+
+def straight_rgba8(rgba: np.ndarray) -> np.ndarray:
+    """Linear premultiplied RGBA (H, W, 4) to 8-bit straight-alpha sRGB RGBA (alpha is coverage, linear)."""
+    alpha = rgba[..., 3:4]
+    straight = rgba[..., :3] / np.maximum(alpha, 1e-6)
+    alpha8 = np.round(np.clip(alpha, 0.0, 1.0) * 255.0).astype(np.uint8)
+    return np.concatenate([linear_to_srgb8(straight), alpha8], axis=-1)
 
 
 def depth_from_ray_distance(t: np.ndarray, dz: np.ndarray, near_clip: float) -> np.ndarray:
@@ -227,6 +251,9 @@ class Renderer:
             None if config.transparent
             else srgb_to_linear(np.asarray(config.background)).astype(np.float32)
         )
+        from render.formats import needs_rgba
+
+        self._keep_rgba = not config.transparent and needs_rgba(config.formats)
 
     @property
     def default_K(self) -> np.ndarray:
@@ -297,18 +324,21 @@ class Renderer:
 
     def to_image(self, rgba: np.ndarray) -> np.ndarray:
         """8-bit sRGB (H, W, 3) over the background, or straight-alpha RGBA (H, W, 4) when transparent."""
-        alpha = rgba[..., 3:4]
         if self._background is None:
-            straight = rgba[..., :3] / np.maximum(alpha, 1e-6)
-            alpha8 = np.round(np.clip(alpha, 0.0, 1.0) * 255.0).astype(np.uint8)  # coverage is linear
-            return np.concatenate([linear_to_srgb8(straight), alpha8], axis=-1)
-        return linear_to_srgb8(rgba[..., :3] + (1.0 - alpha) * self._background)
+            return straight_rgba8(rgba)
+        return linear_to_srgb8(rgba[..., :3] + (1.0 - rgba[..., 3:4]) * self._background)
 
     def render_view(self, K: np.ndarray, T: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """One view of the current object: (rgb uint8 (H, W, 3|4), mask (H, W), depth (H, W), normal (H, W, 3))."""
-        rgb = self.to_image(self.colour_pass(K, T, seed))
+        return self._render_view(K, T, seed)[:4]
+
+    def _render_view(self, K: np.ndarray, T: np.ndarray, seed: int) -> tuple[np.ndarray, ...]:
+        """:meth:`render_view`'s arrays and the straight RGBA (H, W, 4) the formats need beside an
+        opaque image (None when they need none)."""
+        linear = self.colour_pass(K, T, seed)
+        rgb = self.to_image(linear)
         mask, depth, normal = self.aov_pass(K, T)
-        return rgb, mask, depth, normal
+        return rgb, mask, depth, normal, (straight_rgba8(linear) if self._keep_rgba else None)
 
     def sample_views(
         self, prepared: PreparedMesh, seed: int, K: np.ndarray | None = None,
@@ -356,17 +386,18 @@ class Renderer:
         self.set_object(prepared)
         outputs = []
         for k in range(n):
-            outputs.append(self.render_view(K_all[k], views.T[k], view_seed(seed, k)))
+            outputs.append(self._render_view(K_all[k], views.T[k], view_seed(seed, k)))
             if on_view is not None:
                 on_view(k)
         rgb, mask, depth, normal = (np.stack([o[i] for o in outputs]) for i in range(4))
+        rgba = np.stack([o[4] for o in outputs]) if self._keep_rgba else None
         for k in range(n):
             if not mask[k].any() or mask[k].all():
                 log.warning("%s: view %d has an %s mask", prepared.source, k, "empty" if not mask[k].any() else "all-full")
         return RenderResult(
             rgb=rgb, mask=mask, depth=depth, normal=normal, K=K_all, viewpoints=views,
             loc=prepared.loc, scale=prepared.scale, seed=seed, sampler=sampler,
-            source=prepared.source, warnings=prepared.warnings,
+            source=prepared.source, warnings=prepared.warnings, rgba=rgba,
         )
 
 

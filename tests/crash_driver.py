@@ -28,10 +28,10 @@ def _kill_inside_write(after: int) -> None:
     original = writer.write_render_outputs
     calls = [0]
 
-    def write_render_outputs(result, folder):
+    def write_render_outputs(result, folder, *args, **kwargs):
         calls[0] += 1
         if calls[0] <= after:
-            return original(result, folder)
+            return original(result, folder, *args, **kwargs)
         for kind in layout.VIEW_FILES:
             (folder / kind).mkdir(parents=True, exist_ok=True)
         writer.write_view(folder, result, 0)
