@@ -1,5 +1,7 @@
 """``3d43d render INPUT... --out DIR``: posed multi-view renderings in the OccNet layout.
 
+Besides our own files each object folder gets the files other tools read (``--formats``, by
+default NeRF-synthetic's ``transforms_{train,val,test}.json``; :mod:`render.formats`).
 Resumable (complete objects are skipped; each object is written atomically; other settings into
 the same ``--out`` are refused, naming the settings that differ: ``<out>/render.json``), robust
 to bad meshes (one-line error, listed in ``<out>/failures.json``, exit status 1) and parallel
@@ -58,6 +60,8 @@ def run(args: argparse.Namespace) -> int:
     failed, warned = len(batch.failed), len(batch.warned)
     print(f"rendered {len(batch.done)}, skipped {batch.skipped} (already done), failed {failed} -> {out}"
           + (f" (see {out / layout.FAILURES_FILE})" if failed else ""))
+    print("formats for other tools: " + (", ".join(cfg.formats) if cfg.formats else "none")
+          + " (--formats; docs/render.md, \"Formats for other tools\")")
     if warned:
         print(f"{warned} objects rendered with warnings (fallback materials for missing .mtl or texture files, face budget; "
               f"see {out / layout.WARNINGS_FILE}; --strict-materials fails them instead)")

@@ -251,6 +251,7 @@ def test_formats_flag_default_none_and_bad_names(tmp_path, capsys):
     mesh = write_meshes(tmp_path / "in")["box"]
     small = ["--width", "16", "--height", "16", "--spp", "1", "--views.count", "2"]
     assert main(["render", str(mesh), "--out", str(tmp_path / "default"), *small]) == 0
+    assert "formats for other tools: nerf-synthetic" in capsys.readouterr().out
     obj = next((tmp_path / "default").glob("*/*/cameras.json")).parent
     assert (obj / "transforms_train.json").is_file() and (obj / "rgba" / "000.png").is_file()
     assert json.loads((tmp_path / "default" / "render.json").read_text())["config"]["formats"] == ["nerf-synthetic"]
