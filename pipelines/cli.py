@@ -34,6 +34,7 @@ COMMANDS: dict[str, str] = {
     "sweep": "pipelines.cli_sweep",
     "report": "pipelines.cli_report",
     "demo": "pipelines.cli_demo",
+    "view": "pipelines.cli_view",
 }
 
 
