@@ -176,6 +176,35 @@ def test_evaluation_scene_matches_the_csv(evaluation, data):
         viewer.stop()
 
 
+def test_refinement_variants_are_toggled(evaluation, data, tmp_path):
+    """A refined row (``<run>+refine-<variant>``, as evaluate writes with refine.variants) is its
+    own switch, off at first, in the variant's colour, with its own metrics row."""
+    folder = tmp_path / "eval"
+    shutil.copytree(evaluation, folder)
+    with open(folder / "objects.csv", newline="") as fh:
+        reader = csv.DictReader(fh)
+        columns, rows = reader.fieldnames, list(reader)
+    row = next(r for r in rows if r["run"] == "3D43D" and r["views"] == "1" and r["viewpoints"] == "all"
+               and r["model_id"] == "ball-00000")
+    refined = {**row, "run": "3D43D+refine-sil", "iou": "0.9123"}
+    with open(folder / "objects.csv", "a", newline="") as fh:
+        csv.DictWriter(fh, columns).writerow(refined)
+    target = folder / "meshes" / "3D43D+refine-sil" / "ball" / "ball-00000"
+    target.mkdir(parents=True)
+    shutil.copy(folder / "meshes" / "3D43D" / "ball" / "ball-00000" / "1v-all.ply", target / "1v-all.ply")
+    viewer = _viewer(folder, data=str(data))
+    try:
+        scene = viewer.scene
+        mesh = scene.meshes["3D43D+refine-sil 1v-all"]
+        assert not mesh.visible and scene.groups["3D43D+refine-sil"] is False
+        assert tuple(mesh.color) != tuple(scene.meshes["3D43D 1v-all"].color)
+        scene._toggle("3D43D+refine-sil", True)
+        assert mesh.visible
+        assert "| 3D43D+refine-sil | 0.9123 |" in scene.metrics.content
+    finally:
+        viewer.stop()
+
+
 def test_data_set_and_mesh_file(data, tmp_path):
     loaded = []
     config = ViewerConfig(port=0)

@@ -25,12 +25,13 @@ COLORS = {
     "corrected cameras": (200, 40, 200),  # after pose refinement
     "mesh": (60, 190, 90),  # a mesh without colours of its own
     "ground truth": (60, 190, 90),
-    "prediction": (235, 110, 30),
-    "refined": (40, 170, 220),
     "inside": (220, 40, 40),
     "outside": (60, 120, 220),
     "surface": (30, 30, 30),
 }
+#: Colours of the runs' predictions (the first run orange) and of the refinement variants (blues), in turn.
+RUN_COLORS = ((235, 110, 30), (200, 60, 160), (160, 110, 40), (225, 190, 30))
+VARIANT_COLORS = ((40, 170, 220), (60, 80, 200), (20, 140, 140))
 #: Suffixes of mesh files the viewer opens on their own (with a cameras.json beside them).
 MESH_SUFFIXES = (".ply", ".obj", ".stl", ".off", ".glb", ".gltf")
 
@@ -179,13 +180,13 @@ def point_layers(folder: Path, max_points: int) -> list[Layer]:
         keep = subsample(pts, max_points)
         colors = np.where(occ[keep, None], COLORS["inside"], COLORS["outside"]).astype(np.uint8)
         layers.append(Layer("occupancy points", "occupancy points", pts[keep], colors=colors, visible=False,
-                            note=f"{len(keep):,d} of {len(pts):,d} points (red inside, blue outside)"))
+                            note=f"occupancy points: {len(keep):,d} of {len(pts):,d} (red inside, blue outside)"))
     if (folder / "pointcloud.npz").is_file():
         with np.load(folder / "pointcloud.npz") as data:
             pts = np.asarray(data["points"], np.float32)
         keep = subsample(pts, max_points)
         layers.append(Layer("surface samples", "surface samples", pts[keep], color=COLORS["surface"], visible=False,
-                            note=f"{len(keep):,d} of {len(pts):,d} samples"))
+                            note=f"surface samples: {len(keep):,d} of {len(pts):,d}"))
     return layers
 
 

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from core.errors import InputError
-from pipelines.viewer.content import COLORS, Layer, ObjectContent, object_cameras, object_mesh, point_layers, \
+from pipelines.viewer.content import COLORS, RUN_COLORS, VARIANT_COLORS, Layer, ObjectContent, object_cameras, object_mesh, point_layers, \
     read_cameras
 
 #: The metrics of the panel: label -> objects.csv column (the headline F-score).
@@ -105,17 +105,21 @@ class EvaluationSource:
             content.metrics[cell.name] = [(r.values["run"], {label: r.values.get(column, "")
                                                              for label, column in PANEL_METRICS.items()})
                                           for r in rows if r.cell == cell]
+        import trimesh
+
+        bases = list(dict.fromkeys(split_label(r.values["run"])[0] for r in self.rows))
+        variants = [v for v in dict.fromkeys(split_label(r.values["run"])[1] for r in self.rows) if v]
         for r in rows:
             path, run = r.mesh_path(), r.values["run"]
             if not path.is_file():
                 continue
-            import trimesh
-
             mesh = trimesh.load(path, force="mesh")
-            refined = bool(split_label(run)[1])
+            base, variant = split_label(run)
+            color = VARIANT_COLORS[variants.index(variant) % len(VARIANT_COLORS)] if variant else \
+                RUN_COLORS[bases.index(base) % len(RUN_COLORS)]
             content.layers.append(Layer(f"{run} {r.cell.name}", run, np.asarray(mesh.vertices, np.float32),
-                                        np.asarray(mesh.faces, np.int64), cell=r.cell.name,
-                                        color=COLORS["refined" if refined else "prediction"], visible=not refined))
+                                        np.asarray(mesh.faces, np.int64), cell=r.cell.name, color=color,
+                                        visible=not variant))
         if any(r.values.get("centre_error_after") for r in rows):
             content.notes.append("corrected cameras are not saved by the evaluation: their errors are in objects.csv")
         self._add_data(content, rows, cells)
