@@ -36,7 +36,6 @@ import dataclasses
 import hashlib
 import json
 import logging
-import re
 import time
 from dataclasses import dataclass, field
 from functools import partial
@@ -64,7 +63,8 @@ from recon.metrics import (
     pose_errors,
     worst_case_metrics,
 )
-from recon.records import Cell, EvaluationRow, Status, refines
+from recon.records import Cell, EvaluationRow, Status, label_folder, refines
+from recon.records import saved_mesh_path as _mesh_path
 from recon.refinement import RefineEvaluation, Scorer, observed_views, refine_rows, reprojection_columns
 from recon.tables import markdown_tables, rows_to_csv
 from recon.views import camera_noise, choose_views, noise_seed, parse_regime
@@ -157,16 +157,6 @@ def run_labels(run_dirs: list[Path], models: list[str]) -> list[str]:
             label, k = f"{base}-{k}", k + 1
         labels.append(label)
     return labels
-
-
-def label_folder(label: str) -> str:
-    """A run label as a folder name (spaces and brackets to '_')."""
-    return re.sub(r"[^A-Za-z0-9_.+-]+", "_", label).strip("_") or "run"
-
-
-def _mesh_path(out: Path, row: EvaluationRow) -> Path:
-    """Where ``--save-meshes`` puts a row's mesh: ``meshes/<run>/<category>/<id>/<cell name>.ply``."""
-    return out / "meshes" / label_folder(row.run) / row.category / row.model_id / f"{row.cell.name}.ply"
 
 
 def evaluation_cells(config: EvaluationConfig) -> list[Cell]:

@@ -24,7 +24,9 @@ from __future__ import annotations
 
 import enum
 import math
+import re
 from dataclasses import dataclass, field, fields
+from pathlib import Path
 from typing import Any, Mapping
 
 from recon.metrics import (
@@ -117,6 +119,17 @@ def split_label(label: str) -> tuple[str, str]:
 def base_label(label: str) -> str:
     """The run a column refines (``"3d43d+refine-sil"`` -> ``"3d43d"``); a plain run's own label."""
     return split_label(label)[0]
+
+
+def label_folder(label: str) -> str:
+    """A run label as a folder name (spaces and brackets to '_')."""
+    return re.sub(r"[^A-Za-z0-9_.+-]+", "_", label).strip("_") or "run"
+
+
+def saved_mesh_path(out: Path, row: EvaluationRow) -> Path:
+    """Where ``evaluate --save-meshes`` puts a row's mesh: ``meshes/<run>/<category>/<id>/<cell name>.ply``
+    (``out``: the evaluation folder; read back by ``3d43d view``)."""
+    return out / "meshes" / label_folder(row.run) / row.category / row.model_id / f"{row.cell.name}.ply"
 
 
 def refines(label: str, run: str) -> bool:

@@ -63,6 +63,13 @@ def data(tmp_path_factory) -> Path:
     return root
 
 
+class SmallSphere(SphereModel):
+    """A second stand-in: a smaller sphere (inside the first run's), so the two runs differ."""
+
+    def encode(self, images, K, T):
+        return 0.6 * super().encode(images, K, T)
+
+
 @pytest.fixture(scope="module")
 def evaluation(data) -> Path:
     """A real evaluation (``--save-meshes``) of two stand-in runs on the tiny data set."""
@@ -73,7 +80,7 @@ def evaluation(data) -> Path:
     runs = [data.parent / "runs" / "good", data.parent / "runs" / "small"]
     for r in runs:
         r.mkdir(parents=True)
-    loader = stand_in_loader({"good": SphereModel(), "small": SphereModel()}, model_names={"small": "occnet"})
+    loader = stand_in_loader({"good": SphereModel(), "small": SmallSphere()}, model_names={"small": "occnet"})
     config = EvaluationConfig(views=(1, 2), viewpoints=("all", "all+noise:5:0.02"), save_meshes=True,
                               extraction=ExtractionConfig(resolution_0=8, upsampling_steps=1),
                               metrics=MetricsConfig(n_surface_points=1000))

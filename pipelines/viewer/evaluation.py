@@ -2,7 +2,7 @@
 variant, the ground truth and input views from the data set, and the rows of ``objects.csv``.
 
 An evaluation folder (``3d43d evaluate --save-meshes``) holds ``objects.csv`` and
-``meshes/<run>/<category>/<model_id>/<cell>.ply`` (:func:`recon.evaluate._mesh_path`). A study
+``meshes/<run>/<category>/<model_id>/<cell>.ply`` (:func:`recon.records.saved_mesh_path`). A study
 folder holds ``results.json``; its evaluations are ``<cache>/evaluate/<name>-<id>/`` (the
 ``evaluate`` stages of its provenance, the cache found from its data set root) or, for older
 studies, ``<study>/evaluate/*/``.
@@ -74,10 +74,9 @@ class _Row:
         return Cell(int(self.values["views"]), read_regime(self.values.get("viewpoints")))
 
     def mesh_path(self) -> Path:
-        from recon.evaluate import _mesh_path  # noqa: PLC2701 - the one place that spells the layout
-        from recon.records import EvaluationRow
+        from recon.records import EvaluationRow, saved_mesh_path
 
-        return _mesh_path(self.folder, EvaluationRow.from_dict(self.values))
+        return saved_mesh_path(self.folder, EvaluationRow.from_dict(self.values))
 
 
 class EvaluationSource:
