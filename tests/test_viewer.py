@@ -232,10 +232,19 @@ def test_data_set_and_mesh_file(data, tmp_path):
     shutil.copy(data / "ball" / "ball-00001" / "cameras.json", tmp_path / "cameras.json")
     mesh = coloured_boxes()
     mesh.export(tmp_path / "pred.ply")
+    corrected = json.loads((tmp_path / "cameras.json").read_text())  # as refine --refine-poses writes them
+    for view in corrected["views"]:
+        view["T"] = (np.asarray(view["T"]) + [[0, 0, 0, 0.1]] * 3).tolist()
+    (tmp_path / "pred.cameras.json").write_text(json.dumps(corrected))
     viewer = _viewer(tmp_path / "pred.ply")
     try:
-        assert viewer.source.kind == "mesh"
-        assert len(viewer.scene.frustums) == VIEWS and list(viewer.scene.meshes) == ["pred"]
+        assert viewer.source.kind == "mesh" and list(viewer.scene.meshes) == ["pred"]
+        frustums = viewer.scene.frustums
+        assert len(frustums) == 2 * VIEWS
+        for k, view in enumerate(corrected["views"]):
+            np.testing.assert_allclose(frustums[f"corrected cameras view {k:03d}"].position,
+                                       camera_center(np.asarray(view["T"])), atol=1e-5)
+            assert tuple(frustums[f"corrected cameras view {k:03d}"].color) != tuple(frustums[f"view {k:03d}"].color)
     finally:
         viewer.stop()
 

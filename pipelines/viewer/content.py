@@ -204,7 +204,8 @@ def object_folder_content(folder: Path, max_points: int, title: str | None = Non
 
 
 def mesh_file_content(path: Path, max_points: int) -> ObjectContent:
-    """A single mesh file, with the cameras of a ``cameras.json`` beside it (same frame as the mesh)."""
+    """A single mesh file, with the cameras of a ``cameras.json`` beside it (same frame as the mesh)
+    and the corrected cameras of pose refinement (``<stem>.cameras.json``, as ``3d43d refine`` writes)."""
     import trimesh
 
     try:
@@ -222,7 +223,10 @@ def mesh_file_content(path: Path, max_points: int) -> ObjectContent:
         source = doc.get("source")
         if source and Path(source).is_file() and Path(source).resolve() == path.resolve():  # the original mesh
             vertices = (vertices - np.asarray(doc.get("loc", 0.0))) / float(doc.get("scale", 1.0))
-    else:
+    corrected = path.with_name(path.stem + ".cameras.json")  # `3d43d refine --refine-poses` writes them
+    if corrected.is_file():
+        content.cameras += object_cameras(path.parent, read_cameras(corrected), group="corrected cameras")
+    elif not cams.is_file():
         content.notes.append(f"no cameras.json beside {path.name}: no cameras shown")
     content.layers.append(Layer(path.stem, "mesh", vertices.astype(np.float32), np.asarray(mesh.faces, np.int64),
                                 colors=_mesh_colors(mesh)))
