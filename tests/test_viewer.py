@@ -118,6 +118,16 @@ def test_object_folder_scene(data):
             np.testing.assert_allclose(R, np.asarray(view["T"])[:, :3].T, atol=1e-5)
         mesh = scene.meshes["mesh"]
         assert mesh.visible
+        # +y up, and the first viewpoint looks at the mesh's centre from away from every camera
+        vertices = next(layer.vertices for layer in scene.content.layers if layer.name == "mesh")
+        assert np.abs(vertices).max() == pytest.approx(0.5, abs=1e-5)  # the normalized frame of cameras.json
+        np.testing.assert_allclose(viewer.server.initial_camera.look_at, (vertices.min(0) + vertices.max(0)) / 2,
+                                   atol=1e-5)
+        np.testing.assert_allclose(viewer.server.initial_camera.up, (0, 1, 0))
+        sight = viewer.server.initial_camera.position - viewer.server.initial_camera.look_at
+        for view in doc["views"]:
+            centre = camera_center(np.asarray(view["T"]))
+            assert np.dot(sight, centre) / np.linalg.norm(sight) / np.linalg.norm(centre) < 0.95
         assert scene.points["occupancy points"].visible is False  # shown on demand
         assert len(scene.points["surface samples"].points) == 4000
         # clicking a camera shows its image, mask and depth in the panel

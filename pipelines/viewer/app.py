@@ -53,6 +53,8 @@ class Viewer:
             raise InputError(f"port {wanted} on {config.host} is in use: choose another with --port N")
         self.server.gui.configure_theme(control_width="large")
         self.scene: ObjectScene | None = None
+        self.shown: set[str] = set()
+        """Keys of the objects loaded so far (the summary at the end)."""
         self._lock = threading.Lock()
         if len(source.keys) > 1:
             picker = self.server.gui.add_dropdown("object", tuple(source.keys), initial_value=source.keys[0])
@@ -66,6 +68,7 @@ class Viewer:
             if self.scene is not None:
                 self.scene.remove()
             self.scene = ObjectScene(self.server, self.source.load(key), self.config)
+            self.shown.add(key)
             return self.scene
 
     @property
@@ -112,5 +115,5 @@ def serve(path: Path, config: ViewerConfig) -> int:
         pass
     finally:
         viewer.stop()
-    print("3d43d view: stopped", flush=True)
+    print(f"3d43d view: stopped ({len(viewer.shown):,d} of {len(source.keys):,d} objects looked at)", flush=True)
     return 0

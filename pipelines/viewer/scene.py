@@ -24,7 +24,7 @@ FRUSTUM_SCALE = 0.15
 
 def node_name(*parts: str) -> str:
     """A scene-tree path of readable parts (``/input_views/1v-all/view_003``)."""
-    return "/" + "/".join(re.sub(r"[^A-Za-z0-9_.+-]+", "_", p).strip("_") or "_" for p in parts)
+    return "/" + "/".join(re.sub(r"[^A-Za-z0-9_.+-]+", "_", p).strip("_") or "_" for p in parts if p)
 
 
 def camera_pose(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
