@@ -56,6 +56,21 @@ def _with_mesh_and_views(folder: Path, mesh_path: Path) -> Path:
 
 
 @pytest.fixture(scope="module")
+def rendered(tmp_path_factory) -> Path:
+    """A real object folder of ``3d43d render`` (Mitsuba): the coloured boxes from 4 views, 96 px."""
+    from helpers_render import small_config
+
+    from render.renderer import Renderer
+    from render.viewpoints import ViewpointConfig
+    from render.writer import write_object_folder
+
+    root = tmp_path_factory.mktemp("render")
+    coloured_boxes().export(root / "boxes.ply")
+    config = small_config(width=96, height=96, views=ViewpointConfig(kind="sphere", count=VIEWS, distance=2.2))
+    return write_object_folder(Renderer(config).render(root / "boxes.ply", seed=3), root / "meshes" / "boxes")
+
+
+@pytest.fixture(scope="module")
 def data(tmp_path_factory) -> Path:
     root = make_eval_dataset(tmp_path_factory.mktemp("view") / "data", categories=("ball",), per_category=2,
                              views=VIEWS)
@@ -102,8 +117,8 @@ def _port_free(port: int) -> bool:
         return False
 
 
-def test_object_folder_scene(data):
-    folder = data / "ball" / "ball-00000"
+def test_object_folder_scene(rendered):
+    folder = rendered
     doc = json.loads((folder / "cameras.json").read_text())
     viewer = _viewer(folder)
     try:
@@ -127,9 +142,8 @@ def test_object_folder_scene(data):
         sight = viewer.server.initial_camera.position - viewer.server.initial_camera.look_at
         for view in doc["views"]:
             centre = camera_center(np.asarray(view["T"]))
-            assert np.dot(sight, centre) / np.linalg.norm(sight) / np.linalg.norm(centre) < 0.95
-        assert scene.points["occupancy points"].visible is False  # shown on demand
-        assert len(scene.points["surface samples"].points) == 4000
+            assert np.dot(sight, centre) / np.linalg.norm(sight) / np.linalg.norm(centre) < np.cos(np.radians(25))
+        assert not scene.points  # a render has no point files
         # clicking a camera shows its image, mask and depth in the panel
         cam = next(c for c in scene.content.cameras if c.name == "view 002")
         scene.show_view(cam)
@@ -143,7 +157,7 @@ def test_object_folder_scene(data):
 
 
 def test_decimation_and_subsampling(data):
-    viewer = _viewer(data / "ball" / "ball-00000", max_faces=30, max_points=500)
+    viewer = _viewer(data / "ball" / "ball-00000", max_faces=30, max_points=500)  # its source: the boxes
     try:
         assert len(viewer.scene.meshes["mesh"].faces) <= 30
         assert any("decimated for display" in note for note in viewer.scene.notes)
@@ -234,8 +248,15 @@ def test_data_set_and_mesh_file(data, tmp_path):
         assert loaded == ["ball/ball-00000"]  # lazy: one object at a time
         viewer.show("ball/ball-00001")
         assert loaded == ["ball/ball-00000", "ball/ball-00001"]
-        assert len(viewer.scene.frustums) == VIEWS and not viewer.scene.meshes  # no source mesh there
-        assert any("no mesh" in n for n in viewer.scene.notes)
+        scene = viewer.scene
+        assert len(scene.frustums) == VIEWS and not scene.meshes  # no source mesh there
+        assert any("no mesh" in n for n in scene.notes)
+        assert scene.points["occupancy points"].visible is False  # shown on demand
+        assert len(scene.points["occupancy points"].points) == 4000
+        inside = np.linalg.norm(scene.points["occupancy points"].points.astype(float), axis=1) < 0.3
+        red = (np.asarray(scene.points["occupancy points"].colors) == (220, 40, 40)).all(axis=1)
+        assert (red == inside).mean() > 0.98  # inside the sphere red, outside blue (float16 points at the edge)
+        assert len(scene.points["surface samples"].points) == 4000
     finally:
         viewer.stop()
     # a single mesh with a cameras.json beside it
@@ -259,9 +280,9 @@ def test_data_set_and_mesh_file(data, tmp_path):
         viewer.stop()
 
 
-def test_export_writes_one_html_file(data, tmp_path):
+def test_export_writes_one_html_file(rendered, tmp_path):
     out = tmp_path / "scene.html"
-    assert main(["view", str(data / "ball" / "ball-00000"), "--export", str(out)]) == 0
+    assert main(["view", str(rendered), "--export", str(out)]) == 0
     text = out.read_text()
     assert "__VISER_EMBED_DATA__" in text and "http://" not in text.split("__VISER_EMBED_DATA__")[1][:200]
     assert not list(tmp_path.glob("*.tmp*"))
@@ -469,8 +490,8 @@ def _panel_drawn(image: np.ndarray, text: int = 400) -> bool:
 
 
 @pytest.mark.slow
-def test_object_folder_and_its_export_in_the_browser(data, tmp_path, browser):
-    proc, port = _serve(data / "ball" / "ball-00000")
+def test_object_folder_and_its_export_in_the_browser(rendered, tmp_path, browser):
+    proc, port = _serve(rendered)
     try:
         image = browser.screenshot(f"http://127.0.0.1:{port}/", lambda im: _green_mesh(im) > 300
                                    and _frustum_pixels(im) > 100 and _panel_drawn(im))
@@ -490,7 +511,7 @@ def test_object_folder_and_its_export_in_the_browser(data, tmp_path, browser):
         shot.quantize(colors=64, method=Image.Quantize.MEDIANCUT).save(target, optimize=True)
     # the same scene exported as one HTML file opens without a server
     out = tmp_path / "scene.html"
-    assert main(["view", str(data / "ball" / "ball-00000"), "--export", str(out)]) == 0
+    assert main(["view", str(rendered), "--export", str(out)]) == 0
     image = browser.screenshot(out.as_uri(), lambda im: _green_mesh(im) > 300 and _frustum_pixels(im) > 100)
     assert _green_mesh(image) > 300 and _frustum_pixels(image) > 100, "the exported page draws no scene"
 

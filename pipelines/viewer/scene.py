@@ -13,11 +13,13 @@ from pipelines.viewer.config import ViewerConfig
 from pipelines.viewer.content import COLORS, Camera, Layer, ObjectContent
 from render.cameras import camera_center
 
-#: Candidate directions of the initial viewpoint (the one farthest from every camera is taken,
-#: so no frustum's image hides the object); from the front (+z), right and above first.
+#: Candidate directions of the initial viewpoint, the preferred first (from the front (+z), right
+#: and above): the first at least :data:`MIN_CAMERA_ANGLE_DEG` from every camera is taken (else the
+#: one farthest from them), so no frustum's image hides the object.
 VIEW_DIRECTIONS = np.array([[1.0, 0.8, 1.3], [-1.0, 0.8, 1.3], [1.3, 0.8, -1.0], [-1.3, 0.8, -1.0],
                             [0.6, 0.6, 1.3], [-0.6, 0.6, 1.3], [1.3, 0.6, 0.6], [-1.3, 0.6, 0.6],
                             [1.0, 1.5, 1.0], [-1.0, 1.5, -1.0], [1.0, -0.6, 1.3], [0.0, 1.0, 0.01]])
+MIN_CAMERA_ANGLE_DEG = 25.0
 #: Frustum depth in normalized units (the object fits the unit cube).
 FRUSTUM_SCALE = 0.15
 
@@ -50,8 +52,8 @@ def decimate(layer: Layer, max_faces: int) -> Layer:
 
 
 def initial_view(content: ObjectContent) -> tuple[np.ndarray, np.ndarray]:
-    """(position, look-at) of the viewer's first camera: at the object's centre, from the
-    candidate direction farthest from every camera, far enough to see the cameras too."""
+    """(position, look-at) of the viewer's first camera: at the object's centre, from a candidate
+    direction away from every camera (:data:`VIEW_DIRECTIONS`), far enough to see the cameras too."""
     verts = [layer.vertices for layer in content.layers if len(layer.vertices)]
     target = np.zeros(3) if not verts else 0.5 * (np.min(np.concatenate(verts), 0) + np.max(np.concatenate(verts), 0))
     directions = VIEW_DIRECTIONS / np.linalg.norm(VIEW_DIRECTIONS, axis=1, keepdims=True)
@@ -60,7 +62,9 @@ def initial_view(content: ObjectContent) -> tuple[np.ndarray, np.ndarray]:
         centres = np.stack([camera_center(c.T) for c in content.cameras]) - target
         distance = max(distance, 1.2 * float(np.linalg.norm(centres, axis=1).max()))
         unit = centres / np.maximum(np.linalg.norm(centres, axis=1, keepdims=True), 1e-9)
-        directions = directions[[int(np.argmin((directions @ unit.T).max(axis=1)))]]
+        nearest = (directions @ unit.T).max(axis=1)  # cosine to the nearest camera, per candidate
+        clear = np.flatnonzero(nearest < np.cos(np.radians(MIN_CAMERA_ANGLE_DEG)))
+        directions = directions[[int(clear[0]) if len(clear) else int(np.argmin(nearest))]]
     return target + distance * directions[0], target
 
 
