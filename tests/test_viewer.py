@@ -246,8 +246,14 @@ def test_data_set_and_mesh_file(data, tmp_path):
     viewer = Viewer(source, config, port=0)
     try:
         assert loaded == ["ball/ball-00000"]  # lazy: one object at a time
-        viewer.show("ball/ball-00001")
-        assert loaded == ["ball/ball-00000", "ball/ball-00001"]
+        import time
+
+        viewer.picker.value = "ball/ball-00001"  # as the panel's object list does
+        for _ in range(100):
+            if viewer.scene.content.title == "ball/ball-00001":
+                break
+            time.sleep(0.05)
+        assert loaded == ["ball/ball-00000", "ball/ball-00001"] and viewer.shown == set(loaded)
         scene = viewer.scene
         assert len(scene.frustums) == VIEWS and not scene.meshes  # no source mesh there
         assert any("no mesh" in n for n in scene.notes)

@@ -57,8 +57,8 @@ class Viewer:
         """Keys of the objects loaded so far (the summary at the end)."""
         self._lock = threading.Lock()
         if len(source.keys) > 1:
-            picker = self.server.gui.add_dropdown("object", tuple(source.keys), initial_value=source.keys[0])
-            picker.on_update(lambda _e: self.show(picker.value))
+            self.picker = self.server.gui.add_dropdown("object", tuple(source.keys), initial_value=source.keys[0])
+            self.picker.on_update(lambda _e: self.show(self.picker.value))
             self.server.gui.add_markdown(f"{len(source.keys):,d} objects ({source.kind}); one is loaded at a time")
         self.show(source.keys[0])
 
@@ -98,6 +98,9 @@ def serve(path: Path, config: ViewerConfig) -> int:
     """Serve ``path`` until Ctrl-C (or SIGTERM); returns the exit status."""
     import signal
 
+    import logging
+
+    logging.getLogger("websockets").setLevel(logging.WARNING)  # not a line per browser tab
     source = open_source(path, config)
     check_port(config.host, config.port)
     warning = host_warning(config.host)

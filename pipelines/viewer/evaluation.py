@@ -18,8 +18,17 @@ from pathlib import Path
 import numpy as np
 
 from core.errors import InputError
-from pipelines.viewer.content import COLORS, RUN_COLORS, VARIANT_COLORS, Layer, ObjectContent, object_cameras, object_mesh, point_layers, \
-    read_cameras
+from pipelines.viewer.content import (
+    COLORS,
+    RUN_COLORS,
+    VARIANT_COLORS,
+    Layer,
+    ObjectContent,
+    object_cameras,
+    object_mesh,
+    point_layers,
+    read_cameras,
+)
 
 #: The metrics of the panel: label -> objects.csv column (the headline F-score).
 PANEL_METRICS = {"IoU": "iou", "Chamfer-L1": "chamfer_l1", "F-score": "fscore", "reprojection IoU": "reproj_iou"}
@@ -136,7 +145,8 @@ class EvaluationSource:
         mesh, _ = object_mesh(folder, doc)
         points = point_layers(folder, self.max_points)
         if mesh is not None:
-            mesh.name, mesh.group, mesh.color, mesh.colors = "ground truth", "ground truth", COLORS["ground truth"], None
+            mesh.name = mesh.group = "ground truth"
+            mesh.color, mesh.colors = COLORS["ground truth"], None
             content.layers.append(mesh)
         for layer in points:
             if mesh is None and layer.group == "surface samples":  # the ground truth as its samples

@@ -192,7 +192,8 @@ class ObjectScene:
             self.metrics = gui.add_markdown(self._metrics_text()) if self.content.metrics else None
             self.view_md = gui.add_markdown("click a camera to see its image, mask and depth")
             blank = np.zeros((8, 8, 3), np.uint8)
-            self.view_images = {kind: gui.add_image(blank, label=kind, visible=False) for kind in ("img", "mask", "depth")}
+            self.view_images = {kind: gui.add_image(blank, label=kind, visible=False)
+                                for kind in ("img", "mask", "depth")}
 
     def _metrics_text(self) -> str:
         return f"**metrics, {self.cell}** (objects.csv)\n\n" + metrics_markdown(self.content.metrics.get(self.cell, []))

@@ -39,8 +39,8 @@ def open_source(path: Path, config: ViewerConfig) -> Source:
         raise InputError("no such file or folder" if not path.exists() else
                          f"not a mesh file ({', '.join(MESH_SUFFIXES)}) nor a folder", path)
     if (path / "cameras.json").is_file():
-        return Source("object folder", [path.name], lambda _: object_folder_content(path, config.max_points,
-                                                                                      f"{path.parent.name}/{path.name}"))
+        title = f"{path.parent.name}/{path.name}"
+        return Source("object folder", [path.name], lambda _: object_folder_content(path, config.max_points, title))
     data = Path(config.data) if config.data else None
     if is_evaluation(path):
         ev = EvaluationSource([path], data, config.max_points)
