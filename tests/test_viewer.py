@@ -304,6 +304,9 @@ def test_bad_input(tmp_path, evaluation, capsys):
     (tmp_path / "empty").mkdir()
     assert "not an object folder" in error(tmp_path / "empty")
     assert "no such file" in error(tmp_path / "nothing")
+    (tmp_path / "broken").mkdir()
+    (tmp_path / "broken" / "cameras.json").write_text("{")
+    assert "cameras.json" in error(tmp_path / "broken")
     bare = tmp_path / "bare-eval"  # an evaluation without --save-meshes
     bare.mkdir()
     shutil.copy(evaluation / "objects.csv", bare / "objects.csv")

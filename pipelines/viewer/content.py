@@ -7,7 +7,6 @@ be checked without a browser and a source without a server.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -97,17 +96,15 @@ class ObjectContent:
 
 
 def read_cameras(path: Path) -> dict[str, Any]:
-    """A ``cameras.json`` (InputError when it is missing or not the conventions.md format)."""
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-        views = doc["views"]
-        for v in views:
-            np.asarray(v["K"], float).reshape(3, 3), np.asarray(v["T"], float).reshape(3, 4)
-        doc["image_size"] = [int(x) for x in doc["image_size"]]
-    except FileNotFoundError:
-        raise InputError("missing cameras.json", path) from None
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise InputError(f"not a cameras.json of docs/conventions.md ({type(exc).__name__}: {exc})", path) from None
+    """A ``cameras.json`` (docs/conventions.md), checked by the project's camera-file reader
+    (:func:`render.inverse.observations.read_camera_json`); InputError when missing or malformed."""
+    from render.inverse.observations import camera_arrays, read_camera_json
+
+    doc, views = read_camera_json(path)
+    _, _, size = camera_arrays(doc, views, path)
+    if size is None:
+        raise InputError("cameras.json has no image_size [W, H]", path)
+    doc["image_size"] = list(size)
     return doc
 
 
