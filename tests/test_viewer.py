@@ -286,6 +286,24 @@ def test_data_set_and_mesh_file(data, tmp_path):
         viewer.stop()
 
 
+def test_a_broken_object_of_a_data_set_is_said_in_the_panel(data, tmp_path):
+    import time
+
+    root = shutil.copytree(data, tmp_path / "data")
+    (root / "ball" / "ball-00001" / "cameras.json").write_text("{")
+    viewer = _viewer(root)
+    try:
+        viewer.picker.value = "ball/ball-00001"
+        for _ in range(100):
+            if "cannot show" in viewer.status.content:
+                break
+            time.sleep(0.05)
+        assert "cannot show ball/ball-00001" in viewer.status.content and "not valid JSON" in viewer.status.content
+        assert viewer.scene.content.title == "ball/ball-00000"  # still there
+    finally:
+        viewer.stop()
+
+
 def test_export_writes_one_html_file(rendered, tmp_path):
     out = tmp_path / "scene.html"
     assert main(["view", str(rendered), "--export", str(out)]) == 0

@@ -28,8 +28,12 @@ def check_port(host: str, port: int) -> None:
             probe.bind((host, port))
         except OSError as exc:
             if exc.errno == errno.EADDRINUSE:
-                raise InputError(f"port {port} on {host} is in use: choose another with --port N") from None
+                raise port_in_use(host, port) from None
             raise InputError(f"cannot listen on {host}:{port} ({exc.strerror})") from None
+
+
+def port_in_use(host: str, port: int) -> InputError:
+    return InputError(f"port {port} on {host} is in use: choose another with --port N")
 
 
 def host_warning(host: str) -> str | None:
@@ -50,7 +54,7 @@ class Viewer:
         self.server = viser.ViserServer(host=config.host, port=wanted, label="3d43d view", verbose=False)
         if wanted and self.server.get_port() != wanted:  # viser moves on to a free port by itself; we do not
             self.server.stop()
-            raise InputError(f"port {wanted} on {config.host} is in use: choose another with --port N")
+            raise port_in_use(config.host, wanted)
         self.server.gui.configure_theme(control_width="large")
         self.scene: ObjectScene | None = None
         self.shown: set[str] = set()
@@ -58,16 +62,30 @@ class Viewer:
         self._lock = threading.Lock()
         if len(source.keys) > 1:
             self.picker = self.server.gui.add_dropdown("object", tuple(source.keys), initial_value=source.keys[0])
-            self.picker.on_update(lambda _e: self.show(self.picker.value))
-            self.server.gui.add_markdown(f"{len(source.keys):,d} objects ({source.kind}); one is loaded at a time")
-        self.show(source.keys[0])
+            self.picker.on_update(lambda _e: self._pick(self.picker.value))
+            self.status = self.server.gui.add_markdown(f"{len(source.keys):,d} objects ({source.kind}); "
+                                                       "one is loaded at a time")
+        try:
+            self.show(source.keys[0])
+        except BaseException:
+            self.server.stop()
+            raise
+
+    def _pick(self, key: str) -> None:
+        """The panel's object list: a broken object is said there, the viewer goes on."""
+        try:
+            self.show(key)
+            self.status.content = f"{len(self.source.keys):,d} objects ({self.source.kind}); one is loaded at a time"
+        except InputError as exc:
+            self.status.content = f"**cannot show {key}**: {exc}"
 
     def show(self, key: str) -> ObjectScene:
         """Load and draw object ``key`` (replacing the one shown)."""
         with self._lock:
+            content = self.source.load(key)  # first: an object that cannot be read leaves the one shown
             if self.scene is not None:
                 self.scene.remove()
-            self.scene = ObjectScene(self.server, self.source.load(key), self.config)
+            self.scene = ObjectScene(self.server, content, self.config)
             self.shown.add(key)
             return self.scene
 
