@@ -516,6 +516,21 @@ def _panel_drawn(image: np.ndarray, text: int = 400) -> bool:
     return int((image[: h // 2, int(0.72 * w):].max(axis=-1) < 90).sum()) > text
 
 
+def test_serves_its_page_and_ctrl_c_ends_it(rendered):
+    """Without a browser too: the command serves viser's bundled page, and SIGINT ends it with
+    status 0, its port free again."""
+    import urllib.request
+
+    proc, port = _serve(rendered)
+    try:
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=10) as reply:
+            page = reply.read().decode()
+        assert reply.status == 200 and "<html" in page.lower() and "https://" not in page.split("<body")[0]
+        assert not _port_free(port)
+    finally:
+        _stop(proc, port)
+
+
 @pytest.mark.slow
 def test_object_folder_and_its_export_in_the_browser(rendered, tmp_path, browser):
     proc, port = _serve(rendered)
