@@ -20,7 +20,7 @@ from render import layout
 COLORS = {
     "views": (40, 90, 230),  # the object's cameras
     "input views": (40, 90, 230),  # the true cameras of an evaluation's input views
-    "given cameras": (240, 160, 20),  # the cameras a model was given (noisy-pose regimes)
+    "given cameras": (230, 200, 0),  # the cameras a model was given (noisy-pose regimes), yellow
     "corrected cameras": (200, 40, 200),  # after pose refinement
     "mesh": (60, 190, 90),  # a mesh without colours of its own
     "ground truth": (60, 190, 90),
