@@ -30,6 +30,7 @@ COMMANDS: dict[str, str] = {
     "reconstruct": "recon.cli_reconstruct",
     "score": "render.inverse.cli_score",
     "refine": "render.inverse.cli_refine",
+    "import": "render.captures.cli_import",
     "study": "pipelines.cli_study",
     "sweep": "pipelines.cli_sweep",
     "report": "pipelines.cli_report",

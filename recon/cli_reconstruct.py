@@ -52,10 +52,11 @@ from core.devices import resolve_device
 from core.errors import InputError
 from core.outputs import check_outputs
 from render import cameras
+from render.captures.frames import add_frame_argument, write_capture_cameras, write_mesh_in_frames
 from render.images import (TURNED_HINT, add_keying_arguments, keying_from_args, parse_colour, read_mask, read_rgb,
                            warn_if_empty)
 from render.inverse.cli_views import add_inputs_arguments, chosen_evidence
-from render.inverse.colours import MESH_FORMATS, project_vertex_colours, write_mesh
+from render.inverse.colours import MESH_FORMATS, project_vertex_colours
 from render.inverse.evidence import SWITCHES, Evidence, configure, richest
 from render.inverse.observations import (MASK_HINT, ObservedViews, camera_arrays, check_camera_sees_object,
                                          check_cameras, depth_as, image_mask, read_camera_json, read_depth, read_images,
@@ -94,6 +95,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_config_arguments(parser, ExtractionConfig, prefix="extraction.")
     add_alias(parser, "--faces", "extraction.simplify_faces")
     add_inputs_arguments(parser)
+    add_frame_argument(parser)
     add_config_arguments(parser, RefineConfig, prefix="refine.", skip=tuple(f"refine.{name}" for name in SWITCHES))
 
 
@@ -208,13 +210,14 @@ def run(args: argparse.Namespace) -> int:
         return 1
     vertices, faces, colors = result.mesh.vertices, result.mesh.faces, None
     if args.refine:
-        vertices, faces, colors = refine_prediction(result.mesh, observed, refine_cfg, output)
+        vertices, faces, colors = refine_prediction(result.mesh, observed, refine_cfg, output, args)
     if args.colour and colors is None:
         colors, seen = project_vertex_colours(vertices, faces, observed)
         print(f"coloured the vertices from {len(observed)} views: {seen.mean():.0%} seen, the others from their "
               "nearest seen neighbour")
-    write_mesh(output, vertices, faces, colors if args.colour or args.refine else None)
-    print(f"wrote {output}: {len(vertices):,d} vertices, {len(faces):,d} faces, "
+    written = write_mesh_in_frames(output, vertices, faces, colors if args.colour or args.refine else None,
+                                   Path(args.cameras), args.frame)
+    print(f"wrote {', '.join(map(str, written))}: {len(vertices):,d} vertices, {len(faces):,d} faces, "
           f"from {len(images)} views at {info['image_size']} px, {result.n_queries:,d} queries, {seconds:.1f} s")
     if config.simplify_faces and result.extracted_faces > len(result.mesh.faces):
         print(f"simplified from {result.extracted_faces:,d} marching-cubes faces to the budget of {config.simplify_faces:,d}")
@@ -273,7 +276,7 @@ def _given_mask(image: Path, mask: np.ndarray | None, keying) -> np.ndarray:
     return mask
 
 
-def refine_prediction(mesh, views: ObservedViews, cfg: RefineConfig, output: Path):
+def refine_prediction(mesh, views: ObservedViews, cfg: RefineConfig, output: Path, args: argparse.Namespace):
     """(vertices, faces, albedo (V, 3) sRGB or None) of the predicted mesh refined against ``views``
     (the guard may keep it as it is); prints what happened."""
     result = refine_with_progress(mesh.vertices, mesh.faces, views, cfg)
@@ -283,7 +286,8 @@ def refine_prediction(mesh, views: ObservedViews, cfg: RefineConfig, output: Pat
     if cfg.poses.enabled and result.accepted:
         path = cameras_path(output)
         write_json(path, views_json(views.with_cameras(result.T)))
-        print(f"wrote corrected cameras {path}")
+        capture = write_capture_cameras(path, views.K, result.T, views.size, list(views.names), Path(args.cameras))
+        print(f"wrote corrected cameras {path}" + (f" (capture frame: {capture})" if capture else ""))
     return result.vertices, result.faces, result.colors
 
 

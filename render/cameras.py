@@ -312,3 +312,106 @@ def normalized_from_world_mat(world_mat: np.ndarray, loc: np.ndarray, scale: flo
     loc = check_shape("loc", np.asarray(loc, float), "3")
     R, t = world_mat[..., :3], world_mat[..., 3]
     return np.concatenate([R * scale, (t + R @ loc)[..., None]], axis=-1)
+
+
+# --- capture formats (import) ---
+# Frames of the capture formats ``3d43d import`` reads (docs/conventions.md, "Capture formats"):
+# * COLMAP ``cam_from_world``: world -> camera, OpenCV axes: it is our ``T`` as it is;
+# * nerfstudio ``transform_matrix`` / NeRF-synthetic ``transform_matrix``: camera -> world, OpenGL
+#   axes: :func:`opencv_from_opengl`;
+# * the similarity ``capture_to_normalized`` M (4, 4): ``x_normalized = M @ [x_capture, 1]``,
+#   ``M = [s R | t]`` with a scale s > 0 and a rotation R.
+
+
+def opencv_from_colmap(cam_from_world: np.ndarray) -> np.ndarray:
+    """Our ``T`` (3, 4) of COLMAP's ``cam_from_world`` (3, 4) matrix: the same thing (world to camera,
+    OpenCV axes, pixel centres at i + 0.5), checked."""
+    T = check_shape("cam_from_world", np.asarray(cam_from_world, float), "3 4")
+    problem = rotation_problem(T)
+    if problem:
+        raise ValueError(problem)
+    return T.copy()
+
+
+def similarity_matrix(scale: float, rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
+    """The 4x4 ``[scale * rotation | translation]`` (a similarity: rotation (3, 3) proper, scale > 0)."""
+    R = check_shape("rotation", np.asarray(rotation, float), "3 3")
+    t = check_shape("translation", np.asarray(translation, float), "3")
+    if not scale > 0:
+        raise ValueError(f"a similarity needs a scale > 0, got {scale}")
+    M = np.eye(4)
+    M[:3, :3], M[:3, 3] = float(scale) * R, t
+    return M
+
+
+def similarity_parts(M: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """(scale, rotation (3, 3), translation (3,)) of a similarity ``M`` (4, 4); ValueError when it is none."""
+    M = check_shape("M", np.asarray(M, float), "4 4")
+    if not np.allclose(M[3], [0.0, 0.0, 0.0, 1.0]):
+        raise ValueError(f"the last row of a similarity must be [0, 0, 0, 1], got {M[3].tolist()}")
+    scale = float(np.cbrt(np.linalg.det(M[:3, :3])))
+    if not scale > 0:
+        raise ValueError("the 3x3 part of a similarity must have a positive determinant")
+    R = M[:3, :3] / scale
+    if not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
+        raise ValueError("the 3x3 part of the matrix is not a scaled rotation")
+    return scale, R, M[:3, 3].copy()
+
+
+def similarity_inverse(M: np.ndarray) -> np.ndarray:
+    """The inverse of a similarity ``M`` (4, 4), written out (``[R^T / s | -R^T t / s]``)."""
+    scale, R, t = similarity_parts(M)
+    return similarity_matrix(1.0 / scale, R.T, -R.T @ t / scale)
+
+
+def transform_points(M: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """``points`` (N, 3) mapped by the 4x4 ``M`` (``M @ [x, 1]``)."""
+    points = check_shape("points", np.asarray(points, float), "N 3")
+    M = check_shape("M", np.asarray(M, float), "4 4")
+    return points @ M[:3, :3].T + M[:3, 3]
+
+
+def extrinsics_through(T: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """World-to-camera ``T`` (..., 3, 4) of frame A expressed in frame B, where the similarity ``M``
+    (4, 4) maps A to B (``x_B = s R x_A + t``): ``T_B = [R_c R^T | s t_c - R_c R^T t]``.
+
+    The camera keeps its orientation and its image; distances in the camera frame scale by s, so
+    the same pixels see the same points (``project`` is unchanged)."""
+    T = check_shape("T", np.asarray(T, float), "* 3 4")
+    scale, R, t = similarity_parts(M)
+    Rc, tc = T[..., :3], T[..., 3]
+    R_new = Rc @ R.T
+    return np.concatenate([R_new, (scale * tc - np.einsum("...ij,j->...i", R_new, t))[..., None]], axis=-1)
+
+
+def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation (3, 3) taking the direction ``a`` (3,) to ``b`` (3,) (Rodrigues; a half
+    turn about an axis perpendicular to ``a`` when they are opposite)."""
+    a = check_shape("a", np.asarray(a, float), "3")
+    b = check_shape("b", np.asarray(b, float), "3")
+    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
+    v, c = np.cross(a, b), float(a @ b)
+    if c < -1.0 + 1e-12:
+        axis = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+        axis /= np.linalg.norm(axis)
+        return 2.0 * np.outer(axis, axis) - np.eye(3)
+    vx = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    return np.eye(3) + vx + vx @ vx / (1.0 + c)
+
+
+def camera_up(T: np.ndarray) -> np.ndarray:
+    """The world direction (..., 3) of each camera's image "up" (its -y axis, OpenCV) of ``T`` (..., 3, 4)."""
+    T = check_shape("T", np.asarray(T, float), "* 3 4")
+    return -T[..., 1, :3]
+
+
+def distort_normalized(x: np.ndarray, y: np.ndarray, k1: float = 0.0, k2: float = 0.0, k3: float = 0.0,
+                       p1: float = 0.0, p2: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """OpenCV's (and COLMAP's OPENCV / RADIAL / SIMPLE_RADIAL) lens distortion of normalized image
+    coordinates ``(x, y) = (X/Z, Y/Z)``: radial ``1 + k1 r^2 + k2 r^4 + k3 r^6`` and tangential
+    ``p1, p2``; then ``u = fx x_d + cx``, ``v = fy y_d + cy``."""
+    r2 = x * x + y * y
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+    yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+    return xd, yd

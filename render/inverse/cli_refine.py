@@ -23,8 +23,9 @@ from core import configs
 from core.atomic import write_json
 from core.errors import InputError
 from core.outputs import check_outputs
+from render.captures.frames import add_frame_argument, mesh_to_normalized, write_capture_cameras, write_mesh_in_frames
 from render.inverse.cli_views import add_view_arguments, load_views
-from render.inverse.colours import MESH_FORMATS, write_mesh
+from render.inverse.colours import MESH_FORMATS
 from render.inverse.evidence import POSES_SUFFIX, SWITCHES, Evidence, configure
 from render.inverse.observations import ObservedViews, read_camera_json, views_json
 from render.inverse.preparation import read_mesh
@@ -44,6 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="corrected cameras (default with --refine-poses: REFINED's name + .cameras.json)")
     parser.add_argument("--config", type=Path, help="TOML file of refinement settings (flags override it)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_frame_argument(parser, reads_mesh=True)
     configs.add_arguments(parser, RefineConfig, skip=SWITCHES)
 
 
@@ -61,6 +63,7 @@ def run(args: argparse.Namespace) -> int:
     poses = args.refine_poses or (args.inputs or "").endswith(POSES_SUFFIX)
     check_outputs(files={"-o": args.output, "--json": args.json, **camera_outputs(args, poses)})
     vertices, faces = read_mesh(args.mesh)
+    vertices = mesh_to_normalized(vertices, args.views, args.frame)
     views, evidence = load_views(args, poses=args.refine_poses)
     cfg = refine_config(args, evidence)
     result = refine_with_progress(vertices, faces, views, cfg, progress=not args.no_progress)
@@ -89,7 +92,7 @@ def camera_outputs(args: argparse.Namespace, poses: bool) -> dict[str, Path]:
 def write_refined(result: RefineResult, args: argparse.Namespace, views: ObservedViews, cfg: RefineConfig,
                   evidence: Evidence) -> None:
     """The kept mesh, the report and (with pose refinement) the corrected cameras, each atomically."""
-    write_mesh(args.output, result.vertices, result.faces, result.colors)
+    write_mesh_in_frames(args.output, result.vertices, result.faces, result.colors, args.views, args.frame)
     if args.json:
         write_json(args.json, {"mesh": str(args.mesh), "views": str(args.views), "output": str(args.output),
                                "inputs": evidence.name, "config": configs.to_dict(cfg), **result.as_dict()})
@@ -101,4 +104,5 @@ def write_refined(result: RefineResult, args: argparse.Namespace, views: Observe
         write_json(cameras_out, doc)
         files = [str(v.get("file", f"img/{k:03d}.png")) for k, v in enumerate(doc["views"])]
         write_json(transforms_out, transforms_doc(corrected.K, corrected.T, corrected.size, files))
-        print(f"wrote corrected cameras {cameras_out}")
+        capture = write_capture_cameras(cameras_out, corrected.K, corrected.T, corrected.size, files, args.views)
+        print(f"wrote corrected cameras {cameras_out}" + (f" (capture frame: {capture})" if capture else ""))
