@@ -251,23 +251,24 @@ def test_import_colmap_with_distortion_and_masks(scene, capsys):
 
     (tmp / "binary").mkdir()
     pycolmap.Reconstruction(str(tmp / "text")).write_binary(str(tmp / "binary"))
-    for form in ("binary", "text"):
-        out = tmp / f"object_{form}"
-        assert main(["import", "colmap", str(tmp / form), "--images", str(tmp / "images"), "--masks", str(tmp / "masks"),
-                     "--out", str(out), "--no-progress"]) == 0
-        printed = capsys.readouterr().out
-        assert f"imported {VIEWS} views" in printed and f"{VIEWS} resampled" in printed
-        assert "centre and scale from the visual hull" in printed and "the mean camera up" in printed
-        meta = json.loads((out / "cameras.json").read_text())
-        K = np.array(meta["views"][0]["K"])
-        assert K[0, 0] == K[1, 1] == 300.0 and meta["image_size"] == [256, 278]
-        assert meta["views"][3]["source"] == names[3]
-    check_import(scene, tmp / "object_binary", capsys)
-    same = [json.loads((tmp / f"object_{form}" / "normalization.json").read_text())["capture_to_normalized"]
-            for form in ("binary", "text")]
-    assert np.abs(np.array(same[0]) - np.array(same[1])).max() < 1e-9  # the text model reads as the binary one
+    out = tmp / "object"
+    assert main(["import", "colmap", str(tmp / "binary"), "--images", str(tmp / "images"), "--masks", str(tmp / "masks"),
+                 "--out", str(out), "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    assert f"imported {VIEWS} views" in printed and f"{VIEWS} resampled" in printed
+    assert "centre and scale from the visual hull" in printed and "the mean camera up" in printed
+    meta = json.loads((out / "cameras.json").read_text())
+    K = np.array(meta["views"][0]["K"])
+    assert K[0, 0] == K[1, 1] == 300.0 and meta["image_size"] == [256, 278]
+    assert meta["views"][3]["source"] == names[3]
+    check_import(scene, out, capsys)
+    from render.captures.colmap import read_colmap
+
+    binary, text = read_colmap(tmp / "binary", tmp / "images"), read_colmap(tmp / "text", tmp / "images")
+    assert binary.names == text.names == names and binary.lenses == text.lenses == [OPENCV_LENS] * VIEWS
+    assert np.abs(binary.T - scene["T_capture"]).max() < 1e-9 and np.abs(text.T - binary.T).max() < 1e-12
     # the up rotation: the composed similarity turns about +y only (the rings' mean up is the object's +y)
-    norm = json.loads((tmp / "object_text" / "normalization.json").read_text())
+    norm = json.loads((out / "normalization.json").read_text())
     composed = np.array(norm["capture_to_normalized"]) @ S_TRUE
     assert np.allclose(composed[:3, :3] @ [0, 1, 0], [0, composed[1, 1], 0], atol=1e-6)
 
@@ -308,6 +309,40 @@ def test_import_nerfstudio_rgba_fx_fy_and_distortion(scene, capsys):
     composed = np.array(norm["capture_to_normalized"]) @ S_TRUE  # the true up and scale 1/2.5 given:
     assert np.allclose(composed[:3, :3] @ [0, 1, 0], [0, 1, 0], atol=1e-9)  # a turn about +y, scale 1
     assert np.allclose(composed[:3, :3] @ composed[:3, :3].T, np.eye(3), atol=1e-9)
+
+
+def test_import_colmap_without_masks_from_sparse_points(scene, capsys, tmp_path):
+    """No masks: the centre and scale come from COLMAP's points (here samples of the true surface);
+    the object folder then has no mask/ (score --inputs rgb derives the masks)."""
+    (tmp_path / "images").mkdir()
+    names = [f"{k:03d}.png" for k in range(VIEWS)]
+    for k, name in enumerate(names):  # opaque photos over white
+        alpha = scene["rgba"][k, ..., 3:4] / 255.0
+        Image.fromarray(np.round(scene["rgba"][k, ..., :3] * alpha + 255 * (1 - alpha)).astype(np.uint8)).save(
+            tmp_path / "images" / name)
+    surface = trimesh.sample.sample_surface(scene["mesh"], 3000, seed=0)[0]
+    lens = Lens("PINHOLE", SIZE, SIZE, scene["K"][0, 0], scene["K"][1, 1], scene["K"][0, 2], scene["K"][1, 2])
+    write_colmap_text(tmp_path / "model", lens, scene["T_capture"], names, cameras.transform_points(S_TRUE, surface),
+                      model="PINHOLE", params=[lens.fx, lens.fy, lens.cx, lens.cy])
+    out = tmp_path / "object"
+    assert main(["import", "colmap", str(tmp_path / "model"), "--images", str(tmp_path / "images"), "--out", str(out),
+                 "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    assert "masks: none" in printed and "3,000 sparse points" in printed
+    assert not (out / "mask").exists() and "mask_path" not in json.loads((out / "transforms.json").read_text())["frames"][0]
+    M = np.array(json.loads((out / "normalization.json").read_text())["capture_to_normalized"])
+    vertices = cameras.transform_points(M @ S_TRUE, np.asarray(scene["mesh"].vertices))
+    low, high = vertices.min(0), vertices.max(0)
+    assert abs((high - low).max() - 1.0) <= 0.1 and np.abs(0.5 * (low + high)).max() <= 0.05, (low, high)
+    # --bbox: the true box in the capture's frame gives the true normalization exactly
+    corners = cameras.transform_points(S_TRUE, np.array([[x, y, z] for x in (-.5, .5) for y in (-.5, .5) for z in (-.5, .5)]))
+    box = ",".join(map(str, [*corners.min(0), *corners.max(0)]))
+    assert main(["import", "colmap", str(tmp_path / "model"), "--images", str(tmp_path / "images"), "--out",
+                 str(tmp_path / "boxed"), "--bbox", box, "--no-progress"]) == 0
+    assert "from the given --bbox" in capsys.readouterr().out
+    centre = cameras.transform_points(np.array(json.loads((tmp_path / "boxed" / "normalization.json").read_text())
+                                               ["capture_to_normalized"]), S_TRUE[None, :3, 3])
+    assert np.abs(centre).max() < 1e-9  # the box's middle (the true origin) is the origin
 
 
 @pytest.fixture(scope="module")
@@ -430,4 +465,11 @@ def test_bad_captures_are_one_line_errors(scene, capsys, tmp_path):
     (tmp_path / "transforms.json").write_text(json.dumps({"frames": frames}))
     err = _error(["import", "nerfstudio", str(tmp_path / "transforms.json"), "--out", str(tmp_path / "o"), "--no-progress"], capsys)
     assert "frame 0 has no intrinsics" in err and "camera_angle_x" in err
+    (tmp_path / "rgb").mkdir()
+    for name in names[:3]:
+        Image.fromarray(np.asarray(Image.open(images / name))[..., :3]).save(tmp_path / "rgb" / name)
+    frames = [{**f, "file_path": f["file_path"].replace("images/", "rgb/")} for f in frames]
+    (tmp_path / "rgb.json").write_text(json.dumps({"camera_angle_x": 0.8, "frames": frames}))
+    err = _error(["import", "nerfstudio", str(tmp_path / "rgb.json"), "--out", str(tmp_path / "o"), "--no-progress"], capsys)
+    assert "cannot normalize" in err and "no masks" in err
     assert not (tmp_path / "o").exists() and not list(tmp_path.glob(".o.*"))  # nothing half-written

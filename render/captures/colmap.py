@@ -39,7 +39,7 @@ def read_colmap(sparse: str | Path, images: str | Path) -> Capture:
             cache[image.camera_id] = lens_from_params(cam.model.name, cam.width, cam.height, list(cam.params), sparse,
                                                       f"camera {image.camera_id}")
         lenses.append(cache[image.camera_id])
-    T = np.stack([cameras.opencv_from_colmap(im.cam_from_world().matrix()) for im in registered])
+    T = np.stack([cameras.opencv_from_colmap(_cam_from_world(im).matrix()) for im in registered])
     names = [im.name for im in registered]
     paths = [images / name for name in names]
     check_images_exist(paths, names, sparse, images)
@@ -48,3 +48,9 @@ def read_colmap(sparse: str | Path, images: str | Path) -> Capture:
     if len(registered) < len(model.images):
         notes.append(f"{len(model.images) - len(registered)} unregistered images left out")
     return Capture("colmap", sparse, names, paths, lenses, T, points if len(points) else None, notes)
+
+
+def _cam_from_world(image):
+    """An image's ``cam_from_world`` Rigid3d: a method since pycolmap 3.12 (rigs and frames), a property before."""
+    pose = image.cam_from_world
+    return pose() if callable(pose) else pose

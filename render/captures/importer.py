@@ -21,7 +21,7 @@ from render import cameras, layout
 from render.captures.capture import Capture, mask_files
 from render.captures.normalization import NORMALIZATION_FILE, Normalization, NormalizationConfig, choose_normalization
 from render.captures.undistort import resample, resampling
-from render.images import read_mask, read_rgb
+from render.images import TURNED_HINT, read_mask, read_rgb
 from render.inverse.observations import check_cameras
 
 
@@ -81,8 +81,9 @@ def import_capture(capture: Capture, out: str | Path, masks: str | Path | None =
                                                      unit="view", disable=not progress)):
             rgb, alpha = read_rgb(image)
             if (rgb.shape[1], rgb.shape[0]) != lens.size:
+                turned = f" ({TURNED_HINT})" if (rgb.shape[0], rgb.shape[1]) == lens.size else ""
                 raise InputError(f"the image is {rgb.shape[1]}x{rgb.shape[0]}, its camera says "
-                                 f"{lens.width}x{lens.height}", image)
+                                 f"{lens.width}x{lens.height}{turned}", image)
             mask = None
             if mask_paths is not None:
                 mask = read_mask(mask_paths[k], capture.names[k])

@@ -137,13 +137,14 @@ def _inside_all(points: np.ndarray, K: np.ndarray, T: np.ndarray, masks: np.ndar
         idx = np.flatnonzero(keep)
         if not len(idx):
             break
-        cam = points[idx] @ T_k[:, :3].T + T_k[:, 3]
-        front = cam[:, 2] > 1e-9
-        uv = cam @ K_k.T
+        P = K_k @ T_k  # 3x4 projection: one product per point
+        pix = points[idx] @ P[:, :3].T + P[:, 3]
+        front = pix[:, 2] > 1e-9  # K's last row is [0, 0, 1]: the third coordinate is the z-depth
         with np.errstate(divide="ignore", invalid="ignore"):
-            i = np.floor(uv[:, 0] / uv[:, 2]).astype(np.int64, copy=False)
-            j = np.floor(uv[:, 1] / uv[:, 2]).astype(np.int64, copy=False)
+            i = np.floor(pix[:, 0] / pix[:, 2])
+            j = np.floor(pix[:, 1] / pix[:, 2])
         ok = front & (i >= 0) & (i < width) & (j >= 0) & (j < height)
+        i, j = np.where(ok, i, 0).astype(np.int64), np.where(ok, j, 0).astype(np.int64)
         hit = np.zeros(len(idx), bool)
         hit[ok] = mask[j[ok], i[ok]]
         keep[idx[~hit]] = False
