@@ -39,7 +39,7 @@ def test_colmap_sfm_import_reconstruct_in_colmaps_frame(tmp_path, monkeypatch, c
     started = time.perf_counter()
     mesh = textured_object()
     views = from_spherical(np.linspace(0, 360, VIEWS, endpoint=False), np.full(VIEWS, 25.0), np.full(VIEWS, 2.3))
-    rgba, _, T_true = render_rgba(mesh, views, spp=32, fov=40.0)
+    rgba, _, T_true = render_rgba(mesh, views, spp=16, fov=40.0)
     (tmp_path / "images").mkdir()
     (tmp_path / "masks").mkdir()
     for k in range(VIEWS):  # photos over white, masks beside

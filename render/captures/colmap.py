@@ -5,6 +5,7 @@ and the sparse points."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +29,8 @@ def read_colmap(sparse: str | Path, images: str | Path) -> Capture:
     try:
         model = pycolmap.Reconstruction(str(sparse))
     except (ValueError, RuntimeError) as exc:
-        raise InputError(f"not a COLMAP model: {str(exc).splitlines()[0]}", sparse) from None
+        reason = re.sub(r"^\[[^\]]*\]\s*", "", str(exc).splitlines()[0] if str(exc) else "unreadable")
+        raise InputError(f"not a COLMAP model: {reason}", sparse) from None
     registered = sorted((im for im in model.images.values() if im.has_pose), key=lambda im: im.name)
     if not registered:
         raise InputError("the COLMAP model has no registered image", sparse)
