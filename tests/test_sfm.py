@@ -39,7 +39,7 @@ def test_colmap_sfm_import_reconstruct_in_colmaps_frame(tmp_path, monkeypatch, c
     started = time.perf_counter()
     mesh = textured_object()
     views = from_spherical(np.linspace(0, 360, VIEWS, endpoint=False), np.full(VIEWS, 25.0), np.full(VIEWS, 2.3))
-    rgba, _, T_true = render_rgba(mesh, views, spp=16, fov=40.0)
+    rgba, _, T_true = render_rgba(mesh, views, spp=32, fov=40.0)
     (tmp_path / "images").mkdir()
     (tmp_path / "masks").mkdir()
     for k in range(VIEWS):  # photos over white, masks beside
@@ -56,8 +56,13 @@ def test_colmap_sfm_import_reconstruct_in_colmaps_frame(tmp_path, monkeypatch, c
                               extraction_options=extraction, device=pycolmap.Device.cpu)
     matching = pycolmap.FeatureMatchingOptions()
     matching.use_gpu = False
-    pycolmap.match_exhaustive(database, matching_options=matching, device=pycolmap.Device.cpu)
-    models = pycolmap.incremental_mapping(database, tmp_path / "images", tmp_path / "sparse")
+    verification = pycolmap.TwoViewGeometryOptions()
+    verification.ransac.random_seed = 0  # seeded, one mapping thread: the same renders give the same model
+    pycolmap.match_exhaustive(database, matching_options=matching, verification_options=verification,
+                              device=pycolmap.Device.cpu)
+    mapping = pycolmap.IncrementalPipelineOptions()
+    mapping.random_seed, mapping.num_threads = 0, 1
+    models = pycolmap.incremental_mapping(database, tmp_path / "images", tmp_path / "sparse", options=mapping)
     sfm = time.perf_counter()
     assert models, "pycolmap registered no model"
     model = max(models.values(), key=lambda m: m.num_reg_images())
@@ -80,6 +85,13 @@ def test_colmap_sfm_import_reconstruct_in_colmaps_frame(tmp_path, monkeypatch, c
     to_colmap = _similarity_fit(cameras.camera_center(T_true[ids]), colmap_centres)
     truth_in_colmap = cameras.transform_points(to_colmap, np.asarray(mesh.vertices))
     size = float((truth_in_colmap.max(0) - truth_in_colmap.min(0)).max())
+    # the true mesh through COLMAP's frame and normalization.json explains the imported views
+    M = np.array(json.loads((out / "normalization.json").read_text())["capture_to_normalized"])
+    trimesh.Trimesh(cameras.transform_points(M, truth_in_colmap), mesh.faces, process=False).export(tmp_path / "truth.ply")
+    assert main(["score", str(tmp_path / "truth.ply"), "--views", str(out), "--inputs", "sil", "--json",
+                 str(tmp_path / "score.json")]) == 0
+    iou = json.loads((tmp_path / "score.json").read_text())["mask_iou"]
+    assert iou >= 0.85, iou  # measured 0.914: SfM's own pose and focal-length errors (f 3% off)
 
     import recon.runs
     from helpers_eval import SphereModel, stand_in_loader
@@ -106,5 +118,6 @@ def test_colmap_sfm_import_reconstruct_in_colmaps_frame(tmp_path, monkeypatch, c
     extent = float((in_colmap.max(0) - in_colmap.min(0)).max())
     assert 0.5 * size < extent < 1.5 * size
     print(f"\nSfM test: render {rendered - started:.1f} s, pycolmap SfM {sfm - rendered:.1f} s "
-          f"({len(registered)}/{VIEWS} registered, {model.num_points3D()} points), import + reconstruct "
+          f"({len(registered)}/{VIEWS} registered, {model.num_points3D()} points, true mesh IoU {iou:.3f}), "
+          f"import + score + reconstruct "
           f"{finished - sfm:.1f} s")
