@@ -212,23 +212,29 @@ def test_lens_models_project_as_pycolmap_does(model, params):
 
 
 def test_resampling_to_square_pixels_sees_the_same_rays():
-    """A point seen by the distorted fx != fy lens at (u, v) is at its pinhole target's projection."""
+    """The pinhole target of a distorted fx != fy lens: f = max(fx, fy), the same field of view; a
+    point the target sees at (u, v) is read where the lens images it."""
     K, size = pinhole_target(OPENCV_LENS)
     assert K[0, 0] == K[1, 1] == 300.0 and size == (256, round(256 * 300 / 276))
     plan = resampling(OPENCV_LENS)
-    point = np.array([[0.1, -0.07, 1.0]])
-    (u, v), _ = cameras.project(point, K, np.eye(3, 4))[0][0], None
-    xd, yd = cameras.distort_normalized(np.array(0.1), np.array(-0.07), OPENCV_LENS.k1, OPENCV_LENS.k2, 0.0,
-                                        OPENCV_LENS.p1, OPENCV_LENS.p2)
-    source = (OPENCV_LENS.fy * yd + OPENCV_LENS.cy - 0.5, OPENCV_LENS.fx * xd + OPENCV_LENS.cx - 0.5)
-    i, j = int(np.floor(u)), int(np.floor(v))
-    # the plan is sampled at pixel centres: interpolate it at (u, v) and compare
-    rows = plan.rows[j:j + 2, i:i + 2]
-    fu, fv = u - 0.5 - i, v - 0.5 - j
-    row = (1 - fv) * ((1 - fu) * rows[0, 0] + fu * rows[0, 1]) + fv * ((1 - fu) * rows[1, 0] + fu * rows[1, 1])
-    assert abs(row - source[0]) < 1e-2
-    ramp = np.tile(np.arange(256, dtype=np.float32), (256, 1))  # value = column index
-    assert abs(resample(ramp, plan)[j, i] - plan.cols[j, i]) < 1e-3
+    lens = OPENCV_LENS
+    for point in ([0.1, -0.07, 1.0], [-0.3, 0.25, 1.2], [0.0, 0.0, 2.0]):
+        uv, _ = cameras.project(np.array([point]), K, np.eye(3, 4))
+        u, v = uv[0]
+        xd, yd = cameras.distort_normalized(np.array(point[0] / point[2]), np.array(point[1] / point[2]),
+                                            lens.k1, lens.k2, lens.k3, lens.p1, lens.p2)
+        want_row, want_col = lens.fy * yd + lens.cy - 0.5, lens.fx * xd + lens.cx - 0.5
+        # the plan holds the source position of each target pixel centre: interpolate it at (u, v)
+        i, j = int(np.floor(u - 0.5)), int(np.floor(v - 0.5))
+        fu, fv = u - 0.5 - i, v - 0.5 - j
+        for grid, want in ((plan.rows, want_row), (plan.cols, want_col)):
+            cell = grid[j:j + 2, i:i + 2]
+            got = (1 - fv) * ((1 - fu) * cell[0, 0] + fu * cell[0, 1]) + fv * ((1 - fu) * cell[1, 0] + fu * cell[1, 1])
+            assert abs(got - want) < 2e-3, (point, got, want)
+    ramp = np.tile(np.arange(256, dtype=np.float32), (256, 1))  # the value is the column index
+    inside = (plan.cols > 0) & (plan.cols < 255) & (plan.rows > 0) & (plan.rows < 255)
+    assert np.abs(resample(ramp, plan)[inside] - plan.cols[inside]).max() < 1e-3
+    assert (resample(ramp + 1, plan)[~inside & ((plan.cols < -0.5) | (plan.cols > 255.5))] == 0).all()
 
 
 # ---------------------------------------------------------------------------------------------
