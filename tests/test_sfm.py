@@ -1,8 +1,9 @@
 """Real structure from motion end to end: pycolmap's SIFT extraction, exhaustive matching and
 incremental mapping on 24 renders of a textured object (256 px, intrinsics unknown to COLMAP),
-``3d43d import colmap`` with the render masks, ``3d43d reconstruct --refine --refine-poses`` on 8 of the views (a
-stand-in sphere model, as tests/test_refine_cli.py: what is tested is the capture's frame): the
-mesh comes out in COLMAP's frame, where the object is."""
+``3d43d import colmap`` with the render masks, ``3d43d reconstruct --refine --refine-poses`` on 8 of the views
+with a real ``smoke``-preset 3D43D run (trained here in a few seconds on the tests' analytic data
+set; what is tested is the capture's frame, not the model's accuracy): the mesh comes out in
+COLMAP's frame, where the object is."""
 
 from __future__ import annotations
 
@@ -33,7 +34,7 @@ def _similarity_fit(source: np.ndarray, target: np.ndarray) -> np.ndarray:
 
 
 @pytest.mark.slow
-def test_colmap_sfm_import_reconstruct_in_colmaps_frame(tmp_path, monkeypatch, capsys):
+def test_colmap_sfm_import_reconstruct_in_colmaps_frame(tmp_path, capsys):
     from render.viewpoints import from_spherical
 
     started = time.perf_counter()
@@ -93,11 +94,11 @@ def test_colmap_sfm_import_reconstruct_in_colmaps_frame(tmp_path, monkeypatch, c
     iou = json.loads((tmp_path / "score.json").read_text())["mask_iou"]
     assert iou >= 0.85, iou  # measured 0.914: SfM's own pose and focal-length errors (f 3% off)
 
-    import recon.runs
-    from helpers_eval import SphereModel, stand_in_loader
+    from synthetic import make_recon_dataset
 
-    monkeypatch.setattr(recon.runs, "load_model", stand_in_loader({"run": SphereModel()}, image_size=32))
-    (tmp_path / "run").mkdir()
+    data = make_recon_dataset(tmp_path / "data", categories=("ball",), size=32, n_views=4)
+    assert main(["train", "--preset", "smoke", "--model", "3d43d", "--data", str(data), "--out", str(tmp_path / "run"),
+                 "--no-progress"]) == 0
     chosen = meta["views"][::3]  # 8 views around the object: refinement time grows with the views
     images = [str(out / v["file"]) for v in chosen]
     masks = [str(out / "mask" / (v["file"].split("/")[-1])) for v in chosen]
@@ -114,7 +115,9 @@ def test_colmap_sfm_import_reconstruct_in_colmaps_frame(tmp_path, monkeypatch, c
     assert np.abs(cameras.transform_points(M_inv, normalized) - in_colmap).max() < 1e-5
     centre = 0.5 * (in_colmap.min(0) + in_colmap.max(0))
     true_centre = 0.5 * (truth_in_colmap.min(0) + truth_in_colmap.max(0))
-    assert np.linalg.norm(centre - true_centre) < 0.1 * size, (centre, true_centre, size)
+    # the smoke model's blob is not the object, but it lies in the object's unit cube: a mesh left in the
+    # normalized frame (or mapped the wrong way) would be ~1 size away from the object in COLMAP's frame
+    assert np.linalg.norm(centre - true_centre) < 0.25 * size, (centre, true_centre, size)
     extent = float((in_colmap.max(0) - in_colmap.min(0)).max())
     assert 0.5 * size < extent < 1.5 * size
     print(f"\nSfM test: render {rendered - started:.1f} s, pycolmap SfM {sfm - rendered:.1f} s "
