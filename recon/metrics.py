@@ -7,7 +7,7 @@ All lengths are in normalized object units (the object fits the unit cube, conve
 * **Accuracy** = mean distance from points sampled on the prediction to the nearest ground-truth
   surface point; **completeness** = the other way; **Chamfer-L1** = ½ (accuracy + completeness);
   **Chamfer-L2** = ½ (mean squared accuracy + mean squared completeness). Nearest neighbours by a
-  KD-tree (``scipy.spatial.cKDTree``).
+  tree with oriented leaf bounds (:mod:`recon.nearest`, exact; :func:`nearest_neighbors`).
 * **Normal consistency** = ½ (mean |n_pred · n_gt(nn)| + mean |n_gt · n_pred(nn)|), unit normals.
 * **F-score@τ** (Tatarchenko et al. 2019, as ConvONet): precision = share of predicted points
   within τ of the ground truth, recall = share of ground-truth points within τ of the prediction,
@@ -31,15 +31,17 @@ from scipy.spatial import cKDTree
 
 from core.checks import check_shape
 from core.errors import InputError
+from recon.nearest import SurfaceTree, query, surface_tree
 from render.cameras import camera_center, project
-from render.groundtruth import occupancy, read_points
+from render.groundtruth import occupancy, read_points, spatial_order
 from render.groundtruth import sample_surface as sample_mesh_surface
 from render.inverse.poses import centre_error, rotation_error_deg
 
 #: Chamfer-L1 in OccNet's table unit (1/10 of the max bounding-box edge = 0.1 normalized units)
 CHAMFER_L1_TABLE_SCALE = 10.0
 
-#: How the KD-trees of the nearest-neighbour queries are built: sliding-midpoint splits
+#: How :func:`nearest_neighbors_scipy` (the metrics' nearest neighbours up to issue 42, kept as the
+#: reference of identical values) builds its scipy KD-trees: sliding-midpoint splits
 #: (``balanced_tree=False``) and boxes that are not shrunk to their points (``compact_nodes=False``).
 #: Same answers as scipy's default (median splits, compact boxes), but robust to the case that
 #: dominates a study's evaluation: ground-truth points queried against the surface of a blob
@@ -183,6 +185,15 @@ class GroundTruth:
     """(M, 3) float32 surface samples (``pointcloud.npz``)."""
     surface_normals: np.ndarray
     """(M, 3) float32 unit normals of ``surface_points``."""
+    _tree: SurfaceTree | None = field(default=None, init=False, repr=False, compare=False)
+    """Search tree of ``surface_points``, built on first use (:meth:`surface_tree`) and kept for
+    every prediction scored against this ground truth."""
+
+    def surface_tree(self) -> SurfaceTree:
+        """The search tree (:func:`recon.nearest.surface_tree`) of ``surface_points``, built once."""
+        if self._tree is None:
+            self._tree = surface_tree(self.surface_points)
+        return self._tree
 
 
 # ---------------------------------------------------------------------------------------------
@@ -190,8 +201,22 @@ class GroundTruth:
 # ---------------------------------------------------------------------------------------------
 
 
-def nearest_neighbors(query: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """KD-tree nearest neighbour of each query point (N, 3) in reference (M, 3) -> (dist (N,), idx (N,))."""
+def nearest_neighbors(query_points: np.ndarray, reference: np.ndarray | SurfaceTree) -> tuple[np.ndarray, np.ndarray]:
+    """Exact nearest neighbour of each query point (N, 3) in reference (M, 3) -> (dist (N,), idx (N,)).
+
+    ``reference`` may be a tree of :func:`recon.nearest.surface_tree` (built once, queried for many
+    predictions). Distances are bit for bit those of :func:`nearest_neighbors_scipy` and of a
+    brute-force search (float64, ``sqrt(dx² + dy² + dz²)``); of reference points at exactly the same
+    distance (duplicates) either may be returned."""
+    query_points = check_shape("query", np.asarray(query_points), "N 3")
+    tree = reference if isinstance(reference, SurfaceTree) else surface_tree(reference)
+    return query(tree, query_points)
+
+
+def nearest_neighbors_scipy(query: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`nearest_neighbors` as it was up to issue 42: a scipy ``cKDTree`` (:data:`KDTREE_OPTIONS`)
+    per call, queries in the given order. The reference that the tests and ``bench_metrics.py``
+    compare the fast path with."""
     query = check_shape("query", np.asarray(query), "N 3")
     reference = check_shape("reference", np.asarray(reference), "M 3")
     dist, idx = cKDTree(reference, **KDTREE_OPTIONS).query(query, k=1, workers=-1)
@@ -220,13 +245,13 @@ def unit_vectors(vectors: np.ndarray) -> np.ndarray:
     return vectors / np.where(norm > 0, norm, 1.0)
 
 
-def mesh_occupancy(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
+def mesh_occupancy(mesh: trimesh.Trimesh, points: np.ndarray, spatial: bool = True) -> np.ndarray:
     """Inside test (N,) bool of points (N, 3): the ground truth's own rule
-    (:func:`render.groundtruth.occupancy`, generalized winding number > 0.5)."""
+    (:func:`render.groundtruth.occupancy`, generalized winding number > 0.5); ``spatial``: as there."""
     points = check_shape("points", np.asarray(points), "N 3")
     if len(mesh.faces) == 0:
         return np.zeros(len(points), dtype=bool)
-    return occupancy(mesh.vertices, mesh.faces, points)
+    return occupancy(mesh.vertices, mesh.faces, points, spatial=spatial)
 
 
 def iou(occupancy_pred: np.ndarray, occupancy_gt: np.ndarray) -> float:
@@ -258,6 +283,8 @@ def point_cloud_metrics(
     gt_points: np.ndarray,
     gt_normals: np.ndarray,
     thresholds: tuple[float, ...] = (0.01, 0.015, 0.02),
+    gt_tree: SurfaceTree | None = None,
+    reference: bool = False,
 ) -> dict[str, float]:
     """Accuracy, completeness, Chamfer-L1/L2, normal consistency, F-scores of two oriented clouds.
 
@@ -265,6 +292,9 @@ def point_cloud_metrics(
         pred_points, pred_normals: (N, 3) predicted surface samples and normals.
         gt_points, gt_normals: (M, 3) ground-truth samples and normals.
         thresholds: F-score distances.
+        gt_tree: search tree of ``gt_points``, when one is at hand (:meth:`GroundTruth.surface_tree`).
+        reference: search with :func:`nearest_neighbors_scipy` (the code before issue 42, the
+            reference of identical values) instead of :func:`nearest_neighbors`; ``gt_tree`` unused.
 
     Returns keys ``accuracy, completeness, chamfer_l1, chamfer_l2, normal_consistency`` and
     ``fscore@<τ>``. Normals are normalized here; their sign does not matter.
@@ -276,8 +306,12 @@ def point_cloud_metrics(
     if len(pred_points) == 0 or len(gt_points) == 0:
         raise ValueError("point_cloud_metrics needs non-empty point clouds")
     pred_normals, gt_normals = unit_vectors(pred_normals), unit_vectors(gt_normals)
-    dist_acc, idx_acc = nearest_neighbors(pred_points, gt_points)
-    dist_comp, idx_comp = nearest_neighbors(gt_points, pred_points)
+    if reference:
+        dist_acc, idx_acc = nearest_neighbors_scipy(pred_points, gt_points)
+        dist_comp, idx_comp = nearest_neighbors_scipy(gt_points, pred_points)
+    else:
+        dist_acc, idx_acc = nearest_neighbors(pred_points, gt_tree if gt_tree is not None else gt_points)
+        dist_comp, idx_comp = nearest_neighbors(gt_points, pred_points)
     normals_acc = np.abs((pred_normals * gt_normals[idx_acc]).sum(-1)).mean()
     normals_comp = np.abs((gt_normals * pred_normals[idx_comp]).sum(-1)).mean()
     out = {
@@ -302,17 +336,23 @@ def worst_case_metrics(thresholds: tuple[float, ...]) -> MeshMetrics:
     )
 
 
-def evaluate_mesh(mesh: trimesh.Trimesh | None, truth: GroundTruth, config: MetricsConfig | None = None) -> MeshMetrics:
+def evaluate_mesh(mesh: trimesh.Trimesh | None, truth: GroundTruth, config: MetricsConfig | None = None,
+                  reference: bool = False) -> MeshMetrics:
     """All OccNet metrics of a predicted mesh (normalized frame) against ``truth``.
 
     ``mesh`` None or without faces counts as an empty prediction (:func:`worst_case_metrics`).
+    The ground truth's KD-tree is built once per ``truth`` (:meth:`GroundTruth.surface_tree`).
+    ``reference=True`` runs the code before issue 42 instead (scipy KD-trees built per call, queries
+    and winding numbers in the given order): the same values, the baseline of the tests and of
+    ``benchmarks/bench_metrics.py``.
     """
     config = config or MetricsConfig()
     if mesh is None or len(mesh.faces) == 0 or not np.isfinite(mesh.vertices).all() or mesh.area <= 0:
         return worst_case_metrics(config.fscore_thresholds)
-    occupancy = mesh_occupancy(mesh, truth.points)
+    occupancy = mesh_occupancy(mesh, truth.points, spatial=not reference)
     points, normals = sample_surface(mesh, config.n_surface_points, seed=config.seed)
-    cloud = point_cloud_metrics(points, normals, truth.surface_points, truth.surface_normals, config.fscore_thresholds)
+    cloud = point_cloud_metrics(points, normals, truth.surface_points, truth.surface_normals, config.fscore_thresholds,
+                                gt_tree=None if reference else truth.surface_tree(), reference=reference)
     return MeshMetrics(
         iou=iou(occupancy, truth.occupancies),
         chamfer_l1=cloud["chamfer_l1"], chamfer_l2=cloud["chamfer_l2"],

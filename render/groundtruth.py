@@ -32,6 +32,8 @@ from render.meshes import occnet_normalization
 
 #: Longest triangle edge (normalized units) of the copy of a mesh that the winding number is taken on.
 WINDING_MAX_EDGE = 0.1
+#: Bits per axis of the Morton (Z-order) code that :func:`spatial_order` sorts points by.
+MORTON_BITS = 10
 #: Files written by :func:`write_ground_truth`, in an object folder.
 GROUND_TRUTH_FILES = ("points.npz", "points_surface.npz", "pointcloud.npz")
 
@@ -115,8 +117,28 @@ def normalize_mesh(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, np.ndarray, 
     return out, loc, scale
 
 
-def winding_numbers(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Generalized winding number (N,) of ``points`` (N, 3) w.r.t. a mesh (V, 3), (F, 3)."""
+def spatial_order(points: np.ndarray, bits: int = MORTON_BITS) -> np.ndarray:
+    """Permutation (N,) that sorts points (N, 3) along a Morton (Z-order) curve of their bounding box.
+
+    Consecutive queries in this order walk the same branches of a KD-tree (or of the winding
+    number's tree), which keeps them in the cache: the answers are those of any order."""
+    points = np.asarray(points, dtype=np.float64)
+    if len(points) == 0:
+        return np.zeros(0, dtype=np.int64)
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    cells = np.clip((points - lo) / np.where(hi > lo, hi - lo, 1.0) * (2**bits - 1), 0, 2**bits - 1).astype(np.uint64)
+    code = np.zeros(len(points), dtype=np.uint64)
+    for bit in range(bits):  # interleave the bits of x, y, z (bits x 3 vectorized shifts)
+        for axis in range(3):
+            code |= ((cells[:, axis] >> np.uint64(bit)) & np.uint64(1)) << np.uint64(3 * bit + axis)
+    return np.argsort(code, kind="stable")
+
+
+def winding_numbers(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, spatial: bool = True) -> np.ndarray:
+    """Generalized winding number (N,) of ``points`` (N, 3) w.r.t. a mesh (V, 3), (F, 3).
+
+    ``spatial``: query the points in :func:`spatial_order` (the same numbers as in the given order,
+    which ``spatial=False`` keeps: the code before issue 42, the baseline of tests and benchmarks)."""
     vertices = np.ascontiguousarray(vertices, dtype=np.float64)
     faces = np.ascontiguousarray(faces, dtype=np.int64)
     points = np.ascontiguousarray(points, dtype=np.float64)
@@ -127,12 +149,19 @@ def winding_numbers(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray)
         return np.zeros(0)
     import igl
 
-    return igl.fast_winding_number(vertices, faces, points)
+    if not spatial:
+        return igl.fast_winding_number(vertices, faces, points)
+    order = spatial_order(points)  # neighbouring queries one after the other: fewer cache misses
+    out = np.empty(len(points))
+    out[order] = igl.fast_winding_number(vertices, faces, np.ascontiguousarray(points[order]))
+    return out
 
 
-def occupancy(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, threshold: float = 0.5) -> np.ndarray:
-    """Inside labels (N,) bool: winding number of ``points`` (N, 3) above ``threshold``."""
-    return winding_numbers(vertices, faces, points) > threshold
+def occupancy(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, threshold: float = 0.5,
+              spatial: bool = True) -> np.ndarray:
+    """Inside labels (N,) bool: winding number of ``points`` (N, 3) above ``threshold`` (``spatial``:
+    as :func:`winding_numbers`)."""
+    return winding_numbers(vertices, faces, points, spatial) > threshold
 
 
 def sample_uniform(n: int, padding: float, rng: np.random.Generator) -> np.ndarray:
@@ -169,8 +198,14 @@ def sample_near_surface(vertices: np.ndarray, faces: np.ndarray, n: int, sigma: 
 
 
 def ground_truth_normalized(vertices: np.ndarray, faces: np.ndarray, loc: np.ndarray, scale: float,
-                            config: GroundTruthConfig, rng: np.random.Generator) -> GroundTruth:
-    """Ground truth of a mesh already in the normalized frame ((V, 3), (F, 3)); ``loc``/``scale`` recorded."""
+                            config: GroundTruthConfig, rng: np.random.Generator,
+                            reference: bool = False) -> GroundTruth:
+    """Ground truth of a mesh already in the normalized frame ((V, 3), (F, 3)); ``loc``/``scale`` recorded.
+
+    Both point sets are labelled by one winding-number call (one tree of the mesh), queries in
+    :func:`spatial_order`. ``reference=True`` runs the code before issue 42 instead (one call per
+    point set, queries in the given order): the same arrays, the baseline of the tests and of
+    ``benchmarks/bench_dataset.py``."""
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     _check_mesh(v, f)
@@ -185,9 +220,15 @@ def ground_truth_normalized(vertices: np.ndarray, faces: np.ndarray, loc: np.nda
     training = np.concatenate([near, far]).astype(np.float16)
     training = training[rng.permutation(len(training))]
     surface, normals = sample_surface(v, f, config.n_pointcloud, rng)
+    if reference:
+        inside = occupancy(wv, wf, uniform.astype(np.float64), t, spatial=False)
+        training_inside = occupancy(wv, wf, training.astype(np.float64), t, spatial=False)
+    else:
+        labels = occupancy(wv, wf, np.concatenate([uniform, training]).astype(np.float64), t)
+        inside, training_inside = labels[: len(uniform)], labels[len(uniform):]
     return GroundTruth(
-        points=uniform, occupancies=occupancy(wv, wf, uniform.astype(np.float64), t),
-        training_points=training, training_occupancies=occupancy(wv, wf, training.astype(np.float64), t),
+        points=uniform, occupancies=inside,
+        training_points=training, training_occupancies=training_inside,
         surface_points=surface.astype(np.float16), surface_normals=normals.astype(np.float16),
         loc=np.asarray(loc, dtype=np.float32).reshape(3), scale=np.float32(scale),
     )

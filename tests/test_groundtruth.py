@@ -9,8 +9,9 @@ import trimesh
 
 from core.errors import InputError
 from render.groundtruth import (
-    GroundTruthConfig, compute_ground_truth, normalization, read_points, occupancy, sample_near_surface,
-    sample_surface, sample_uniform, winding_numbers, write_ground_truth,
+    GROUND_TRUTH_FILES, GroundTruthConfig, compute_ground_truth, ground_truth_normalized, normalization,
+    normalize_mesh, read_points, occupancy, sample_near_surface, sample_surface, sample_uniform, winding_numbers,
+    write_ground_truth,
 )
 from render.shapes import generate
 
@@ -146,3 +147,46 @@ def test_bad_input_raises():
         winding_numbers(np.eye(3), np.zeros((0, 3), int), np.zeros((1, 3)))
     with pytest.raises(InputError, match="zero surface area"):
         sample_surface(np.zeros((3, 3)), np.array([[0, 1, 2]]), 10, np.random.default_rng(0))
+
+
+def _open_mesh() -> trimesh.Trimesh:
+    """A lamp with a band of faces removed: an open surface whose winding numbers vary continuously."""
+    mesh = generate("lamp", 1).subdivide()
+    keep = np.abs(mesh.triangles_center[:, 1] - np.median(mesh.triangles_center[:, 1])) > 0.02 * mesh.scale
+    return trimesh.Trimesh(mesh.vertices, mesh.faces[keep], process=False)
+
+
+@pytest.mark.parametrize("name", ["chair", "car", "airplane", "open lamp"])
+def test_files_are_those_of_the_code_before_issue_42(tmp_path, name):
+    """One winding-number call for both point sets, queries in Morton order: the files hold the
+    arrays of the reference path (one call per set, given order), bit for bit."""
+    mesh = _open_mesh() if name == "open lamp" else generate(name, 3)
+    assert (name == "open lamp") != mesh.is_watertight
+    config = GroundTruthConfig(n_uniform=20_000, n_training=20_000, n_pointcloud=5_000)
+    unit, loc, scale = normalize_mesh(mesh)
+    arrays = {}
+    for reference in (False, True):
+        gt = ground_truth_normalized(unit.vertices, unit.faces, loc, scale, config, np.random.default_rng([4, 1]),
+                                     reference=reference)
+        write_ground_truth(tmp_path / str(reference), gt)
+        for file in GROUND_TRUTH_FILES:
+            with np.load(tmp_path / str(reference) / file) as data:
+                arrays[reference, file] = {key: data[key] for key in data.files}
+    for file in GROUND_TRUTH_FILES:
+        new, old = arrays[False, file], arrays[True, file]
+        assert new.keys() == old.keys()
+        for key in new:
+            assert new[key].dtype == old[key].dtype, (file, key)
+            np.testing.assert_array_equal(new[key], old[key], err_msg=f"{file}: {key}")
+    with np.load(tmp_path / "False" / "points.npz") as data:
+        inside = np.unpackbits(data["occupancies"])[: config.n_uniform].mean()
+    assert 0.001 < inside < 0.6  # labels that can differ: neither all inside nor all outside
+
+
+def test_winding_numbers_in_spatial_order_are_those_of_the_given_order():
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.4)
+    points = sample_uniform(5000, 0.1, np.random.default_rng(8)).astype(np.float64)
+    given = winding_numbers(sphere.vertices, sphere.faces, points, spatial=False)
+    np.testing.assert_array_equal(winding_numbers(sphere.vertices, sphere.faces, points), given)
+    r = np.linalg.norm(points, axis=1)
+    assert (given[r < 0.39] > 0.5).all() and (given[r > 0.41] < 0.5).all()

@@ -2,11 +2,13 @@ import math
 
 import numpy as np
 import pytest
+import trimesh
 
 from helpers_eval import box_mesh, ground_truth_of, icosphere, inside_box, inside_sphere, write_ground_truth
 from recon.extraction import empty_mesh
 from recon.metrics import (
     WORST_DISTANCE,
+    GroundTruth,
     MetricsConfig,
     evaluate_mesh,
     fscore_column,
@@ -15,8 +17,11 @@ from recon.metrics import (
     mesh_occupancy,
     nearest_neighbors,
     nearest_neighbors_brute,
+    nearest_neighbors_scipy,
     point_cloud_metrics,
 )
+from recon.nearest import surface_tree
+from render.groundtruth import spatial_order
 from core.errors import InputError
 
 FEW = MetricsConfig(n_surface_points=20_000)
@@ -105,10 +110,87 @@ def test_empty_prediction_gets_worst_case_values():
 def test_kdtree_equals_brute_force():
     rng = np.random.default_rng(0)
     query, reference = rng.normal(size=(300, 3)), rng.normal(size=(500, 3))
-    d_fast, i_fast = nearest_neighbors(query, reference)
     d_slow, i_slow = nearest_neighbors_brute(query, reference, chunk=64)
-    np.testing.assert_allclose(d_fast, d_slow, rtol=1e-12)
-    np.testing.assert_array_equal(i_fast, i_slow)
+    for search in (nearest_neighbors, nearest_neighbors_scipy, lambda q, r: nearest_neighbors(q, surface_tree(r))):
+        d_fast, i_fast = search(query, reference)
+        np.testing.assert_array_equal(d_fast, d_slow)  # bit for bit: sqrt(dx² + dy² + dz²) in float64
+        np.testing.assert_array_equal(i_fast, i_slow)
+    # float32 inputs are searched in float64, as the reference does
+    d32, _ = nearest_neighbors(query.astype(np.float32), reference.astype(np.float32))
+    np.testing.assert_array_equal(d32, nearest_neighbors_scipy(query.astype(np.float32), reference.astype(np.float32))[0])
+    assert nearest_neighbors(np.zeros((0, 3)), reference)[0].shape == (0,)
+    # one reference point; a leaf's worth plus one; queries far outside the points' box
+    for m in (1, 33):
+        far = 100 * rng.normal(size=(50, 3))
+        d_one, i_one = nearest_neighbors(far, reference[:m])
+        np.testing.assert_array_equal(d_one, nearest_neighbors_brute(far, reference[:m])[0])
+        assert i_one.max() < m
+    with pytest.raises(ValueError, match=r"\(M, 3\)"):
+        surface_tree(np.zeros((4, 2)))
+
+
+def test_spatial_order_is_a_permutation_along_a_z_curve():
+    rng = np.random.default_rng(3)
+    points = rng.uniform(-0.5, 0.5, size=(5000, 3))
+    order = spatial_order(points)
+    np.testing.assert_array_equal(np.sort(order), np.arange(len(points)))
+    # consecutive points in the order are close (a random order: ~0.66 apart on average)
+    steps = np.linalg.norm(np.diff(points[order], axis=0), axis=1)
+    assert np.median(steps) < 0.1
+    # the 8 octants of the bounding box come one after the other (the curve's first level: the top
+    # bits of the 10-bit cells of x, y, z, which are set from 512/1023 of the box on)
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    octant = (points[order] >= lo + (hi - lo) * 512 / 1023) @ np.array([1, 2, 4])
+    assert (np.diff(octant) != 0).sum() == 7
+    assert spatial_order(np.zeros((0, 3))).shape == (0,)
+    np.testing.assert_array_equal(spatial_order(np.ones((3, 3))), [0, 1, 2])  # a zero-size box: kept in order
+
+
+def _blob(radius: float, noise: float, cells: int = 48, seed: int = 0):
+    """Marching cubes of a sphere's distance plus smoothed noise (a poor prediction's kind of mesh)."""
+    from scipy.ndimage import gaussian_filter
+    from skimage.measure import marching_cubes
+
+    axis = np.linspace(-0.55, 0.55, cells + 1)
+    x, y, z = np.meshgrid(axis, axis, axis, indexing="ij")
+    field = radius - np.sqrt(x**2 + y**2 + z**2)
+    if noise:
+        bumps = gaussian_filter(np.random.default_rng(seed).standard_normal(field.shape), 1.5)
+        field += noise * bumps / bumps.std()
+    vertices, faces, _, _ = marching_cubes(field, 0.0, spacing=(axis[1] - axis[0],) * 3)
+    return trimesh.Trimesh(vertices - 0.55, faces, process=False)
+
+
+def test_fast_metrics_equal_the_reference_implementation():
+    """Today's path (:mod:`recon.nearest`, the ground truth's tree reused, winding numbers in
+    Morton order) gives the
+    values of the code before issue 42 (scipy KD-trees per call, queries in the given order), to
+    the last bit, on good, poor, tiny and empty predictions. The ground truth is rounded to
+    float16 as ``pointcloud.npz`` stores it, so it holds duplicate points (ties)."""
+    gt_mesh = box_mesh(0.5, offset=(0.05, 0.0, 0.0))
+    truth = ground_truth_of(gt_mesh, inside_box(0.5, (0.05, 0.0, 0.0)), n_points=20_000, n_surface=20_000)
+    truth = GroundTruth(truth.points.astype(np.float16).astype(np.float32), truth.occupancies,
+                        truth.surface_points.astype(np.float16).astype(np.float32),
+                        truth.surface_normals.astype(np.float16).astype(np.float32))
+    assert len(np.unique(truth.surface_points, axis=0)) < len(truth.surface_points)  # ties exist
+    tiny = icosphere(0.03, 1)
+    tiny.apply_translation((0.3, 0.3, 0.3))
+    predictions = {
+        "good": box_mesh(0.48, offset=(0.05, 0.01, 0.0)).subdivide().subdivide(),
+        "enclosing sphere": _blob(0.45, 0.0),
+        "noisy blob": _blob(0.4, 0.03),
+        "tiny": tiny,
+        "empty": empty_mesh(),
+    }
+    config = MetricsConfig(n_surface_points=20_000)
+    for name, mesh in predictions.items():
+        fast, reference = evaluate_mesh(mesh, truth, config), evaluate_mesh(mesh, truth, config, reference=True)
+        assert fast == reference, name
+        assert fast.empty == reference.empty == (name == "empty")
+    assert truth.surface_tree() is truth.surface_tree()  # built once, for every prediction
+    # the same values with a fresh truth (a tree built for this prediction alone)
+    fresh = GroundTruth(truth.points, truth.occupancies, truth.surface_points, truth.surface_normals)
+    assert evaluate_mesh(predictions["noisy blob"], fresh, config) == evaluate_mesh(predictions["noisy blob"], truth, config)
 
 
 def test_kdtree_equals_brute_force_inside_an_enclosing_surface():
