@@ -31,9 +31,10 @@ from scipy.spatial import cKDTree
 
 from core.checks import check_shape
 from core.errors import InputError
-from recon.nearest import SurfaceTree, query, surface_tree
+from recon import nearest
+from recon.nearest import SurfaceTree, surface_tree
 from render.cameras import camera_center, project
-from render.groundtruth import occupancy, read_points, spatial_order
+from render.groundtruth import occupancy, read_points
 from render.groundtruth import sample_surface as sample_mesh_surface
 from render.inverse.poses import centre_error, rotation_error_deg
 
@@ -210,7 +211,7 @@ def nearest_neighbors(query_points: np.ndarray, reference: np.ndarray | SurfaceT
     distance (duplicates) either may be returned."""
     query_points = check_shape("query", np.asarray(query_points), "N 3")
     tree = reference if isinstance(reference, SurfaceTree) else surface_tree(reference)
-    return query(tree, query_points)
+    return nearest.query(tree, query_points)
 
 
 def nearest_neighbors_scipy(query: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
