@@ -1,9 +1,11 @@
 """Seconds per object: mesh extraction (MISE vs the dense grid) and metrics (KD-tree vs brute force).
 
-The KD-tree is timed with our build options (``recon.metrics.KDTREE_OPTIONS``) beside scipy's
-default, on a good prediction and on a poor one: a sphere enclosing the object, whose surface
-points are almost equidistant from the ground-truth points inside it (the case that dominates a
-study's evaluation at CPU scale).
+The metrics' nearest neighbours (``recon.nearest`` since issue 42) are timed beside brute force.
+The scipy KD-tree of the code before issue 42 (``recon.metrics.nearest_neighbors_scipy``) is timed
+with its build options (``recon.metrics.KDTREE_OPTIONS``) beside scipy's default, on a good
+prediction and on a poor one: a sphere enclosing the object, whose surface points are almost
+equidistant from the ground-truth points inside it (the case that dominates a study's evaluation
+at CPU scale). ``bench_metrics.py`` times all the metrics before and after issue 42.
 
 Both sides run in the same process on the same inputs. The "network" is a small random MLP that
 adds ripples to a torus, so queries cost about what a decoder's do; set ``--mlp-width 0`` to time
