@@ -151,7 +151,10 @@ def _query(queries, points, box_lo, box_hi, centre, normal, slab, radius, leaves
                     c0, c1, c2 = q0 - centre[leaf, 0], q1 - centre[leaf, 1], q2 - centre[leaf, 2]
                     h = c0 * normal[leaf, 0] + c1 * normal[leaf, 1] + c2 * normal[leaf, 2]
                     dn = max(slab[leaf, 0] - h, h - slab[leaf, 1], 0.0)
-                    par = math.sqrt(max(c0 * c0 + c1 * c1 + c2 * c2 - h * h, 0.0))
+                    w0 = c0 - h * normal[leaf, 0]  # the in-plane part, formed explicitly: no cancellation
+                    w1 = c1 - h * normal[leaf, 1]
+                    w2 = c2 - h * normal[leaf, 2]
+                    par = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
                     dp = max(par - radius[leaf], 0.0)
                     if (dn * dn + dp * dp) * shrink >= best:
                         continue
