@@ -129,6 +129,22 @@ def test_kdtree_equals_brute_force():
         surface_tree(np.zeros((4, 2)))
 
 
+def test_nearest_neighbors_on_degenerate_reference_sets():
+    """Leaves whose best-fit plane is arbitrary (identical, collinear points), axis-aligned planes
+    and a grid full of ties: distances still those of brute force, indices at those distances."""
+    rng = np.random.default_rng(5)
+    grid = np.stack(np.meshgrid(*[np.linspace(0, 1, 9)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    references = [np.zeros((100, 3)) + 0.3, np.outer(rng.random(200), [1, 2, 3]), grid,
+                  np.c_[rng.random((300, 2)), np.zeros(300)],
+                  np.r_[1e-6 * rng.normal(size=(100, 3)), 1e3 + rng.normal(size=(100, 3))]]
+    queries = np.r_[rng.normal(size=(300, 3)), grid[::5] + 1e-3, 1e-4 * rng.normal(size=(50, 3))]
+    for reference in references:
+        d, i = nearest_neighbors(queries, reference)
+        d_slow, _ = nearest_neighbors_brute(queries, reference)
+        np.testing.assert_array_equal(d, d_slow)
+        np.testing.assert_array_equal(np.sqrt(((queries - reference[i]) ** 2).sum(-1)), d_slow)
+
+
 def test_spatial_order_is_a_permutation_along_a_z_curve():
     rng = np.random.default_rng(3)
     points = rng.uniform(-0.5, 0.5, size=(5000, 3))
