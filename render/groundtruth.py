@@ -128,10 +128,18 @@ def spatial_order(points: np.ndarray, bits: int = MORTON_BITS) -> np.ndarray:
     lo, hi = points.min(axis=0), points.max(axis=0)
     cells = np.clip((points - lo) / np.where(hi > lo, hi - lo, 1.0) * (2**bits - 1), 0, 2**bits - 1).astype(np.uint64)
     code = np.zeros(len(points), dtype=np.uint64)
-    for bit in range(bits):  # interleave the bits of x, y, z (bits x 3 vectorized shifts)
-        for axis in range(3):
-            code |= ((cells[:, axis] >> np.uint64(bit)) & np.uint64(1)) << np.uint64(3 * bit + axis)
+    for axis in range(3):  # bit b of axis a goes to bit 3 b + a of the code
+        code |= _spread_bits(np.ascontiguousarray(cells[:, axis])) << np.uint64(axis)
     return np.argsort(code, kind="stable")
+
+
+def _spread_bits(values: np.ndarray) -> np.ndarray:
+    """Bits 0..20 of ``values`` (uint64) moved to bits 0, 3, 6, ... (two zero bits between each)."""
+    x = values & np.uint64(0x1FFFFF)
+    for shift, mask in ((32, 0x1F00000000FFFF), (16, 0x1F0000FF0000FF), (8, 0x100F00F00F00F00F),
+                        (4, 0x10C30C30C30C30C3), (2, 0x1249249249249249)):
+        x = (x | (x << np.uint64(shift))) & np.uint64(mask)
+    return x
 
 
 def winding_numbers(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, spatial: bool = True) -> np.ndarray:
