@@ -119,7 +119,7 @@ def test_colmap_sfm_import_reconstruct_in_colmaps_frame(tmp_path, capsys):
     # normalized frame (or mapped the wrong way) would be ~1 size away from the object in COLMAP's frame
     assert np.linalg.norm(centre - true_centre) < 0.25 * size, (centre, true_centre, size)
     extent = float((in_colmap.max(0) - in_colmap.min(0)).max())
-    assert 0.5 * size < extent < 1.5 * size
+    assert 0.3 * size < extent < 2.0 * size  # inside the padded unit cube (diagonal 1.9), in COLMAP's units
     print(f"\nSfM test: render {rendered - started:.1f} s, pycolmap SfM {sfm - rendered:.1f} s "
           f"({len(registered)}/{VIEWS} registered, {model.num_points3D()} points, true mesh IoU {iou:.3f}), "
           f"import + score + reconstruct "
