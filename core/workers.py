@@ -60,7 +60,10 @@ def _die_with_parent(parent_pid: int) -> None:
 def _worker_loop(init: Callable[[], S], work: Callable[[S, T, Progress], R], conn: Connection,
                  parent_pid: int) -> None:
     """A worker process: make the state, then ``work`` each item received until a None (or EOF)."""
+    from core.allocator import keep_freed_memory
+
     _die_with_parent(parent_pid)
+    keep_freed_memory()  # as the main process does (pipelines/cli.py): no page faults per item
     state = init()
     conn.send(("ready", None))
     try:

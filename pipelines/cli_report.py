@@ -95,7 +95,8 @@ def differences_lines(study_dirs: list[Path], without: str = "", metric: str = "
 
 
 def headline_text(table: dict[str, dict[str, float]], metric: str = "IoU") -> str:
-    """A small terminal table: rows = evaluation cells, columns = models."""
+    """A small terminal table: rows = evaluation cells, columns = models; "—" where a model has no
+    row in a cell (e.g. a refinement of chosen view counts only)."""
     from pipelines.records import model_label, ordered_models
 
     models = ordered_models({m for row in table.values() for m in row})
@@ -103,5 +104,6 @@ def headline_text(table: dict[str, dict[str, float]], metric: str = "IoU") -> st
     cols = [max(8, len(model_label(m))) for m in models]
     lines = [f"{'mean ' + metric:<{width}}  " + "  ".join(f"{model_label(m):>{c}}" for m, c in zip(models, cols))]
     for label, row in table.items():
-        lines.append(f"{label:<{width}}  " + "  ".join(f"{row.get(m, float('nan')):{c}.3f}" for m, c in zip(models, cols)))
+        lines.append(f"{label:<{width}}  " + "  ".join(f"{row[m]:{c}.3f}" if m in row else f"{'—':>{c}}"
+                                                       for m, c in zip(models, cols)))
     return "\n".join(lines)

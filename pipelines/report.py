@@ -192,10 +192,14 @@ def qualitative_lines(figures: list[dict[str, Any]]) -> list[str]:
     if not figures:
         return []
     md = ["## Qualitative results", "",
-          "Each figure: the input views (top row), then each model's mesh rendered by our renderer from 5 orbit views.", ""]
+          "Each figure: the input views (top row), then each model's mesh rendered by our renderer from 5 orbit views.",
+          "Each 3D scene (glTF binary, opens in any glTF viewer, no server): the ground truth (grey, or its own "
+          "colours), then each model's mesh, left to right in the figure's row order.", ""]
     for q in figures:
         rel = Path(q["figure"]).as_posix()
         md += [f"### {q['category']} / {q['object']} ({'seen' if q.get('seen') else 'unseen'})", "", f"![{q['object']}]({rel})", ""]
+        if q.get("scene"):
+            md += [f"3D: [{Path(q['scene']).name}]({Path(q['scene']).as_posix()})", ""]
     return md
 
 

@@ -159,3 +159,13 @@ def test_report_modes_do_not_combine(study_dir, capsys):
     assert "go with --differences" in capsys.readouterr().err
     assert main(["report", "--differences", "--paper", "table-4", str(study_dir)]) == 2
     assert "--paper goes with --summary" in capsys.readouterr().err
+
+
+def test_terminal_table_marks_a_cell_without_rows_with_a_dash():
+    """A refinement of 5-view predictions only: its 1-view cell is "—", not "nan"."""
+    from pipelines.cli_report import headline_text
+
+    text = headline_text({"1 view": {"3d43d": 0.1}, "5 views": {"3d43d": 0.4, "3d43d+refine-sil": 0.45}})
+    one_view = text.splitlines()[1]
+    assert "nan" not in text and one_view.rstrip().endswith("—") and "0.100" in one_view
+    assert "0.450" in text.splitlines()[2]

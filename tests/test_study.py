@@ -88,6 +88,27 @@ def test_every_stage_runs_and_report_holds_results(finished):
     assert results["qualitative"] and (folder / results["qualitative"][0]["figure"]).is_file()
 
 
+def test_qualitative_figure_has_a_3d_scene_the_report_links(finished):
+    """Beside each figure a glTF binary: the ground truth, then each model's mesh, side by side along +x."""
+    import trimesh
+
+    from pipelines.figures import SCENE_SPACING
+
+    _, plan, results = finished
+    shown = results["qualitative"][0]
+    glb = plan.folder / shown["scene"]
+    scene = trimesh.load(glb, file_type="glb")
+    names = set(scene.graph.nodes_geometry)
+    assert "ground truth" in names and {"3d43d", "occnet"} & names
+    truth = scene.geometry["ground truth"] if "ground truth" in scene.geometry else scene.dump()[0]
+    centre = truth.bounds.mean(0)
+    assert abs(centre[0]) < 0.3 and truth.extents.max() == pytest.approx(1.0, abs=0.05)  # normalized frame, first
+    for i, name in enumerate(("3d43d", "occnet"), start=1):  # each prediction shifted by its place
+        if name in scene.geometry:
+            assert scene.geometry[name].bounds.mean(0)[0] == pytest.approx(i * SCENE_SPACING, abs=0.6)
+    assert f"3D: [{glb.name}]({shown['scene']})" in (plan.folder / "report.md").read_text()
+
+
 def test_every_stage_records_the_code_that_finished_it_and_the_report_names_it(finished):
     _, plan, results = finished
     times = results["provenance"]["stages"]
