@@ -47,8 +47,10 @@ def load() -> str:
     return f"load {os.getloadavg()[0]:.1f}"
 
 
-def make_dataset_on_disk(root: Path, size: int, per_category: int = 4) -> Path:
-    """A real data set, made by the command users run."""
+def make_dataset_on_disk(root: Path, size: int, per_category: int = 8) -> Path:
+    """A real data set, made by the command users run; its train split (18 objects) fills a batch
+    of the cpu preset (a smaller split trains smaller batches: what this benchmark measured,
+    and counted as full ones, until issue 42)."""
     subprocess.run([sys.executable, "-m", "pipelines.cli", "dataset", "make", "--out", str(root),
                     "--categories", ",".join(CATEGORIES), "--per_category", str(per_category),
                     "--render.views.count", "12", "--res", str(size), "--render.views.kind", "r2n2"],
@@ -85,8 +87,8 @@ def bench_model(name: str, preset: str, root: Path, out: Path, steps: int, devic
         trainer.train_step(step)
     sync()
     train_s = (time.perf_counter() - t0) / steps
-    bs = cfg.train.batch_size
-    result = {"objects_per_s": bs / train_s, "points_per_s": bs * cfg.data.num_points / train_s, "step_s": train_s,
+    bs = trainer.objects_per_step  # a split smaller than train.batch_size makes smaller batches
+    result = {"objects_per_step": bs, "objects_per_s": bs / train_s, "points_per_s": bs * cfg.data.num_points / train_s, "step_s": train_s,
               "faults_per_step": (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults0) / steps, "load": load()}
     model = trainer.model.eval()
     n_points = 8192
@@ -132,7 +134,7 @@ def main() -> None:
             results[name] = bench_in_fresh_process(name, args.preset, root, Path(tmp) / "runs", args.steps, args.device)
             r = results[name]
             print(f"{name:9s} in-process train {r['objects_per_s']:7.2f} obj/s {r['points_per_s']:10.0f} pts/s "
-                  f"({r['step_s']:.2f} s/step, {r['faults_per_step']:.0f} page faults/step, {r['load']}) | "
+                  f"({r['step_s']:.2f} s/step of {r['objects_per_step']} objects, {r['faults_per_step']:.0f} page faults/step, {r['load']}) | "
                   f"infer 1 view {r['infer_1v_points_per_s']:10.0f} pts/s, "
                   f"5 views {r['infer_5v_points_per_s']:10.0f} pts/s | peak RSS {r['peak_rss_mib']:.0f} MiB"
                   + (f", CUDA {r['peak_cuda_mib']:.0f} MiB" if "peak_cuda_mib" in r else ""), flush=True)

@@ -4,8 +4,8 @@ A training step of 3D43D allocates and frees ~150-200 MB of activations. glibc's
 serves blocks above its mmap threshold with fresh ``mmap`` calls and trims the heap's top
 on ``free``, so every step maps those pages again and the kernel zero-fills them: ~40k minor
 page faults and 0.15-0.2 s of system time per step on the 2-core benchmark machine
-(``benchmarks/bench_train.py`` prints both). :func:`keep_freed_memory` raises the mmap
-threshold and the trim threshold so the pages stay mapped and are reused. The process's
+(``benchmarks/bench_train.py`` prints both). :func:`keep_freed_memory` serves every block from
+the heap (no ``mmap`` per block) and raises the trim threshold, so the pages stay mapped and are reused. The process's
 peak memory is unchanged; its resident size stays near that peak between steps.
 
 It acts only on glibc (Linux); elsewhere it does nothing. ``3D43D_MALLOC=default`` in the
@@ -23,10 +23,13 @@ import os
 M_TRIM_THRESHOLD = -1
 M_TOP_PAD = -2
 M_MMAP_THRESHOLD = -3
+M_MMAP_MAX = -4
 
 #: blocks up to this size come from the heap (glibc's largest allowed mmap threshold is 32 MiB
-#: on 64-bit; larger values are refused, so this is that maximum)
+#: on 64-bit; larger values are refused, so this is that maximum) ...
 MMAP_THRESHOLD = 32 << 20
+# ... and ``M_MMAP_MAX`` 0 sends larger ones to the heap too: the cpu preset's full-resolution
+# U-Net feature maps (8 objects x 4 views x 64 channels x 64^2 float32) are 33.5 MB, just above it.
 #: the heap's free top is given back only above this size
 TRIM_THRESHOLD = 1 << 30
 #: extra bytes requested from the kernel whenever the heap grows
@@ -46,4 +49,4 @@ def keep_freed_memory() -> bool:
         return False
     mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
     return all(mallopt(param, value) == 1 for param, value in (
-        (M_MMAP_THRESHOLD, MMAP_THRESHOLD), (M_TRIM_THRESHOLD, TRIM_THRESHOLD), (M_TOP_PAD, TOP_PAD)))
+        (M_MMAP_THRESHOLD, MMAP_THRESHOLD), (M_MMAP_MAX, 0), (M_TRIM_THRESHOLD, TRIM_THRESHOLD), (M_TOP_PAD, TOP_PAD)))

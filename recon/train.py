@@ -254,6 +254,11 @@ class Trainer:
         return DistributedDataParallel(self.model, device_ids=[self.device.index] if self.device.type == "cuda" else None)
 
     # -- one step ----------------------------------------------------------------------------
+    @property
+    def objects_per_step(self) -> int:
+        """Objects in one step's (global) batch: the batch size, or every object of a smaller split."""
+        return min(len(self.train_set), self.cfg.train.batch_size)
+
     def batch_indices(self, step: int) -> np.ndarray:
         epoch, offset = divmod(step, self.steps_per_epoch)
         order = np.random.default_rng([self.cfg.train.seed, epoch]).permutation(len(self.train_set))
@@ -380,7 +385,7 @@ class Trainer:
             bar.update(1)
             if step % t.log_every == 0 or step == self.total_steps:
                 elapsed = time.perf_counter() - window_time
-                rate = window_n * t.batch_size / max(elapsed, 1e-9)
+                rate = window_n * self.objects_per_step / max(elapsed, 1e-9)
                 self.record({"step": step, "split": "train", "loss": window_loss / window_n,
                              "objects_per_s": rate, "epoch": (step - 1) // self.steps_per_epoch,
                              "lr": self.learning_rate(step - 1)}, writer)

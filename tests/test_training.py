@@ -376,3 +376,17 @@ def test_fused_adam_makes_the_updates_of_the_reference_adam():
     moved = [(a - b).abs().max().item() for a, b in zip(fused_model.parameters(), reference_model.parameters())]
     assert max(moved) < 1e-6
     assert cfg.lr * 20 > 1e-4  # the steps moved the weights far more than the tolerance
+
+
+@pytest.mark.parametrize("batch_size", [2, 8])
+def test_objects_per_step_is_what_a_batch_holds(data_root, tmp_path, batch_size):
+    """The logged objects/s counts the objects a step trains: a split of 4 objects under a batch of 8
+    trains batches of 4 (the benchmark once counted them as 8)."""
+    cfg = resolve_config("smoke", "3d43d", overrides={"data.root": str(data_root), "train.batch_size": batch_size,
+                                                     "data.val_objects": 0})
+    trainer = Trainer(cfg, tmp_path / "run", progress=False)
+    try:
+        assert len(trainer.train_set) == 4
+        assert trainer.objects_per_step == len(trainer.batch_indices(0)) == min(4, batch_size)
+    finally:
+        trainer.release()
