@@ -271,7 +271,7 @@ def build_object(cfg: DatasetConfig, root: Path, renderer: Renderer, task: Objec
     try:
         t0 = time.perf_counter()
         mesh = generate(task.name, task.seed) if task.seed is not None else task.path
-        prepared = renderer.prepare(mesh)
+        prepared = renderer.prepare(mesh, source=task.source)  # the viewer and figures find the mesh again by it
         t1 = time.perf_counter()
         gt = ground_truth_normalized(prepared.vertices, prepared.faces, prepared.loc, prepared.scale,
                                      cfg.ground_truth, np.random.default_rng([seed, 1]))

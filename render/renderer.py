@@ -260,12 +260,13 @@ class Renderer:
         """(3, 3) intrinsics of the configured width, height and fov."""
         return cameras.intrinsics_from_fov(self.config.fov_deg, self.config.width, self.config.height)
 
-    def prepare(self, mesh: Any) -> PreparedMesh:
-        """``mesh`` (path, trimesh, or PreparedMesh) validated, coloured and normalized."""
+    def prepare(self, mesh: Any, source: str | None = None) -> PreparedMesh:
+        """``mesh`` (path, trimesh, or PreparedMesh) validated, coloured and normalized; ``source``
+        names where it came from (``cameras.json``'s ``source``: a path, or ``procedural:<name>:<seed>``)."""
         if isinstance(mesh, PreparedMesh):
             return mesh
-        return prepare_mesh(mesh, default_color=self.config.default_color, strict_materials=self.config.strict_materials,
-                            face_budget=self.config.face_budget)
+        return prepare_mesh(mesh, default_color=self.config.default_color, source=source,
+                            strict_materials=self.config.strict_materials, face_budget=self.config.face_budget)
 
     def set_object(self, mesh: PreparedMesh) -> None:
         """Put ``mesh`` into the scene: its buffers are swapped in place (JIT variants), or the

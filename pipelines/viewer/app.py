@@ -125,7 +125,10 @@ def serve(path: Path, config: ViewerConfig) -> int:
     if warning:
         print(warning, file=sys.stderr)
     viewer = Viewer(source, config)
-    signal.signal(signal.SIGTERM, _interrupt)  # a kill ends it as Ctrl-C does
+    # Ctrl-C and a kill end it the same way, whatever the parent left (a shell's background job
+    # starts with SIGINT ignored, and Python then installs no KeyboardInterrupt of its own)
+    signal.signal(signal.SIGINT, _interrupt)
+    signal.signal(signal.SIGTERM, _interrupt)
     shown = "localhost" if config.host in LOOPBACK else config.host
     print(f"3d43d view: {source.kind} {path} ({len(source.keys):,d} object{'s' * (len(source.keys) != 1)}) "
           f"at http://{shown}:{viewer.port}/  (Ctrl-C to stop)", flush=True)
