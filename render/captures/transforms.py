@@ -11,12 +11,12 @@ distortion ``k1``, ``k2``, ``k3``, ``p1``, ``p2``; the size ``w`` / ``h``, else 
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
 import numpy as np
 
+from core.documents import read_list_document
 from core.errors import InputError
 from render import cameras
 from render.captures.capture import SUPPORTED_MODELS, Capture, Lens, check_images_exist
@@ -88,14 +88,7 @@ def read_transforms(path: str | Path, flavour: str = "nerfstudio") -> Capture:
     """The frames of a nerfstudio (``flavour`` "nerfstudio") or NeRF-synthetic ("nerf-synthetic")
     transforms file."""
     path = Path(path)
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError("no such transforms file", path) from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"not valid JSON: {exc}", path) from None
-    if not isinstance(doc, dict) or not isinstance(doc.get("frames"), list) or not doc["frames"]:
-        raise InputError("expected an object with a non-empty 'frames' list", path)
+    doc = read_list_document(path, "frames", "no such transforms file")
     synthetic = flavour == "nerf-synthetic"
     names, images, poses = [], [], []
     for k, frame in enumerate(doc["frames"]):

@@ -32,7 +32,6 @@ needs, an image whose background cannot be told (no alpha, no masks, a border of
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -40,6 +39,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from core.checks import check_shape
+from core.documents import read_list_document
 from core.errors import InputError
 from render import cameras, layout
 from render.images import TURNED_HINT, MaskKeying, read_mask, read_rgb, warn_if_empty
@@ -383,14 +383,7 @@ def camera_matrix(view: dict, key: str, shape: tuple[int, int], where: str, path
 
 def read_camera_json(path: Path) -> tuple[dict, list[dict]]:
     """A ``cameras.json`` (docs/conventions.md) as (document, views); InputError when malformed."""
-    try:
-        meta = json.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise InputError("no such camera file", path) from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"not valid JSON: {exc}", path) from None
-    if not isinstance(meta, dict) or not isinstance(meta.get("views"), list) or not meta["views"]:
-        raise InputError("expected an object with a non-empty 'views' list", path)
+    meta = read_list_document(path, "views", "no such camera file")
     for key, want in (("frame", "opencv"), ("coordinates", "normalized")):
         if meta.get(key, want) != want:
             raise InputError(f"{key} must be {want!r}, got {meta[key]!r}", path)
