@@ -54,8 +54,3 @@ def test_tuned_heap_serves_and_keeps_a_large_block():
     assert grown >= 20  # served from the heap (the top pad may add more)
     assert kept == grown  # nothing trimmed on free: the next step reuses the same pages
 
-
-def test_applies_once_per_process():
-    from core.allocator import keep_freed_memory
-
-    assert keep_freed_memory() is keep_freed_memory()

@@ -364,6 +364,7 @@ def test_fused_adam_makes_the_updates_of_the_reference_adam():
     torch.manual_seed(0)
     fused_model = torch.nn.Sequential(torch.nn.Linear(7, 16), torch.nn.ReLU(), torch.nn.Linear(16, 1))
     reference_model = copy.deepcopy(fused_model)
+    start = [p.detach().clone() for p in fused_model.parameters()]
     fused = build_optimizer(cfg, fused_model)
     reference = torch.optim.Adam(reference_model.parameters(), lr=cfg.lr, foreach=False)
     assert fused.defaults["fused"]
@@ -375,7 +376,8 @@ def test_fused_adam_makes_the_updates_of_the_reference_adam():
             optimizer.step()
     moved = [(a - b).abs().max().item() for a, b in zip(fused_model.parameters(), reference_model.parameters())]
     assert max(moved) < 1e-6
-    assert cfg.lr * 20 > 1e-4  # the steps moved the weights far more than the tolerance
+    travelled = [(a - b).abs().max().item() for a, b in zip(fused_model.parameters(), start)]
+    assert min(travelled) > 100 * 1e-6  # every tensor moved far more than the tolerance: the match means something
 
 
 @pytest.mark.parametrize("batch_size", [2, 8])
